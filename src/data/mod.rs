@@ -1,0 +1,1 @@
+//! Data formats: the project's reference-set JSON, BOP datasets, synthetic scenes.
