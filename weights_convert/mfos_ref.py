@@ -31,7 +31,7 @@ __all__ = [
     "MfosConfig", "base", "tiny", "base_width",
     "RoPE2D", "PatchEmbed", "Mlp", "Attention", "CrossAttention", "Block",
     "DecoderBlock", "PixelHead", "MFOS", "MemoryCache",
-    "grid_positions", "attention_core", "unpatchify", "init_random_", "expected_shapes",
+    "grid_positions", "attention_core", "set_attention_impl", "unpatchify", "init_random_", "expected_shapes",
 ]
 
 
@@ -208,10 +208,24 @@ def merge_heads(t: torch.Tensor) -> torch.Tensor:
     return t.transpose(1, 2).reshape(b, n, h * hd)
 
 
+# "plain": explicit softmax (the reference; works in float64 everywhere).
+# "sdpa": torch's fused scaled_dot_product_attention, for the benchmarks.
+ATTENTION_IMPL = "plain"
+
+
+def set_attention_impl(name: str) -> None:
+    global ATTENTION_IMPL
+    if name not in ("plain", "sdpa"):
+        raise ValueError(f"unknown attention implementation {name!r}")
+    ATTENTION_IMPL = name
+
+
 def attend_heads(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """softmax(q k^T / sqrt(hd)) v on already split (and rotated) heads."""
-    scale = q.shape[-1] ** -0.5
-    logits = (q @ k.transpose(-2, -1)) * scale
+    if ATTENTION_IMPL == "sdpa":
+        return F.scaled_dot_product_attention(q, k, v)
+    # Scaling q (Tq*hd products) is cheaper than scaling the Tq*Tk logits.
+    logits = (q * q.shape[-1] ** -0.5) @ k.transpose(-2, -1)
     return torch.softmax(logits, dim=-1) @ v
 
 

@@ -134,3 +134,17 @@ def test_positions():
     assert pos.tolist()[:4] == [[0, 0], [0, 1], [0, 2], [1, 0]]
     m = ref.MFOS(ref.tiny()).memory_positions(2)
     assert m.shape == (1, 32, 2) and torch.equal(m[0, :16], m[0, 16:])
+
+
+def test_sdpa_matches_plain(tiny_model):
+    cfg = tiny_model.cfg
+    fq = torch.randn(2, cfg.num_tokens, cfg.enc_embed_dim, dtype=torch.float64)
+    fr = torch.randn(3, cfg.num_tokens, cfg.enc_embed_dim, dtype=torch.float64)
+    with torch.no_grad():
+        plain = tiny_model.decode(fq, fr)
+        try:
+            ref.set_attention_impl("sdpa")
+            fused = tiny_model.decode_cached(fq, tiny_model.build_memory_cache(fr))
+        finally:
+            ref.set_attention_impl("plain")
+    torch.testing.assert_close(fused, plain, rtol=1e-10, atol=1e-10)
