@@ -5,3 +5,4 @@
 pub mod data;
 pub mod geometry;
 pub mod gpu;
+pub mod viz;

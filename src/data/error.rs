@@ -1,0 +1,74 @@
+//! The one error type of the data layer. Every variant names the file (or the
+//! in-memory input) that was wrong, and where possible the field and line.
+
+use std::path::PathBuf;
+
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum DataError {
+    /// The file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// The text is not valid JSON.
+    #[error("{}:{line}:{column}: invalid JSON: {msg}", path.display())]
+    JsonSyntax { path: PathBuf, line: usize, column: usize, msg: String },
+
+    /// Valid JSON, but a field is missing, has the wrong type or a bad value.
+    /// `field` is a path like `views[3].K`; `line` is where that value starts
+    /// (or where its enclosing object starts when the field is missing).
+    #[error("{}:{line}: {field}: {msg}", path.display())]
+    Field { path: PathBuf, line: usize, field: String, msg: String },
+
+    /// A malformed PLY file; `at` is "line N" (header / ASCII body) or "byte N".
+    #[error("{}: {at}: {msg}", path.display())]
+    Ply { path: PathBuf, at: String, msg: String },
+
+    /// An image file could not be decoded or encoded.
+    #[error("{}: {source}", path.display())]
+    Image {
+        path: PathBuf,
+        #[source]
+        source: image::ImageError,
+    },
+
+    /// An id asked for does not exist in the file that should list it.
+    #[error("{}: no {what} {id}", path.display())]
+    NotFound { path: PathBuf, what: &'static str, id: u64 },
+
+    /// In-memory input handed to a writer or a renderer is unusable.
+    #[error("invalid {what}: {msg}")]
+    Invalid { what: String, msg: String },
+}
+
+pub type Result<T> = std::result::Result<T, DataError>;
+
+impl DataError {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        DataError::Io { path: path.into(), source }
+    }
+
+    pub(crate) fn invalid(what: impl Into<String>, msg: impl Into<String>) -> Self {
+        DataError::Invalid { what: what.into(), msg: msg.into() }
+    }
+}
+
+/// Read a whole file as UTF-8 text, naming the file on failure.
+pub(crate) fn read_text(path: &std::path::Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))
+}
+
+/// Write a file, creating its parent folders, naming the file on failure.
+pub(crate) fn write_bytes(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
+        }
+    }
+    std::fs::write(path, bytes).map_err(|e| DataError::io(path, e))
+}

@@ -1,0 +1,1 @@
+//! Synthetic BOP scenes (work in progress).

@@ -1,0 +1,1 @@
+//! PNG overlays (work in progress).
