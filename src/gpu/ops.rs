@@ -1,0 +1,296 @@
+//! Typed kernel launchers. Each checks shapes (errors name the tensor and the
+//! expected shape) and device limits before recording a dispatch.
+
+use super::context::Variant;
+use super::error::{GpuError, Result};
+use super::pipelines::KernelSpec;
+use super::recorder::{split_groups, Recorder};
+use super::shaders;
+use super::tensor::Tensor;
+
+/// Activation fused into the linear epilogue.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Act {
+    None,
+    /// Exact (erf) GELU, as `torch.nn.GELU()`.
+    Gelu,
+}
+
+fn rows_and_last(op: &'static str, t: &Tensor) -> Result<(usize, usize)> {
+    let s = t.shape();
+    match s.last() {
+        Some(&last) if s.len() >= 2 => Ok((t.numel() / last, last)),
+        _ => Err(GpuError::Shape { op, tensor: t.name().into(), expected: "[..., rows, features]".into(), got: s.to_vec() }),
+    }
+}
+
+fn u(v: usize) -> u32 {
+    v as u32
+}
+
+fn elementwise_groups(rec: &Recorder, n: usize) -> [u32; 3] {
+    split_groups(u(n.div_ceil(256)), rec.gpu().limits().max_compute_workgroups_per_dimension)
+}
+
+fn check_u32_range(op: &'static str, t: &Tensor) -> Result<()> {
+    if t.numel() > u32::MAX as usize / 2 {
+        return Err(GpuError::Limit {
+            op,
+            what: format!("tensor `{}` elements", t.name()),
+            limit: "32-bit indexing",
+            requested: t.numel() as u64,
+            max: u32::MAX as u64 / 2,
+        });
+    }
+    Ok(())
+}
+
+/// `y = act(x W^T + b) (+ residual)`, x `[..., K]`, w `[N, K]`, b `[N]`, residual like y.
+pub fn linear(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, act: Act, residual: Option<&Tensor>) -> Result<Tensor> {
+    const OP: &str = "linear";
+    let (m, k) = rows_and_last(OP, x)?;
+    w.expect_shape(OP, &[None, Some(k)])?;
+    let n = w.shape()[0];
+    b.expect_shape(OP, &[Some(n)])?;
+    let mut out_shape = x.shape().to_vec();
+    *out_shape.last_mut().unwrap_or(&mut 0) = n;
+    if let Some(r) = residual {
+        let exp: Vec<Option<usize>> = out_shape.iter().map(|&d| Some(d)).collect();
+        r.expect_shape(OP, &exp)?;
+    }
+    check_u32_range(OP, x)?;
+    let y = rec.gpu().alloc(&format!("{}·{}", x.name(), w.name()), &out_shape)?;
+    let flags = (act == Act::Gelu) as u32 | (residual.is_some() as u32) << 1;
+    let params = [u(m), u(n), u(k), flags];
+    let res = residual.unwrap_or(b);
+    let sg = rec.gpu().subgroup_size().filter(|_| rec.gpu().variant() == Variant::Fast && k % 4 == 0);
+    if let Some(sg) = sg {
+        let spec = KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg).subgroups();
+        rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(4)), u(m.div_ceil(8)), 1])?;
+    } else {
+        let spec = KernelSpec::new("linear.wgsl", shaders::LINEAR, "main");
+        rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(64)), u(m.div_ceil(64)), 1])?;
+    }
+    Ok(y)
+}
+
+/// LayerNorm over the last dimension.
+pub fn layernorm(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Result<Tensor> {
+    const OP: &str = "layernorm";
+    let (rows, d) = rows_and_last(OP, x)?;
+    w.expect_shape(OP, &[Some(d)])?;
+    b.expect_shape(OP, &[Some(d)])?;
+    let y = rec.gpu().alloc(&format!("ln({})", x.name()), x.shape())?;
+    let spec = KernelSpec::new("layernorm.wgsl", shaders::LAYERNORM, "main");
+    let groups = split_groups(u(rows), rec.gpu().limits().max_compute_workgroups_per_dimension);
+    rec.dispatch(OP, &spec, &[u(rows), u(d), eps.to_bits(), 0], &[x, w, b, &y], groups)?;
+    Ok(y)
+}
+
+/// Elementwise `a + b` (same shapes).
+pub fn add(rec: &mut Recorder, a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    const OP: &str = "add";
+    let exp: Vec<Option<usize>> = a.shape().iter().map(|&d| Some(d)).collect();
+    b.expect_shape(OP, &exp)?;
+    let out = rec.gpu().alloc(&format!("{}+{}", a.name(), b.name()), a.shape())?;
+    let spec = KernelSpec::new("elementwise.wgsl", shaders::ELEMENTWISE, "add");
+    let groups = elementwise_groups(rec, a.numel());
+    rec.dispatch(OP, &spec, &[u(a.numel())], &[a, b, &out], groups)?;
+    Ok(out)
+}
+
+/// RoPE angles for a list of token positions: a `[P, head_dim/2, 2]` table of
+/// (cos, sin), pair index = half * head_dim/4 + j (SPEC 5.2).
+///
+/// The angle is formed in f32 exactly as PyTorch does (`pos * inv_freq`, with
+/// `inv_freq = 1 / base^(2j/H)`), and cos/sin are taken in f64 on the CPU:
+/// GPU sin/cos are only guaranteed to ~1e-3 and degrade at large angles.
+pub fn rope_table(gpu: &super::Gpu, positions: &[[i32; 2]], head_dim: usize, base: f32) -> Result<Tensor> {
+    if head_dim % 4 != 0 || head_dim == 0 {
+        return Err(GpuError::Unsupported { op: "rope", detail: format!("head_dim {head_dim} must be a positive multiple of 4") });
+    }
+    let half = head_dim / 2;
+    let quarter = half / 2;
+    let inv_freq: Vec<f32> = (0..quarter).map(|j| 1.0 / base.powf((2 * j) as f32 / half as f32)).collect();
+    let mut data = Vec::with_capacity(positions.len() * half * 2);
+    for pos in positions {
+        for axis in 0..2 {
+            for f in &inv_freq {
+                let theta = pos[axis] as f32 * f;
+                data.push((theta as f64).cos() as f32);
+                data.push((theta as f64).sin() as f32);
+            }
+        }
+    }
+    gpu.upload("rope_table", &[positions.len(), half, 2], &data)
+}
+
+/// In-place 2D RoPE on columns `[col_off, col_off + heads*head_dim)` of every
+/// row of `x` `[..., width]`; row r uses entry `r % P` of `table` (see [`rope_table`]).
+pub fn rope_inplace(rec: &mut Recorder, x: &Tensor, col_off: usize, heads: usize, head_dim: usize, table: &Tensor) -> Result<()> {
+    const OP: &str = "rope";
+    let (rows, width) = rows_and_last(OP, x)?;
+    table.expect_shape(OP, &[None, Some(head_dim / 2), Some(2)])?;
+    if col_off + heads * head_dim > width {
+        return Err(GpuError::Shape {
+            op: OP,
+            tensor: x.name().into(),
+            expected: format!("[..., >= {}] for {heads} heads x {head_dim} at column {col_off}", col_off + heads * head_dim),
+            got: x.shape().to_vec(),
+        });
+    }
+    let period = table.shape()[0];
+    if rows % period != 0 {
+        return Err(GpuError::Shape {
+            op: OP,
+            tensor: table.name().into(),
+            expected: format!("[P, {}, 2] with P dividing the {rows} rows of `{}`", head_dim / 2, x.name()),
+            got: table.shape().to_vec(),
+        });
+    }
+    let spec = KernelSpec::new("rope.wgsl", shaders::ROPE, "main");
+    let n = rows * heads * head_dim / 2;
+    let params = [u(rows), u(heads), u(head_dim), u(col_off), u(width), u(period), 0, 0];
+    let groups = elementwise_groups(rec, n);
+    rec.dispatch(OP, &spec, &params, &[table, x], groups)
+}
+
+/// A strided view of attention input rows: `(batch, token, head*hd)` lives at
+/// float `offset + batch*batch_stride + token*row_stride + col`.
+#[derive(Clone, Copy, Debug)]
+pub struct AttnView<'a> {
+    pub t: &'a Tensor,
+    pub offset: usize,
+    pub row_stride: usize,
+    pub batch_stride: usize,
+    pub tokens: usize,
+}
+
+impl<'a> AttnView<'a> {
+    /// A `[B, T, D]` (or `[T, D]`) tensor; `share_batch` sets the batch stride to 0
+    /// (one memory shared by all queries of a batch).
+    pub fn dense(t: &'a Tensor, share_batch: bool) -> Result<Self> {
+        let s = t.shape();
+        let (tokens, width) = match s.len() {
+            2 => (s[0], s[1]),
+            3 => (s[1], s[2]),
+            _ => return Err(GpuError::Shape { op: "attention", tensor: t.name().into(), expected: "[B, T, D] or [T, D]".into(), got: s.to_vec() }),
+        };
+        Ok(AttnView { t, offset: 0, row_stride: width, batch_stride: if share_batch { 0 } else { tokens * width }, tokens })
+    }
+
+    /// Column block `which` (0 = q, 1 = k, 2 = v) of a fused `[B, T, 3D]` qkv tensor.
+    pub fn fused_qkv(t: &'a Tensor, which: usize) -> Result<Self> {
+        let s = t.shape();
+        if s.len() != 3 || s[2] % 3 != 0 {
+            return Err(GpuError::Shape { op: "attention", tensor: t.name().into(), expected: "[B, T, 3*D]".into(), got: s.to_vec() });
+        }
+        let d = s[2] / 3;
+        Ok(AttnView { t, offset: which * d, row_stride: s[2], batch_stride: s[1] * s[2], tokens: s[1] })
+    }
+}
+
+/// Multi-head attention `softmax(q k^T / sqrt(hd)) v` for `batch` problems; the
+/// output is dense `[batch, q.tokens, heads*head_dim]`.
+pub fn attention(
+    rec: &mut Recorder,
+    q: AttnView,
+    k: AttnView,
+    v: AttnView,
+    batch: usize,
+    heads: usize,
+    head_dim: usize,
+) -> Result<Tensor> {
+    const OP: &str = "attention";
+    if head_dim % 4 != 0 || head_dim == 0 || head_dim > 64 {
+        return Err(GpuError::Unsupported { op: OP, detail: format!("head_dim {head_dim}: must be a multiple of 4 and at most 64") });
+    }
+    if k.tokens != v.tokens {
+        return Err(GpuError::Shape { op: OP, tensor: v.t.name().into(), expected: format!("{} tokens like the keys", k.tokens), got: v.t.shape().to_vec() });
+    }
+    let dim = heads * head_dim;
+    for (name, view) in [("q", &q), ("k", &k), ("v", &v)] {
+        let last = view.offset + (batch - 1) * view.batch_stride + (view.tokens - 1) * view.row_stride + dim;
+        if batch == 0 || view.tokens == 0 || last > view.t.numel() {
+            return Err(GpuError::Shape {
+                op: OP,
+                tensor: format!("{} ({name})", view.t.name()),
+                expected: format!("{batch} x {} tokens x {dim} features in the view", view.tokens),
+                got: view.t.shape().to_vec(),
+            });
+        }
+        if view.offset % 4 != 0 || view.row_stride % 4 != 0 || view.batch_stride % 4 != 0 {
+            return Err(GpuError::Unsupported { op: OP, detail: format!("{name} view offsets/strides must be multiples of 4") });
+        }
+    }
+    let out = rec.gpu().alloc(&format!("attn({})", q.t.name()), &[batch, q.tokens, dim])?;
+    let params = [
+        u(q.tokens), u(k.tokens), (1.0 / (head_dim as f32).sqrt()).to_bits(), 0,
+        u(q.offset / 4), u(q.row_stride / 4), u(q.batch_stride / 4), u(k.offset / 4),
+        u(k.row_stride / 4), u(k.batch_stride / 4), u(v.offset / 4), u(v.row_stride / 4),
+        u(v.batch_stride / 4), u(dim / 4), u(q.tokens * dim / 4), 0,
+    ];
+    let tensors = [q.t, k.t, v.t, &out];
+    match rec.gpu().subgroup_size().filter(|_| rec.gpu().variant() == Variant::Fast) {
+        Some(sg) => {
+            let spec = KernelSpec::new("attention_sg.wgsl", shaders::ATTENTION_SG, "main")
+                .with("HD", u(head_dim))
+                .with("SG", sg)
+                .subgroups();
+            rec.dispatch(OP, &spec, &params, &tensors, [u(q.tokens.div_ceil(sg as usize)), u(heads), u(batch)])?;
+        }
+        None => {
+            let spec = KernelSpec::new("attention.wgsl", shaders::ATTENTION, "main").with("HD", u(head_dim));
+            rec.dispatch(OP, &spec, &params, &tensors, [u(q.tokens.div_ceil(64)), u(heads), u(batch)])?;
+        }
+    }
+    Ok(out)
+}
+
+/// Stride-p patch embedding: img `[B, C, N, N]`, w `[D, C, p, p]`, b `[D]` -> `[B, S, D]`.
+pub fn patch_embed(rec: &mut Recorder, img: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
+    const OP: &str = "patch_embed";
+    img.expect_shape(OP, &[None, None, None, None])?;
+    let s = img.shape();
+    let (bsz, c, n) = (s[0], s[1], s[2]);
+    img.expect_shape(OP, &[Some(bsz), Some(c), Some(n), Some(n)])?;
+    w.expect_shape(OP, &[None, Some(c), None, None])?;
+    let p = w.shape()[2];
+    w.expect_shape(OP, &[None, Some(c), Some(p), Some(p)])?;
+    if p == 0 || n % p != 0 {
+        return Err(GpuError::Shape { op: OP, tensor: img.name().into(), expected: format!("side divisible by the patch size {p}"), got: s.to_vec() });
+    }
+    let g = n / p;
+    let kdim = c * p * p;
+    let cols = rec.gpu().alloc("im2col", &[bsz, g * g, kdim])?;
+    let spec = KernelSpec::new("patch.wgsl", shaders::PATCH, "im2col");
+    let groups = elementwise_groups(rec, cols.numel());
+    rec.dispatch(OP, &spec, &[u(bsz), u(c), u(n), u(p), 0], &[img, &cols], groups)?;
+    let w2 = w.reshape(&[w.shape()[0], kdim])?;
+    linear(rec, &cols, &w2, b, Act::None, None)
+}
+
+/// How the head turns its last channel into a confidence.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConfMode {
+    Raw = 0,
+    Exp = 1,
+    OnePlusExp = 2,
+}
+
+/// tokens `[B, S, p*p*C]` -> image `[B, C, N, N]` (SPEC 5.3 head layout).
+pub fn unpatchify(rec: &mut Recorder, tokens: &Tensor, patch: usize, channels: usize, mode: ConfMode) -> Result<Tensor> {
+    const OP: &str = "unpatchify";
+    tokens.expect_shape(OP, &[None, None, Some(patch * patch * channels)])?;
+    let (bsz, s) = (tokens.shape()[0], tokens.shape()[1]);
+    let g = (s as f64).sqrt().round() as usize;
+    if g * g != s {
+        return Err(GpuError::Shape { op: OP, tensor: tokens.name().into(), expected: "a square number of tokens".into(), got: tokens.shape().to_vec() });
+    }
+    let n = g * patch;
+    let out = rec.gpu().alloc("head_out", &[bsz, channels, n, n])?;
+    let spec = KernelSpec::new("patch.wgsl", shaders::PATCH, "unpatchify");
+    let groups = elementwise_groups(rec, out.numel());
+    rec.dispatch(OP, &spec, &[u(bsz), u(channels), u(n), u(patch), mode as u32], &[tokens, &out], groups)?;
+    Ok(out)
+}

@@ -1,0 +1,132 @@
+//! Shared helpers for the GPU tests: one device per test binary, safetensors
+//! golden loading, and error statistics printed next to the tolerance.
+#![allow(dead_code)]
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use mfos::gpu::{Gpu, Variant};
+
+pub fn gpu() -> &'static Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| {
+        let g = pollster::block_on(Gpu::new()).unwrap_or_else(|e| panic!("{e}"));
+        eprintln!("device: {}", g.describe());
+        g
+    })
+}
+
+/// The variants to test on this adapter: portable always, fast when subgroups exist.
+pub fn variants() -> Vec<(Variant, Gpu)> {
+    let base = gpu();
+    let mut v = vec![(Variant::Portable, base.with_variant(Variant::Portable).expect("portable always exists"))];
+    match base.with_variant(Variant::Fast) {
+        Some(g) => v.push((Variant::Fast, g)),
+        None => eprintln!("note: adapter has no fixed-size subgroups; fast kernels not testable here"),
+    }
+    v
+}
+
+pub fn golden_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden")
+}
+
+#[derive(Clone, Debug)]
+pub enum Data {
+    F32(Vec<f32>),
+    I32(Vec<i32>),
+}
+
+#[derive(Clone, Debug)]
+pub struct Arr {
+    pub shape: Vec<usize>,
+    pub data: Data,
+}
+
+impl Arr {
+    pub fn f32(&self) -> &[f32] {
+        match &self.data {
+            Data::F32(v) => v,
+            Data::I32(_) => panic!("expected f32 tensor"),
+        }
+    }
+    pub fn i32(&self) -> &[i32] {
+        match &self.data {
+            Data::I32(v) => v,
+            Data::F32(_) => panic!("expected i32 tensor"),
+        }
+    }
+}
+
+pub struct Golden {
+    pub tensors: HashMap<String, Arr>,
+    pub metadata: HashMap<String, String>,
+}
+
+impl Golden {
+    pub fn get(&self, name: &str) -> &Arr {
+        self.tensors.get(name).unwrap_or_else(|| panic!("golden tensor `{name}` missing"))
+    }
+}
+
+pub fn load_golden(path: &Path) -> Option<Golden> {
+    let bytes = std::fs::read(path).ok()?;
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).expect("golden header");
+    let st = safetensors::SafeTensors::deserialize(&bytes).expect("golden file");
+    let mut tensors = HashMap::new();
+    for (name, view) in st.tensors() {
+        let data = match view.dtype() {
+            safetensors::Dtype::F32 => Data::F32(bytemuck::pod_collect_to_vec(view.data())),
+            safetensors::Dtype::I32 => Data::I32(bytemuck::pod_collect_to_vec(view.data())),
+            other => panic!("golden `{name}`: unexpected dtype {other:?}"),
+        };
+        tensors.insert(name, Arr { shape: view.shape().to_vec(), data });
+    }
+    Some(Golden { tensors, metadata: meta.metadata().clone().unwrap_or_default() })
+}
+
+/// Max absolute / relative error and whether `|a-b| <= atol + rtol*|b|` holds everywhere.
+#[derive(Clone, Copy, Debug)]
+pub struct ErrStats {
+    pub max_abs: f32,
+    pub max_rel: f32,
+    pub worst_ratio: f32,
+    pub nonfinite: usize,
+}
+
+pub fn compare(got: &[f32], want: &[f32], atol: f32, rtol: f32) -> ErrStats {
+    assert_eq!(got.len(), want.len(), "length mismatch");
+    let mut s = ErrStats { max_abs: 0.0, max_rel: 0.0, worst_ratio: 0.0, nonfinite: 0 };
+    for (&a, &b) in got.iter().zip(want) {
+        if !a.is_finite() {
+            s.nonfinite += 1;
+            continue;
+        }
+        let d = (a - b).abs();
+        s.max_abs = s.max_abs.max(d);
+        s.max_rel = s.max_rel.max(d / b.abs().max(1e-6));
+        s.worst_ratio = s.worst_ratio.max(d / (atol + rtol * b.abs()));
+    }
+    s
+}
+
+impl ErrStats {
+    pub fn ok(&self) -> bool {
+        self.nonfinite == 0 && self.worst_ratio <= 1.0
+    }
+}
+
+/// Print one result line; returns whether it passed.
+pub fn report(label: &str, s: &ErrStats, atol: f32, rtol: f32) -> bool {
+    let ok = s.ok();
+    eprintln!(
+        "{} {label:<48} max_abs {:.3e}  max_rel {:.3e}  (tol |a-b| <= {atol:.0e} + {rtol:.0e}|b|, worst {:.2} of tol{})",
+        if ok { "ok  " } else { "FAIL" },
+        s.max_abs,
+        s.max_rel,
+        s.worst_ratio,
+        if s.nonfinite > 0 { format!(", {} non-finite", s.nonfinite) } else { String::new() }
+    );
+    ok
+}
