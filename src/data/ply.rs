@@ -179,7 +179,7 @@ struct AsciiBody<'a> {
 }
 
 impl Body for AsciiBody<'_> {
-    fn next(&mut self, _ty: Scalar) -> std::result::Result<f64, String> {
+    fn next(&mut self, ty: Scalar) -> std::result::Result<f64, String> {
         while let Some(&c) = self.text.get(self.pos) {
             if c == b'\n' {
                 self.line += 1;
@@ -196,7 +196,9 @@ impl Body for AsciiBody<'_> {
             return Err("unexpected end of file".into());
         }
         let tok = std::str::from_utf8(&self.text[start..self.pos]).map_err(|_| "not text".to_string())?;
-        tok.parse::<f64>().map_err(|_| format!("not a number: {tok:?}"))
+        let x = tok.parse::<f64>().map_err(|_| format!("not a number: {tok:?}"))?;
+        // A `float` property holds a float32 whatever the text says, as in binary.
+        Ok(if ty == Scalar::F32 { x as f32 as f64 } else { x })
     }
 
     fn at(&self) -> String {
