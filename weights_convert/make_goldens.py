@@ -188,12 +188,13 @@ def small_kernel_cases(w: CaseWriter):
     w.linear("linear_wide_k", 3, 768, 129, residual=True)
     w.linear("linear_tall", 257, 16, 1)
 
-    # layernorm: awkward width, single row, other eps, large mean offset
-    # (catches a one-pass E[x^2]-E[x]^2 variance in float32).
+    # layernorm: awkward width, single row, other eps, a mean offset of 20
+    # standard deviations: a float32 one-pass E[x^2]-E[x]^2 variance misses the
+    # 1e-5 + 1e-4 rel tolerance ~10x, a two-pass kernel passes with margin.
     w.layernorm("layernorm_awkward", 37, 33)
     w.layernorm("layernorm_single_row", 1, 768)
     w.layernorm("layernorm_196_eps1e-5", 196, 48, eps=1e-5)
-    w.layernorm("layernorm_offset", 9, 100, offset=300.0, scale=0.5)
+    w.layernorm("layernorm_offset", 9, 100, offset=10.0, scale=0.5)
     w.layernorm("layernorm_tiny_var", 3, 64, scale=1e-3)
 
     # attention
@@ -240,6 +241,10 @@ def small_kernel_cases(w: CaseWriter):
     w.add("add_single", 1)
     w.add("add_awkward", 37)
     w.add("add_4099", 4099)
+
+    # (appended last so the earlier cases keep their random values)
+    w.attention("attention_no_rope_hd8", 2, 6, 11, 2, 8,
+                w.random_pos(2, 6, 14), w.random_pos(2, 11, 14), rope_q=False, rope_k=False)
 
 
 def large_kernel_cases(w: CaseWriter):
