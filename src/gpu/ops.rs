@@ -102,23 +102,22 @@ pub fn add(rec: &mut Recorder, a: &Tensor, b: &Tensor) -> Result<Tensor> {
 /// RoPE angles for a list of token positions: a `[P, head_dim/2, 2]` table of
 /// (cos, sin), pair index = half * head_dim/4 + j (SPEC 5.2).
 ///
-/// The angle is formed in f32 exactly as PyTorch does (`pos * inv_freq`, with
-/// `inv_freq = 1 / base^(2j/H)`), and cos/sin are taken in f64 on the CPU:
-/// GPU sin/cos are only guaranteed to ~1e-3 and degrade at large angles.
+/// Angles and cos/sin are computed in f64 on the CPU and rounded once: GPU
+/// sin/cos are only guaranteed to ~1e-3 and degrade at large angles.
 pub fn rope_table(gpu: &super::Gpu, positions: &[[i32; 2]], head_dim: usize, base: f32) -> Result<Tensor> {
     if head_dim % 4 != 0 || head_dim == 0 {
         return Err(GpuError::Unsupported { op: "rope", detail: format!("head_dim {head_dim} must be a positive multiple of 4") });
     }
     let half = head_dim / 2;
     let quarter = half / 2;
-    let inv_freq: Vec<f32> = (0..quarter).map(|j| 1.0 / base.powf((2 * j) as f32 / half as f32)).collect();
+    let inv_freq: Vec<f64> = (0..quarter).map(|j| (base as f64).powf(-((2 * j) as f64) / half as f64)).collect();
     let mut data = Vec::with_capacity(positions.len() * half * 2);
     for pos in positions {
         for axis in 0..2 {
             for f in &inv_freq {
-                let theta = pos[axis] as f32 * f;
-                data.push((theta as f64).cos() as f32);
-                data.push((theta as f64).sin() as f32);
+                let theta = pos[axis] as f64 * f;
+                data.push(theta.cos() as f32);
+                data.push(theta.sin() as f32);
             }
         }
     }

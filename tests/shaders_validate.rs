@@ -1,0 +1,76 @@
+//! Every kernel file parses and validates with naga, and stays within WebGPU's
+//! default limits: <= 256 invocations per workgroup, <= 16 KiB of workgroup
+//! memory, <= 8 storage buffers per stage. Also checks the specializations the
+//! launchers use (every head dim up to 64, subgroup sizes 4..64).
+
+use mfos::gpu::{shaders, validate_wgsl, KernelSpec};
+
+const MAX_INVOCATIONS: u32 = 256;
+const MAX_WORKGROUP_BYTES: u32 = 16384;
+const MAX_STORAGE_BUFFERS: usize = 8;
+
+fn check_limits(name: &str, module: &naga::Module) {
+    let mut layouter = naga::proc::Layouter::default();
+    layouter.update(module.to_ctx()).expect("layout");
+    let mut wg_bytes = 0;
+    let mut storage = 0;
+    for (_, var) in module.global_variables.iter() {
+        match var.space {
+            naga::AddressSpace::WorkGroup => wg_bytes += layouter[var.ty].size,
+            naga::AddressSpace::Storage { .. } => storage += 1,
+            _ => {}
+        }
+    }
+    assert!(wg_bytes <= MAX_WORKGROUP_BYTES, "{name}: {wg_bytes} bytes of workgroup memory > {MAX_WORKGROUP_BYTES}");
+    assert!(storage <= MAX_STORAGE_BUFFERS, "{name}: {storage} storage buffers > {MAX_STORAGE_BUFFERS}");
+    for ep in &module.entry_points {
+        let n: u32 = ep.workgroup_size.iter().product();
+        assert!(n <= MAX_INVOCATIONS, "{name}::{}: {n} invocations per workgroup > {MAX_INVOCATIONS}", ep.name);
+    }
+    eprintln!("ok {name}: {wg_bytes} B workgroup memory, {storage} storage buffers");
+}
+
+#[test]
+fn every_wgsl_file_validates_within_default_limits() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    let mut on_disk: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".wgsl"))
+        .collect();
+    on_disk.sort();
+    let mut embedded: Vec<String> = shaders::ALL.iter().map(|(n, _, _)| n.to_string()).collect();
+    embedded.sort();
+    assert_eq!(on_disk, embedded, "shaders/ and gpu::shaders::ALL must list the same files");
+    for (name, src, _) in shaders::ALL {
+        let module = validate_wgsl(name, src).unwrap_or_else(|e| panic!("{e}"));
+        check_limits(name, &module);
+    }
+}
+
+#[test]
+fn specializations_used_by_the_launchers_validate() {
+    for hd in (4..=64).step_by(4) {
+        for (file, src) in [("attention.wgsl", shaders::ATTENTION), ("attention_sg.wgsl", shaders::ATTENTION_SG)] {
+            let spec = KernelSpec::new(file, src, "main").with("HD", hd);
+            let m = validate_wgsl(&spec.key(), &spec.specialized_source().unwrap()).unwrap_or_else(|e| panic!("{e}"));
+            check_limits(&spec.key(), &m);
+        }
+    }
+    for sg in [4, 8, 16, 32, 64] {
+        let spec = KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg);
+        let m = validate_wgsl(&spec.key(), &spec.specialized_source().unwrap()).unwrap_or_else(|e| panic!("{e}"));
+        check_limits(&spec.key(), &m);
+        let spec = KernelSpec::new("attention_sg.wgsl", shaders::ATTENTION_SG, "main").with("HD", 64).with("SG", sg);
+        validate_wgsl(&spec.key(), &spec.specialized_source().unwrap()).unwrap_or_else(|e| panic!("{e}"));
+    }
+}
+
+#[test]
+fn a_broken_kernel_is_an_error_not_a_panic() {
+    let err = validate_wgsl("broken.wgsl", "fn main( { }").unwrap_err();
+    assert!(err.to_string().contains("broken.wgsl"), "{err}");
+    let missing = KernelSpec::new("linear.wgsl", shaders::LINEAR, "main").with("NOPE", 1);
+    assert!(missing.specialized_source().unwrap_err().to_string().contains("NOPE"));
+}
