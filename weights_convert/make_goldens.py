@@ -188,13 +188,14 @@ def small_kernel_cases(w: CaseWriter):
     w.linear("linear_wide_k", 3, 768, 129, residual=True)
     w.linear("linear_tall", 257, 16, 1)
 
-    # layernorm: awkward width, single row, other eps, a mean offset of 20
-    # standard deviations: a float32 one-pass E[x^2]-E[x]^2 variance misses the
-    # 1e-5 + 1e-4 rel tolerance ~10x, a two-pass kernel passes with margin.
+    # layernorm: awkward width, single row, other eps, and a mean offset of 40
+    # standard deviations: a float32 one-pass E[x^2]-E[x]^2 variance misses a
+    # 1e-5 + 1e-4 rel tolerance, a two-pass kernel (sequential or tree sums)
+    # stays within it.
     w.layernorm("layernorm_awkward", 37, 33)
     w.layernorm("layernorm_single_row", 1, 768)
     w.layernorm("layernorm_196_eps1e-5", 196, 48, eps=1e-5)
-    w.layernorm("layernorm_offset", 9, 100, offset=10.0, scale=0.5)
+    w.layernorm("layernorm_offset", 9, 100, offset=20.0, scale=0.5)
     w.layernorm("layernorm_tiny_var", 3, 64, scale=1e-3)
 
     # attention
