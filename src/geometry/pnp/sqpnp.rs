@@ -1,0 +1,371 @@
+//! SQPnP (Terzakis & Lourakis, ECCV 2020), implemented from the paper with nalgebra.
+//!
+//! With normalized image points `m_i = (x_i, y_i)`, object points `M_i` and
+//! weights `w_i`, the cost is `sum_i w_i |A_i (R M_i + t)|^2` with
+//! `A_i = [[1, 0, -x_i], [0, 1, -y_i]]`, i.e. `Q_i = w_i A_i^T A_i`.
+//! Writing `R M_i = B_i r` (`r` = row-major `vec(R)`), the optimal translation
+//! is `t = P r` with `P = -(sum Q_i)^-1 sum Q_i B_i`, and the cost becomes
+//! `r^T Omega r` with the 9x9 PSD `Omega = sum (B_i + P)^T Q_i (B_i + P)`.
+//!
+//! The global minimum over rotations is found by sequential quadratic
+//! programming on the 6 orthogonality constraints `h(r) = 0`, started from the
+//! nearest rotations of `+-sqrt(3) e` for every eigenvector `e` of `Omega` in
+//! its (numerical) null space, and from further eigenvectors (by increasing
+//! eigenvalue `s_j`) while the best cost found is above `3 s_j` (the paper's
+//! bound on the region of attraction). Each SQP step solves the linearized KKT
+//! system by splitting `delta` into the row space of the constraint Jacobian
+//! `H` (from `H^T delta = -h`) and its 3-dimensional null space (minimizing the
+//! quadratic model there); it stops when `|delta|^2 < 1e-10` or after 15 steps.
+//! The result is projected on SO(3) (SVD), and the lowest-cost solution with
+//! the object in front of the camera (weighted majority of positive depths) wins.
+//!
+//! Numerical conditioning: object points are centred and scaled to unit RMS
+//! radius and the weights to unit mean before `Omega` is built; this is an
+//! exact reparametrisation (`R` unchanged, `t` mapped back).
+
+use glam::{DMat3, DVec2, DVec3};
+use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen, Vector3};
+
+use super::super::camera::Pose;
+use super::super::error::{GeometryError, Result};
+use super::validate;
+
+type M9 = SMatrix<f64, 9, 9>;
+type V9 = SVector<f64, 9>;
+type M39 = SMatrix<f64, 3, 9>;
+
+const SQP_SQUARED_TOLERANCE: f64 = 1e-10;
+const SQP_MAX_STEPS: usize = 15;
+/// Eigenvalues below `RANK_TOLERANCE * n` (unit-mean weights, unit-RMS points)
+/// count as null space.
+const RANK_TOLERANCE: f64 = 1e-7;
+const ORTHOGONALITY_SQ_THRESHOLD: f64 = 1e-8;
+
+/// An SQPnP solution.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SqpnpSolution {
+    pub pose: Pose,
+    /// Weighted algebraic cost `r^T Omega r` (normalized units: unit-mean
+    /// weights, object points scaled to unit RMS radius).
+    pub cost: f64,
+}
+
+/// Solve PnP with SQPnP from normalized image points `(x, y) = K^-1 (u, v, 1)`.
+/// `weights` (optional, `>= 0`) weight each correspondence's squared error.
+pub fn sqpnp(object: &[DVec3], image_norm: &[DVec2], weights: Option<&[f64]>) -> Result<SqpnpSolution> {
+    validate(object, image_norm, weights)?;
+    solve_unchecked(object, image_norm, weights)
+}
+
+/// SQPnP without re-validating the inputs (used by RANSAC).
+pub(crate) fn solve_unchecked(object: &[DVec3], image: &[DVec2], weights: Option<&[f64]>) -> Result<SqpnpSolution> {
+    let n = object.len();
+    let w = |i: usize| weights.map_or(1.0, |w| w[i]);
+    let wsum: f64 = (0..n).map(w).sum();
+    if !(wsum > 0.0) || !wsum.is_finite() {
+        return Err(GeometryError::Degenerate("all weights are zero"));
+    }
+    let wscale = n as f64 / wsum;
+
+    // Centre and scale the object points.
+    let mut mean = DVec3::ZERO;
+    for (i, p) in object.iter().enumerate() {
+        mean += *p * w(i);
+    }
+    mean /= wsum;
+    let mut var = 0.0;
+    for (i, p) in object.iter().enumerate() {
+        var += w(i) * p.distance_squared(mean);
+    }
+    var /= wsum;
+    let scale = var.sqrt();
+    if !(scale > 1e-12 * (1.0 + mean.length())) {
+        return Err(GeometryError::Degenerate("all object points are identical"));
+    }
+    let inv_scale = 1.0 / scale;
+    let pts: Vec<DVec3> = object.iter().map(|p| (*p - mean) * inv_scale).collect();
+
+    // Collinearity: second eigenvalue of the weighted covariance (trace 1).
+    let mut cov = Matrix3::<f64>::zeros();
+    for (i, p) in pts.iter().enumerate() {
+        let v = Vector3::new(p.x, p.y, p.z);
+        cov += v * v.transpose() * (w(i) / wsum);
+    }
+    let mut ev: Vec<f64> = cov.symmetric_eigenvalues().iter().copied().collect();
+    ev.sort_by(|a, b| b.total_cmp(a));
+    if !(ev[1] > 1e-10) {
+        return Err(GeometryError::Degenerate("object points are collinear"));
+    }
+
+    // Build Omega and P.
+    let mut qsum = Matrix3::<f64>::zeros();
+    let mut qb = M39::zeros();
+    let mut omega = M9::zeros();
+    for i in 0..n {
+        let wi = w(i) * wscale;
+        if wi == 0.0 {
+            continue;
+        }
+        let (x, y) = (image[i].x, image[i].y);
+        let q = [[wi, 0.0, -wi * x], [0.0, wi, -wi * y], [-wi * x, -wi * y, wi * (x * x + y * y)]];
+        let m = [pts[i].x, pts[i].y, pts[i].z];
+        let mm = [
+            [m[0] * m[0], m[0] * m[1], m[0] * m[2]],
+            [m[1] * m[0], m[1] * m[1], m[1] * m[2]],
+            [m[2] * m[0], m[2] * m[1], m[2] * m[2]],
+        ];
+        for a in 0..3 {
+            for b in 0..3 {
+                let qab = q[a][b];
+                if qab == 0.0 {
+                    continue;
+                }
+                qsum[(a, b)] += qab;
+                for c in 0..3 {
+                    qb[(a, 3 * b + c)] += qab * m[c];
+                    for d in 0..3 {
+                        omega[(3 * a + c, 3 * b + d)] += qab * mm[c][d];
+                    }
+                }
+            }
+        }
+    }
+    let qeig = qsum.symmetric_eigenvalues();
+    let (qmin, qmax) = (qeig.min(), qeig.max());
+    if !(qmin > 1e-12 * qmax) {
+        return Err(GeometryError::Degenerate("image points are identical"));
+    }
+    let qinv = qsum.try_inverse().ok_or(GeometryError::Degenerate("image points are identical"))?;
+    let p_mat: M39 = -(qinv * qb);
+    omega += qb.transpose() * p_mat;
+    // Symmetrize against rounding.
+    omega = (omega + omega.transpose()) * 0.5;
+
+    let eig = SymmetricEigen::new(omega);
+    let mut order: Vec<usize> = (0..9).collect();
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let lambda: Vec<f64> = order.iter().map(|&j| eig.eigenvalues[j].max(0.0)).collect();
+    let tol = RANK_TOLERANCE * n as f64;
+    let null_dim = lambda.iter().take(6).filter(|&&l| l < tol).count().max(1);
+
+    let mut best: Option<(f64, V9)> = None;
+    let consider = |r: V9, best: &mut Option<(f64, V9)>| {
+        let cost = (r.transpose() * omega * r)[(0, 0)];
+        if !cost.is_finite() {
+            return;
+        }
+        if best.as_ref().is_some_and(|(c, _)| *c <= cost) {
+            return;
+        }
+        // Cheirality: weighted majority of points in front of the camera.
+        let t = p_mat * r;
+        let mut front = 0.0;
+        for (i, p) in pts.iter().enumerate() {
+            let z = r[6] * p.x + r[7] * p.y + r[8] * p.z + t[2];
+            if z > 0.0 {
+                front += w(i);
+            }
+        }
+        if front > 0.5 * wsum {
+            *best = Some((cost, r));
+        }
+    };
+    let run_from = |e: V9, best: &mut Option<(f64, V9)>| {
+        if orthogonality_sq_error(&e) < ORTHOGONALITY_SQ_THRESHOLD {
+            let d = det9(&e);
+            consider(if d < 0.0 { -e } else { e }, best);
+            return;
+        }
+        for sign in [1.0, -1.0] {
+            if let Some(r0) = nearest_rotation(&(e * sign)) {
+                if let Some(r) = run_sqp(r0, &omega) {
+                    consider(r, best);
+                }
+            }
+        }
+    };
+    let sqrt3 = 3f64.sqrt();
+    for &j in order.iter().take(null_dim) {
+        run_from(eig.eigenvectors.column(j).into_owned() * sqrt3, &mut best);
+    }
+    let mut c = null_dim;
+    while c < 9 {
+        let bound = 3.0 * lambda[c];
+        match best {
+            Some((cost, _)) if cost <= bound => break,
+            _ => {}
+        }
+        run_from(eig.eigenvectors.column(order[c]).into_owned() * sqrt3, &mut best);
+        c += 1;
+    }
+
+    let (cost, r) = best.ok_or(GeometryError::NoSolution)?;
+    let t = p_mat * r;
+    let rot = DMat3::from_cols(
+        DVec3::new(r[0], r[3], r[6]),
+        DVec3::new(r[1], r[4], r[7]),
+        DVec3::new(r[2], r[5], r[8]),
+    );
+    let t_norm = DVec3::new(t[0], t[1], t[2]);
+    // X_cam = R M + t = scale (R M' + t'), M' = (M - mean)/scale.
+    let t_full = t_norm * scale - rot * mean;
+    Ok(SqpnpSolution { pose: Pose::new(rot, t_full), cost })
+}
+
+fn det9(r: &V9) -> f64 {
+    r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6]) + r[2] * (r[3] * r[7] - r[4] * r[6])
+}
+
+/// `|R R^T - I|_F^2` for the row-major 3x3 `r`.
+fn orthogonality_sq_error(r: &V9) -> f64 {
+    let m = Matrix3::new(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]);
+    (m * m.transpose() - Matrix3::identity()).norm_squared()
+}
+
+/// Nearest rotation (Frobenius) of a row-major 3x3 matrix, by SVD.
+pub(crate) fn nearest_rotation(r: &V9) -> Option<V9> {
+    let m = Matrix3::new(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]);
+    if !m.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let svd = m.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let d = (u * vt).determinant();
+    let mut dm = Matrix3::identity();
+    if d < 0.0 {
+        dm[(2, 2)] = -1.0;
+    }
+    let q = u * dm * vt;
+    Some(V9::from_iterator((0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| q[(i, j)])))
+}
+
+/// Run SQP from `r0`; returns the projected rotation (row-major).
+fn run_sqp(r0: V9, omega: &M9) -> Option<V9> {
+    let mut r = r0;
+    for _ in 0..SQP_MAX_STEPS {
+        let delta = sqp_step(&r, omega)?;
+        r += delta;
+        if delta.norm_squared() < SQP_SQUARED_TOLERANCE {
+            break;
+        }
+    }
+    if det9(&r) < 0.0 {
+        r = -r;
+    }
+    nearest_rotation(&r)
+}
+
+/// One SQP step: minimize `(r + d)^T Omega (r + d)` s.t. `h(r) + H^T d = 0`.
+fn sqp_step(r: &V9, omega: &M9) -> Option<V9> {
+    let r1 = [r[0], r[1], r[2]];
+    let r2 = [r[3], r[4], r[5]];
+    let r3 = [r[6], r[7], r[8]];
+    let dot = |a: &[f64; 3], b: &[f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let h = [
+        dot(&r1, &r1) - 1.0,
+        dot(&r2, &r2) - 1.0,
+        dot(&r3, &r3) - 1.0,
+        dot(&r1, &r2),
+        dot(&r2, &r3),
+        dot(&r1, &r3),
+    ];
+    // Columns of H = dh/dr (9 x 6).
+    let mut cols = [[0.0f64; 9]; 6];
+    for k in 0..3 {
+        cols[0][k] = 2.0 * r1[k];
+        cols[1][3 + k] = 2.0 * r2[k];
+        cols[2][6 + k] = 2.0 * r3[k];
+        cols[3][k] = r2[k];
+        cols[3][3 + k] = r1[k];
+        cols[4][3 + k] = r3[k];
+        cols[4][6 + k] = r2[k];
+        cols[5][k] = r3[k];
+        cols[5][6 + k] = r1[k];
+    }
+    // Modified Gram-Schmidt: H = Q U.
+    let mut q = [[0.0f64; 9]; 6];
+    let mut u = [[0.0f64; 6]; 6];
+    for k in 0..6 {
+        let mut v = cols[k];
+        for j in 0..k {
+            let d: f64 = (0..9).map(|i| q[j][i] * v[i]).sum();
+            u[j][k] = d;
+            for i in 0..9 {
+                v[i] -= d * q[j][i];
+            }
+        }
+        let nrm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if !(nrm > 1e-12) {
+            return None;
+        }
+        u[k][k] = nrm;
+        for i in 0..9 {
+            q[k][i] = v[i] / nrm;
+        }
+    }
+    // U^T y = -h (forward substitution), particular solution Q y.
+    let mut y = [0.0f64; 6];
+    for k in 0..6 {
+        let mut s = -h[k];
+        for j in 0..k {
+            s -= u[j][k] * y[j];
+        }
+        y[k] = s / u[k][k];
+    }
+    let mut dp = V9::zeros();
+    for k in 0..6 {
+        for i in 0..9 {
+            dp[i] += q[k][i] * y[k];
+        }
+    }
+    // Null space of H^T: 3 orthonormal vectors completing Q.
+    let mut basis: Vec<[f64; 9]> = q.to_vec();
+    let mut nmat = SMatrix::<f64, 9, 3>::zeros();
+    for c in 0..3 {
+        // Pick the standard basis vector with the largest residual.
+        let mut best_j = 0;
+        let mut best_res = -1.0;
+        for j in 0..9 {
+            let res = 1.0 - basis.iter().map(|b| b[j] * b[j]).sum::<f64>();
+            if res > best_res {
+                best_res = res;
+                best_j = j;
+            }
+        }
+        let mut v = [0.0f64; 9];
+        v[best_j] = 1.0;
+        for _pass in 0..2 {
+            for b in &basis {
+                let d: f64 = (0..9).map(|i| b[i] * v[i]).sum();
+                for i in 0..9 {
+                    v[i] -= d * b[i];
+                }
+            }
+        }
+        let nrm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if !(nrm > 1e-8) {
+            return None;
+        }
+        for i in 0..9 {
+            v[i] /= nrm;
+            nmat[(i, c)] = v[i];
+        }
+        basis.push(v);
+    }
+    let nt_omega = nmat.transpose() * omega;
+    let wm: Matrix3<f64> = nt_omega * nmat;
+    let rhs: Vector3<f64> = -(nt_omega * (r + dp));
+    let z = match wm.cholesky() {
+        Some(ch) => ch.solve(&rhs),
+        None => match wm.try_inverse() {
+            Some(inv) => inv * rhs,
+            None => Vector3::zeros(),
+        },
+    };
+    let delta = dp + nmat * z;
+    if delta.iter().all(|v| v.is_finite()) {
+        Some(delta)
+    } else {
+        None
+    }
+}
