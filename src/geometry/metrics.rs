@@ -110,7 +110,7 @@ impl ModelIndex {
         check_model(model)?;
         let mut points = model.to_vec();
         let mut axis = vec![0u8; points.len()];
-        build(&mut points, &mut axis, 0);
+        build(&mut points, &mut axis);
         Ok(Self { points, axis, original: model.to_vec() })
     }
 
@@ -118,10 +118,10 @@ impl ModelIndex {
         &self.original
     }
 
-    /// Exact nearest vertex to `q`: (index into the tree order, squared distance).
+    /// Exact distance from `q` to the nearest model vertex.
     pub fn nearest_distance(&self, q: DVec3) -> f64 {
         let mut best = f64::INFINITY;
-        search(&self.points, &self.axis, 0, q, &mut best);
+        search(&self.points, &self.axis, q, &mut best);
         best.sqrt()
     }
 
@@ -144,7 +144,7 @@ impl ModelIndex {
     }
 }
 
-fn build(pts: &mut [DVec3], axis: &mut [u8], _depth: usize) {
+fn build(pts: &mut [DVec3], axis: &mut [u8]) {
     let n = pts.len();
     if n <= LEAF {
         return;
@@ -167,11 +167,11 @@ fn build(pts: &mut [DVec3], axis: &mut [u8], _depth: usize) {
     axis[mid] = ax as u8;
     let (l, r) = pts.split_at_mut(mid);
     let (la, ra) = axis.split_at_mut(mid);
-    build(l, la, 0);
-    build(&mut r[1..], &mut ra[1..], 0);
+    build(l, la);
+    build(&mut r[1..], &mut ra[1..]);
 }
 
-fn search(pts: &[DVec3], axis: &[u8], _base: usize, q: DVec3, best: &mut f64) {
+fn search(pts: &[DVec3], axis: &[u8], q: DVec3, best: &mut f64) {
     let n = pts.len();
     if n <= LEAF {
         for p in pts {
@@ -195,8 +195,8 @@ fn search(pts: &[DVec3], axis: &[u8], _base: usize, q: DVec3, best: &mut f64) {
     } else {
         (&pts[mid + 1..], &axis[mid + 1..], &pts[..mid], &axis[..mid])
     };
-    search(near, near_ax, 0, q, best);
+    search(near, near_ax, q, best);
     if diff * diff < *best {
-        search(far, far_ax, 0, q, best);
+        search(far, far_ax, q, best);
     }
 }

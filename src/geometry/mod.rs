@@ -11,6 +11,9 @@
 //! * [`metrics`]: ADD, ADD-S, Proj2D, rotation/translation errors, n cm - n deg (SPEC 8).
 //!
 //! Errors: one enum, [`GeometryError`]; nothing here panics on user data.
+
+// `!(x > 0.0)` is used on purpose throughout: it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 pub mod camera;
 pub mod crop;
 pub mod error;

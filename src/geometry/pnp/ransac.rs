@@ -9,7 +9,7 @@
 //!   inlier ratio so far, capped by `max_iterations`.
 //! * Refit: SQPnP on all inliers weighted by the given confidences; inliers are
 //!   re-evaluated with the refit pose and the refit repeated while the set
-//!   grows (at most 3 times); then, optionally, Levenberg-Marquardt on the
+//!   grows (at most 3 times); then, optionally (off by default), Levenberg-Marquardt on the
 //!   weighted reprojection error of the inliers. The reported inliers are
 //!   those of the final pose.
 
@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::super::camera::{Intrinsics, Pose};
 use super::super::error::{check_intrinsics, GeometryError, Result};
-use super::{normalize_points, refine_lm_unchecked, sqpnp::solve_unchecked, validate};
+use super::{normalize_points, refine_lm_unchecked, sqpnp::check_configuration, sqpnp::solve_unchecked, validate};
 
 /// RANSAC options (defaults = SPEC 6).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -32,7 +32,10 @@ pub struct RansacOptions {
     pub confidence: f64,
     /// RNG seed. Default 0.
     pub seed: u64,
-    /// Levenberg-Marquardt polish after the refit. Default true.
+    /// Levenberg-Marquardt polish (weighted reprojection error) after the
+    /// refit. Default false: on Gaussian pixel noise it changes the pose by
+    /// less than the noise-induced error (same mean error on the OpenCV
+    /// fixtures) at extra cost; enable it for strongly non-uniform depths.
     pub refine_lm: bool,
     /// Maximum LM iterations. Default 20.
     pub lm_iterations: usize,
@@ -40,7 +43,7 @@ pub struct RansacOptions {
 
 impl Default for RansacOptions {
     fn default() -> Self {
-        Self { threshold_px: 5.0, max_iterations: 1000, confidence: 0.999, seed: 0, refine_lm: true, lm_iterations: 20 }
+        Self { threshold_px: 5.0, max_iterations: 1000, confidence: 0.999, seed: 0, refine_lm: false, lm_iterations: 20 }
     }
 }
 
@@ -140,6 +143,7 @@ pub fn solve_pnp_ransac(
     if opts.max_iterations == 0 {
         return Err(GeometryError::InvalidOption { name: "max_iterations", value: 0.0 });
     }
+    check_configuration(object, image)?;
     let n = object.len();
     let thr2 = opts.threshold_px * opts.threshold_px;
     let norm = normalize_points(k, image);

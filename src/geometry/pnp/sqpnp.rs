@@ -212,6 +212,34 @@ pub(crate) fn solve_unchecked(object: &[DVec3], image: &[DVec2], weights: Option
     Ok(SqpnpSolution { pose: Pose::new(rot, t_full), cost })
 }
 
+/// Whether the object points (unweighted) are all identical or collinear, and
+/// the image points all identical: configurations no PnP solver can resolve.
+pub(crate) fn check_configuration(object: &[DVec3], image: &[DVec2]) -> Result<()> {
+    let n = object.len().max(1) as f64;
+    let mean = object.iter().fold(DVec3::ZERO, |a, p| a + *p) / n;
+    let mut cov = Matrix3::<f64>::zeros();
+    for p in object {
+        let d = *p - mean;
+        let v = Vector3::new(d.x, d.y, d.z);
+        cov += v * v.transpose() / n;
+    }
+    let tr = cov.trace();
+    if !(tr.sqrt() > 1e-12 * (1.0 + mean.length())) {
+        return Err(GeometryError::Degenerate("all object points are identical"));
+    }
+    let mut ev: Vec<f64> = cov.symmetric_eigenvalues().iter().copied().collect();
+    ev.sort_by(|a, b| b.total_cmp(a));
+    if !(ev[1] > 1e-10 * tr) {
+        return Err(GeometryError::Degenerate("object points are collinear"));
+    }
+    let m = image.iter().fold(DVec2::ZERO, |a, p| a + *p) / n;
+    let spread = image.iter().map(|p| p.distance_squared(m)).fold(0.0, f64::max);
+    if !(spread.sqrt() > 1e-12 * (1.0 + m.length())) {
+        return Err(GeometryError::Degenerate("image points are identical"));
+    }
+    Ok(())
+}
+
 fn det9(r: &V9) -> f64 {
     r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6]) + r[2] * (r[3] * r[7] - r[4] * r[6])
 }
