@@ -41,6 +41,14 @@ pub enum DataError {
     #[error("{}: no {what} {id}", path.display())]
     NotFound { path: PathBuf, what: &'static str, id: u64 },
 
+    /// The geometry layer (rasterizer) refused its input.
+    #[error("{what}: {source}")]
+    Geometry {
+        what: String,
+        #[source]
+        source: crate::geometry::GeometryError,
+    },
+
     /// In-memory input handed to a writer or a renderer is unusable.
     #[error("invalid {what}: {msg}")]
     Invalid { what: String, msg: String },

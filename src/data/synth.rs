@@ -1,1 +1,631 @@
-//! Synthetic BOP scenes (work in progress).
+//! Synthetic BOP scenes: textured simple objects on procedural backgrounds,
+//! rendered with the geometry rasterizer, with exact annotations.
+//!
+//! Layout written under the output folder (one scene per object, scene id =
+//! object id):
+//!
+//! ```text
+//! camera.json, models/models_info.json, models/obj_XXXXXX.ply   (mm, BOP)
+//! train/XXXXXX/...   the first `refs` views: the references
+//! test/XXXXXX/...    the remaining views: the queries
+//! refsets/obj_XXXXXX.json   reference-set file listing the train views
+//! ```
+//!
+//! Each scene folder holds `rgb/`, `mask_visib/`, `scene_camera.json`,
+//! `scene_gt.json` and `scene_gt_info.json`. Everything is a function of the
+//! seed: every object draws from its own ChaCha stream, so the same seed gives
+//! byte-identical files, and adding objects does not change the earlier ones.
+
+use std::f64::consts::{PI, TAU};
+use std::path::{Path, PathBuf};
+
+use glam::{DMat3, DVec3};
+use image::{GrayImage, Luma, Rgb, RgbImage};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::bop::{BopCamera, BopWriter, ModelInfo, ObjectAnnotation, SceneCamera};
+use super::error::{DataError, Result};
+use super::ply::{PlyFormat, PlyMesh};
+use super::refset::{RefSet, RefView};
+use crate::geometry::{rasterize, Intrinsics, Mesh, Pose, ProxyKind, RasterOptions};
+
+/// What to generate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SynthConfig {
+    pub seed: u64,
+    pub objects: u32,
+    /// Views per object (references + queries).
+    pub views: u32,
+    /// The first `refs` views of each object are references (split `train`).
+    pub refs: u32,
+    pub width: u32,
+    pub height: u32,
+    /// Focal length in pixels (fx = fy).
+    pub focal: f64,
+    /// Range of the object's projected size as a fraction of the image side.
+    pub fill: (f64, f64),
+    pub ply_format: PlyFormat,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            objects: 2,
+            views: 40,
+            refs: 16,
+            width: 256,
+            height: 256,
+            focal: 280.0,
+            fill: (0.35, 0.7),
+            ply_format: PlyFormat::BinaryLittleEndian,
+        }
+    }
+}
+
+impl SynthConfig {
+    fn validate(&self) -> Result<()> {
+        let bad = |msg: &str| Err(DataError::invalid("synth config", msg));
+        if self.width == 0 || self.height == 0 || self.width > 8192 || self.height > 8192 {
+            return bad("image size must be between 1 and 8192");
+        }
+        if !(self.focal.is_finite() && self.focal > 0.0) {
+            return bad("focal length must be positive");
+        }
+        let (lo, hi) = self.fill;
+        if !(lo > 0.0 && lo <= hi && hi <= 2.0) {
+            return bad("fill range must satisfy 0 < min <= max <= 2");
+        }
+        if self.refs > self.views {
+            return bad("refs must not exceed views");
+        }
+        if self.objects > 999_999 {
+            return bad("at most 999999 objects");
+        }
+        Ok(())
+    }
+
+    pub fn intrinsics(&self) -> Intrinsics {
+        let c = |n: u32| (n as f64 - 1.0) / 2.0; // image centre, pixel-centre convention
+        Intrinsics::new(self.focal, self.focal, c(self.width), c(self.height))
+    }
+}
+
+/// Which simple mesh an object is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shape {
+    Cuboid,
+    Cylinder,
+    Ellipsoid,
+    LShape,
+}
+
+const SHAPES: [Shape; 4] = [Shape::Cuboid, Shape::Cylinder, Shape::Ellipsoid, Shape::LShape];
+
+/// A procedural surface colouring in object coordinates (metres), so that it
+/// needs no UVs and is the same from every view.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Texture {
+    pub pattern: Pattern,
+    pub colors: [[f64; 3]; 3],
+    /// Feature size, metres.
+    pub scale: f64,
+    pub dir: DVec3,
+    pub noise_seed: u32,
+    /// Coloured balls `(centre, radius, colour)` that break symmetries.
+    pub spots: Vec<(DVec3, f64, [f64; 3])>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pattern {
+    Checker,
+    Stripes,
+    Noise,
+}
+
+impl Texture {
+    /// A random texture for an object whose box has this centre and largest side.
+    fn random(rng: &mut ChaCha8Rng, centre: DVec3, extent: f64) -> Self {
+        let pattern = [Pattern::Checker, Pattern::Stripes, Pattern::Noise][rng.random_range(0..3)];
+        let colors = [random_color(rng), random_color(rng), random_color(rng)];
+        let scale = extent * rng.random_range(0.08..0.2);
+        let dir = random_unit(rng);
+        let spots = (0..rng.random_range(3..8))
+            .map(|_| (centre + random_unit(rng) * extent * 0.5, extent * rng.random_range(0.05..0.15), random_color(rng)))
+            .collect();
+        Texture { pattern, colors, scale, dir, noise_seed: rng.random(), spots }
+    }
+
+    /// Albedo in `[0, 1]` at object point `x`.
+    pub fn albedo(&self, x: DVec3) -> [f64; 3] {
+        for (c, r, col) in &self.spots {
+            if x.distance_squared(*c) < r * r {
+                return *col;
+            }
+        }
+        let [a, b, c] = self.colors;
+        match self.pattern {
+            Pattern::Checker => {
+                let q = (x / self.scale).floor();
+                let parity = (q.x + q.y + q.z).rem_euclid(2.0);
+                if parity < 1.0 {
+                    a
+                } else {
+                    b
+                }
+            }
+            Pattern::Stripes => {
+                let s = (x.dot(self.dir) / self.scale * TAU).sin();
+                let fine = (x.dot(self.dir.any_orthonormal_vector()) / self.scale * 3.0 * TAU).sin();
+                if s > 0.0 {
+                    a
+                } else if fine > 0.3 {
+                    c
+                } else {
+                    b
+                }
+            }
+            Pattern::Noise => {
+                let p = x / self.scale;
+                let n = 0.6 * value_noise3(p, self.noise_seed) + 0.4 * value_noise3(p * 2.7, self.noise_seed ^ 0x9e37);
+                mix3(a, b, c, n)
+            }
+        }
+    }
+}
+
+/// One synthetic object: its mesh (metres, outward normals) and texture.
+#[derive(Clone, Debug)]
+pub struct SynthObject {
+    pub obj_id: u32,
+    pub shape: Shape,
+    pub vertices: Vec<DVec3>,
+    pub normals: Vec<DVec3>,
+    pub triangles: Vec<[u32; 3]>,
+    pub texture: Texture,
+}
+
+impl SynthObject {
+    /// A random shape, size and texture.
+    pub fn random(obj_id: u32, rng: &mut ChaCha8Rng) -> Self {
+        let shape = SHAPES[rng.random_range(0..SHAPES.len())];
+        let mut b = MeshBuilder::default();
+        let mut dim = || rng.random_range(0.04..0.14);
+        match shape {
+            Shape::Cuboid => {
+                let s = DVec3::new(dim(), dim(), dim());
+                b.add_box(-s / 2.0, s / 2.0);
+            }
+            Shape::Cylinder => {
+                let (r, h) = (dim() / 2.0, dim());
+                b.add_cylinder(r, h, 48);
+            }
+            Shape::Ellipsoid => {
+                let axes = DVec3::new(dim(), dim(), dim()) / 2.0;
+                b.add_ellipsoid(axes, 20, 40);
+            }
+            Shape::LShape => {
+                let (w, h, d) = (dim() + 0.03, dim() + 0.03, dim() * 0.6);
+                b.add_l_shape(w, h, d, 0.35 * w.min(h));
+            }
+        }
+        let (min, max) = b.bounds();
+        let texture = Texture::random(rng, (min + max) / 2.0, (max - min).max_element());
+        SynthObject { obj_id, shape, vertices: b.vertices, normals: b.normals, triangles: b.triangles, texture }
+    }
+
+    /// Axis-aligned bounds `(min, max)` of the vertices.
+    pub fn bounds(&self) -> (DVec3, DVec3) {
+        bounds(&self.vertices)
+    }
+
+    /// Largest distance between two vertices (BOP's diameter), metres.
+    pub fn diameter(&self) -> f64 {
+        let mut best = 0.0f64;
+        for (i, a) in self.vertices.iter().enumerate() {
+            for b in &self.vertices[i + 1..] {
+                best = best.max(a.distance_squared(*b));
+            }
+        }
+        best.sqrt()
+    }
+
+    pub fn model_info(&self) -> ModelInfo {
+        let (min, max) = self.bounds();
+        ModelInfo {
+            obj_id: self.obj_id,
+            min: min.to_array(),
+            size: (max - min).to_array(),
+            diameter: self.diameter(),
+            // Textures break every geometric symmetry.
+            symmetries_discrete: Vec::new(),
+            symmetries_continuous: Vec::new(),
+        }
+    }
+
+    /// The model as a PLY mesh in metres, coloured by the texture.
+    pub fn ply_mesh(&self) -> PlyMesh {
+        let colors = self.vertices.iter().map(|v| self.texture.albedo(*v).map(to_u8)).collect();
+        PlyMesh {
+            vertices: self.vertices.iter().map(|v| v.to_array()).collect(),
+            normals: Some(self.normals.iter().map(|n| n.to_array()).collect()),
+            colors: Some(colors),
+            faces: self.triangles.clone(),
+        }
+    }
+
+    /// The rasterizer mesh: attributes are the object point and the normal.
+    fn raster_mesh(&self) -> Result<Mesh> {
+        let mut attrs = Vec::with_capacity(self.vertices.len() * 6);
+        for (v, n) in self.vertices.iter().zip(&self.normals) {
+            attrs.extend([v.x, v.y, v.z, n.x, n.y, n.z].map(|x| x as f32));
+        }
+        let geo = |source| DataError::Geometry { what: format!("synthetic object {}", self.obj_id), source };
+        Mesh::new(self.vertices.clone(), self.triangles.clone()).and_then(|m| m.with_attributes(6, attrs)).map_err(geo)
+    }
+}
+
+/// A rendered view: colour image, visibility mask and annotation boxes.
+#[derive(Clone, Debug)]
+pub struct RenderedView {
+    pub rgb: RgbImage,
+    pub mask: GrayImage,
+    pub annotation: ObjectAnnotation,
+}
+
+/// Render `obj` at `pose` over a random background with a random light.
+pub fn render_view(obj: &SynthObject, k: &Intrinsics, pose: &Pose, w: u32, h: u32, rng: &mut ChaCha8Rng) -> Result<RenderedView> {
+    let mesh = obj.raster_mesh()?;
+    let geo = |source| DataError::Geometry { what: format!("rendering object {}", obj.obj_id), source };
+    let out = rasterize(&mesh, k, pose, w as usize, h as usize, &RasterOptions::default()).map_err(geo)?;
+    let mut rgb = background(rng, w, h);
+    let light = DVec3::new(rng.random_range(-0.8..0.8), rng.random_range(-0.8..0.8), -1.0).normalize();
+    let ambient = rng.random_range(0.25..0.45);
+    let mut mask = GrayImage::new(w, h);
+    let npix = (w * h) as usize;
+    let at = |c: usize, p: usize| out.attributes[c * npix + p] as f64;
+    for p in (0..npix).filter(|&p| out.mask[p]) {
+        let x = DVec3::new(at(0, p), at(1, p), at(2, p));
+        let n = pose.r * DVec3::new(at(3, p), at(4, p), at(5, p)).normalize_or_zero();
+        let shade = ambient + (1.0 - ambient) * n.dot(light).max(0.0);
+        let albedo = obj.texture.albedo(x);
+        let (u, v) = ((p % w as usize) as u32, (p / w as usize) as u32);
+        rgb.put_pixel(u, v, Rgb(albedo.map(|a| to_u8(a * shade))));
+        mask.put_pixel(u, v, Luma([255]));
+    }
+    let mut annotation = ObjectAnnotation::new(obj.obj_id, *pose);
+    annotation.bbox_obj = projected_bbox(obj, k, pose);
+    let visible = out.covered_count() as u64;
+    annotation.bbox_visib = mask_bbox(&mask);
+    annotation.px_count_visib = Some(visible);
+    annotation.visib_fract = Some(visible_fraction(obj, &mesh, k, pose, w, h, visible, annotation.bbox_obj)?);
+    Ok(RenderedView { rgb, mask, annotation })
+}
+
+/// Box of the pixels whose centres can be inside the silhouette: all
+/// projected vertices lie in `[x, x + w - 1] x [y, y + h - 1]` (BOP's inclusive
+/// pixel convention); may extend past the image.
+fn projected_bbox(obj: &SynthObject, k: &Intrinsics, pose: &Pose) -> Option<[f64; 4]> {
+    let (mut lo, mut hi) = ((f64::INFINITY, f64::INFINITY), (f64::NEG_INFINITY, f64::NEG_INFINITY));
+    for v in &obj.vertices {
+        let (u, w) = k.project(pose.apply(*v))?;
+        lo = (lo.0.min(u), lo.1.min(w));
+        hi = (hi.0.max(u), hi.1.max(w));
+    }
+    let (x, y) = (lo.0.floor(), lo.1.floor());
+    Some([x, y, hi.0.ceil() - x + 1.0, hi.1.ceil() - y + 1.0])
+}
+
+fn mask_bbox(mask: &GrayImage) -> Option<[f64; 4]> {
+    let mut b: Option<(u32, u32, u32, u32)> = None;
+    for (x, y, p) in mask.enumerate_pixels() {
+        if p.0[0] > 0 {
+            b = Some(match b {
+                None => (x, y, x, y),
+                Some((x0, y0, x1, y1)) => (x0.min(x), y0.min(y), x1.max(x), y1.max(y)),
+            });
+        }
+    }
+    b.map(|(x0, y0, x1, y1)| [x0 as f64, y0 as f64, (x1 - x0 + 1) as f64, (y1 - y0 + 1) as f64])
+}
+
+/// Visible / whole silhouette. Single-object scenes only lose pixels at the
+/// image border, so the whole silhouette is rendered on a 3x canvas only then.
+#[allow(clippy::too_many_arguments)]
+fn visible_fraction(
+    obj: &SynthObject,
+    mesh: &Mesh,
+    k: &Intrinsics,
+    pose: &Pose,
+    w: u32,
+    h: u32,
+    visible: u64,
+    bbox_obj: Option<[f64; 4]>,
+) -> Result<f64> {
+    let inside = bbox_obj.is_some_and(|b| b[0] >= 0.0 && b[1] >= 0.0 && b[0] + b[2] <= w as f64 && b[1] + b[3] <= h as f64);
+    if inside || visible == 0 {
+        return Ok(if visible == 0 { 0.0 } else { 1.0 });
+    }
+    let big = Intrinsics::new(k.fx, k.fy, k.cx + w as f64, k.cy + h as f64);
+    let geo = |source| DataError::Geometry { what: format!("rendering object {}", obj.obj_id), source };
+    let all = rasterize(mesh, &big, pose, 3 * w as usize, 3 * h as usize, &RasterOptions::default()).map_err(geo)?;
+    Ok(visible as f64 / all.covered_count().max(1) as f64)
+}
+
+/// A camera on a sphere around the object: uniform direction, distance so the
+/// object fills `fill` of the image, a small aim offset and a random roll.
+pub fn sample_pose(rng: &mut ChaCha8Rng, obj: &SynthObject, cfg: &SynthConfig) -> Pose {
+    let (min, max) = obj.bounds();
+    let centre = (min + max) / 2.0;
+    let radius = (max - min).length() / 2.0;
+    let side = cfg.width.min(cfg.height) as f64;
+    let fill = rng.random_range(cfg.fill.0..=cfg.fill.1);
+    let distance = (cfg.focal * 2.0 * radius / (fill * side)).max(radius * 1.5);
+    let eye = centre + random_unit(rng) * distance;
+    let aim = centre + random_unit(rng) * radius * rng.random_range(0.0..0.25);
+    let z = (aim - eye).normalize();
+    let x0 = z.any_orthonormal_vector();
+    let roll = rng.random_range(0.0..TAU);
+    let x = x0 * roll.cos() + z.cross(x0) * roll.sin();
+    let y = z.cross(x);
+    // Columns are the camera axes in the object frame; transpose for m2c.
+    let r = DMat3::from_cols(x, y, z).transpose();
+    Pose::new(r, -(r * eye))
+}
+
+/// What [`generate`] wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SynthSummary {
+    pub objects: Vec<(u32, Shape)>,
+    pub images: usize,
+    pub refsets: Vec<PathBuf>,
+}
+
+/// Write a whole dataset under `out`; `progress(done, total)` after each image.
+pub fn generate(out: &Path, cfg: &SynthConfig, mut progress: impl FnMut(usize, usize)) -> Result<SynthSummary> {
+    cfg.validate()?;
+    let writer = BopWriter::create(out)?;
+    let k = cfg.intrinsics();
+    writer.write_camera(&BopCamera { k, width: cfg.width, height: cfg.height, depth_scale: None })?;
+    let total = (cfg.objects * cfg.views) as usize;
+    let mut summary = SynthSummary { objects: Vec::new(), images: 0, refsets: Vec::new() };
+    let mut infos = Vec::new();
+    for obj_id in 1..=cfg.objects {
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        rng.set_stream(obj_id as u64);
+        let obj = SynthObject::random(obj_id, &mut rng);
+        writer.write_model(obj_id, &obj.ply_mesh(), cfg.ply_format)?;
+        infos.push(obj.model_info());
+        let mut train = writer.scene("train", obj_id);
+        let mut test = writer.scene("test", obj_id);
+        let mut views = Vec::new();
+        for view in 0..cfg.views {
+            let pose = sample_pose(&mut rng, &obj, cfg);
+            let r = render_view(&obj, &k, &pose, cfg.width, cfg.height, &mut rng)?;
+            let (scene, im_id) = if view < cfg.refs { (&mut train, view) } else { (&mut test, view - cfg.refs) };
+            save_mask(&r.mask, &scene.mask_visib_path(im_id, 0))?;
+            scene.add_image(im_id, SceneCamera { k, depth_scale: None }, Some(&r.rgb), vec![r.annotation])?;
+            if view < cfg.refs {
+                views.push(RefView { image: scene.rgb_path(im_id), k, pose, bbox: None });
+            }
+            summary.images += 1;
+            progress(summary.images, total);
+        }
+        train.finish()?;
+        test.finish()?;
+        let refset = RefSet { proxy: obj.model_info().proxy_box(), kind: ProxyKind::Cuboid, views };
+        let path = out.join("refsets").join(format!("obj_{obj_id:06}.json"));
+        refset.save(&path)?;
+        summary.refsets.push(path);
+        summary.objects.push((obj_id, obj.shape));
+    }
+    writer.write_models_info(&infos)?;
+    Ok(summary)
+}
+
+fn save_mask(mask: &GrayImage, path: &Path) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
+    }
+    mask.save(path).map_err(|source| DataError::Image { path: path.to_path_buf(), source })
+}
+
+// ---------------------------------------------------------------- meshes
+
+fn bounds(vertices: &[DVec3]) -> (DVec3, DVec3) {
+    let min = vertices.iter().fold(DVec3::splat(f64::INFINITY), |a, v| a.min(*v));
+    let max = vertices.iter().fold(DVec3::splat(f64::NEG_INFINITY), |a, v| a.max(*v));
+    (min, max)
+}
+
+#[derive(Default)]
+struct MeshBuilder {
+    vertices: Vec<DVec3>,
+    normals: Vec<DVec3>,
+    triangles: Vec<[u32; 3]>,
+}
+
+impl MeshBuilder {
+    fn vertex(&mut self, p: DVec3, n: DVec3) -> u32 {
+        self.vertices.push(p);
+        self.normals.push(n);
+        (self.vertices.len() - 1) as u32
+    }
+
+    /// A flat quad (corners in order around it) with its own vertices so that
+    /// the shading normal is the face normal.
+    fn quad(&mut self, c: [DVec3; 4], n: DVec3) {
+        let i = c.map(|p| self.vertex(p, n));
+        self.triangles.push([i[0], i[1], i[2]]);
+        self.triangles.push([i[0], i[2], i[3]]);
+    }
+
+    fn add_box(&mut self, lo: DVec3, hi: DVec3) {
+        let p = |x: bool, y: bool, z: bool| {
+            DVec3::new(if x { hi.x } else { lo.x }, if y { hi.y } else { lo.y }, if z { hi.z } else { lo.z })
+        };
+        let (f, t) = (false, true);
+        self.quad([p(f, f, f), p(f, t, f), p(t, t, f), p(t, f, f)], -DVec3::Z);
+        self.quad([p(f, f, t), p(t, f, t), p(t, t, t), p(f, t, t)], DVec3::Z);
+        self.quad([p(f, f, f), p(t, f, f), p(t, f, t), p(f, f, t)], -DVec3::Y);
+        self.quad([p(f, t, f), p(f, t, t), p(t, t, t), p(t, t, f)], DVec3::Y);
+        self.quad([p(f, f, f), p(f, f, t), p(f, t, t), p(f, t, f)], -DVec3::X);
+        self.quad([p(t, f, f), p(t, t, f), p(t, t, t), p(t, f, t)], DVec3::X);
+    }
+
+    /// Axis z, centred at the origin; smooth side, flat caps.
+    fn add_cylinder(&mut self, r: f64, h: f64, segments: usize) {
+        let ring = |i: usize| {
+            let a = TAU * i as f64 / segments as f64;
+            DVec3::new(a.cos(), a.sin(), 0.0)
+        };
+        let (zb, zt) = (-h / 2.0, h / 2.0);
+        let base = self.vertices.len() as u32;
+        for i in 0..segments {
+            let d = ring(i);
+            self.vertex(d * r + DVec3::Z * zb, d);
+            self.vertex(d * r + DVec3::Z * zt, d);
+        }
+        for i in 0..segments as u32 {
+            let j = (i + 1) % segments as u32;
+            let (a, b, c, d) = (base + 2 * i, base + 2 * j, base + 2 * j + 1, base + 2 * i + 1);
+            self.triangles.push([a, b, c]);
+            self.triangles.push([a, c, d]);
+        }
+        for (z, n) in [(zb, -DVec3::Z), (zt, DVec3::Z)] {
+            let centre = self.vertex(DVec3::Z * z, n);
+            let first = self.vertices.len() as u32;
+            for i in 0..segments {
+                self.vertex(ring(i) * r + DVec3::Z * z, n);
+            }
+            for i in 0..segments as u32 {
+                self.triangles.push([centre, first + i, first + (i + 1) % segments as u32]);
+            }
+        }
+    }
+
+    /// A UV sphere scaled to semi-axes `axes`, with exact ellipsoid normals.
+    fn add_ellipsoid(&mut self, axes: DVec3, rings: usize, segments: usize) {
+        let base = self.vertices.len() as u32;
+        for i in 0..=rings {
+            let theta = PI * i as f64 / rings as f64;
+            for j in 0..segments {
+                let phi = TAU * j as f64 / segments as f64;
+                let s = DVec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
+                self.vertex(s * axes, (s / axes).normalize());
+            }
+        }
+        let idx = |i: usize, j: usize| base + (i * segments + j % segments) as u32;
+        for i in 0..rings {
+            for j in 0..segments {
+                let (a, b, c, d) = (idx(i, j), idx(i, j + 1), idx(i + 1, j + 1), idx(i + 1, j));
+                if i > 0 {
+                    self.triangles.push([a, b, c]);
+                }
+                if i + 1 < rings {
+                    self.triangles.push([a, c, d]);
+                }
+            }
+        }
+    }
+
+    /// An L profile in the xy plane (corner at the origin, legs along +x and
+    /// +y of thickness `t`) extruded along z by `d`. Its box is off-centre.
+    fn add_l_shape(&mut self, w: f64, h: f64, d: f64, t: f64) {
+        let outline = [(0.0, 0.0), (w, 0.0), (w, t), (t, t), (t, h), (0.0, h)];
+        let at = |(x, y): (f64, f64), z: f64| DVec3::new(x, y, z);
+        // Caps: the L is the union of two rectangles.
+        for (z, n) in [(0.0, -DVec3::Z), (d, DVec3::Z)] {
+            self.quad([at((0.0, 0.0), z), at((w, 0.0), z), at((w, t), z), at((0.0, t), z)], n);
+            self.quad([at((0.0, t), z), at((t, t), z), at((t, h), z), at((0.0, h), z)], n);
+        }
+        // Sides: outline is counter-clockwise, so the outward normal is (dy, -dx).
+        for i in 0..outline.len() {
+            let (a, b) = (outline[i], outline[(i + 1) % outline.len()]);
+            let n = DVec3::new(b.1 - a.1, a.0 - b.0, 0.0).normalize();
+            self.quad([at(a, 0.0), at(b, 0.0), at(b, d), at(a, d)], n);
+        }
+    }
+
+    fn bounds(&self) -> (DVec3, DVec3) {
+        bounds(&self.vertices)
+    }
+}
+
+// ---------------------------------------------------------------- textures
+
+fn random_color(rng: &mut ChaCha8Rng) -> [f64; 3] {
+    [rng.random_range(0.05..1.0), rng.random_range(0.05..1.0), rng.random_range(0.05..1.0)]
+}
+
+fn random_unit(rng: &mut ChaCha8Rng) -> DVec3 {
+    let z: f64 = rng.random_range(-1.0..=1.0);
+    let a: f64 = rng.random_range(0.0..TAU);
+    let s = (1.0 - z * z).max(0.0).sqrt();
+    DVec3::new(s * a.cos(), s * a.sin(), z)
+}
+
+fn to_u8(x: f64) -> u8 {
+    (x.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
+/// Blend three colours along `t` in `[0, 1]`.
+fn mix3(a: [f64; 3], b: [f64; 3], c: [f64; 3], t: f64) -> [f64; 3] {
+    let t = t.clamp(0.0, 1.0) * 2.0;
+    let (p, q, f) = if t < 1.0 { (a, b, t) } else { (b, c, t - 1.0) };
+    [0, 1, 2].map(|i| p[i] + (q[i] - p[i]) * f)
+}
+
+/// An integer hash (xorshift-multiply rounds) to `[0, 1)`.
+fn hash(mut h: u32) -> f64 {
+    h ^= h >> 16;
+    h = h.wrapping_mul(0x7feb_352d);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x846c_a68b);
+    h ^= h >> 16;
+    h as f64 / 4_294_967_296.0
+}
+
+fn lattice(ix: i64, iy: i64, iz: i64, seed: u32) -> f64 {
+    let h = (ix as u32).wrapping_mul(0x8da6_b343) ^ (iy as u32).wrapping_mul(0xd816_3841) ^ (iz as u32).wrapping_mul(0xcb1a_b31f);
+    hash(h ^ seed)
+}
+
+/// Smoothly interpolated lattice noise in `[0, 1]`.
+fn value_noise3(p: DVec3, seed: u32) -> f64 {
+    let f = p.floor();
+    let (ix, iy, iz) = (f.x as i64, f.y as i64, f.z as i64);
+    let t = p - f;
+    let s = t * t * (DVec3::splat(3.0) - 2.0 * t);
+    let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
+    let corner = |dx, dy, dz| lattice(ix + dx, iy + dy, iz + dz, seed);
+    let x00 = lerp(corner(0, 0, 0), corner(1, 0, 0), s.x);
+    let x10 = lerp(corner(0, 1, 0), corner(1, 1, 0), s.x);
+    let x01 = lerp(corner(0, 0, 1), corner(1, 0, 1), s.x);
+    let x11 = lerp(corner(0, 1, 1), corner(1, 1, 1), s.x);
+    lerp(lerp(x00, x10, s.y), lerp(x01, x11, s.y), s.z)
+}
+
+/// Two-colour lattice noise, then a handful of flat colour blocks.
+fn background(rng: &mut ChaCha8Rng, w: u32, h: u32) -> RgbImage {
+    let (a, b, c) = (random_color(rng), random_color(rng), random_color(rng));
+    let cell = rng.random_range(6.0..40.0);
+    let seed: u32 = rng.random();
+    let mut img = RgbImage::from_fn(w, h, |x, y| {
+        let p = DVec3::new(x as f64 / cell, y as f64 / cell, 0.5);
+        let n = 0.65 * value_noise3(p, seed) + 0.35 * value_noise3(p * 3.1, seed ^ 0x5bd1);
+        Rgb(mix3(a, b, c, n).map(to_u8))
+    });
+    for _ in 0..rng.random_range(4..12) {
+        let color = Rgb(random_color(rng).map(to_u8));
+        let (bw, bh) = (rng.random_range(4..=(w / 3).max(4)), rng.random_range(4..=(h / 3).max(4)));
+        let (x0, y0) = (rng.random_range(0..w), rng.random_range(0..h));
+        for y in y0..(y0 + bh).min(h) {
+            for x in x0..(x0 + bw).min(w) {
+                img.put_pixel(x, y, color);
+            }
+        }
+    }
+    img
+}

@@ -1,0 +1,78 @@
+//! Render a synthetic BOP dataset with reference-set files.
+//!
+//! cargo run --release --example synth -- --out /tmp/synth --seed 1 --objects 2 --views 40
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use mfos::data::synth::{generate, SynthConfig};
+use mfos::data::PlyFormat;
+
+#[derive(Parser, Debug)]
+#[command(about = "Render textured objects into a BOP-format dataset (train = references, test = queries)")]
+struct Args {
+    /// Output dataset root.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[arg(long, default_value_t = 2)]
+    objects: u32,
+    /// Views per object.
+    #[arg(long, default_value_t = 40)]
+    views: u32,
+    /// The first N views of each object are references (split `train`, listed
+    /// in refsets/obj_XXXXXX.json); the rest are queries (split `test`).
+    #[arg(long, default_value_t = 16)]
+    refs: u32,
+    /// Image width and height in pixels.
+    #[arg(long, default_value_t = 256)]
+    size: u32,
+    /// Focal length in pixels (default: 1.1 x size).
+    #[arg(long)]
+    focal: Option<f64>,
+    /// Smallest and largest projected object size, fraction of the image side.
+    #[arg(long, default_value_t = 0.35)]
+    min_fill: f64,
+    #[arg(long, default_value_t = 0.7)]
+    max_fill: f64,
+    /// Write models as ASCII PLY instead of binary.
+    #[arg(long)]
+    ascii_ply: bool,
+}
+
+fn main() {
+    let a = Args::parse();
+    let cfg = SynthConfig {
+        seed: a.seed,
+        objects: a.objects,
+        views: a.views,
+        refs: a.refs.min(a.views),
+        width: a.size,
+        height: a.size,
+        focal: a.focal.unwrap_or(1.1 * a.size as f64),
+        fill: (a.min_fill, a.max_fill),
+        ply_format: if a.ascii_ply { PlyFormat::Ascii } else { PlyFormat::BinaryLittleEndian },
+    };
+    let bar = ProgressBar::new((cfg.objects * cfg.views) as u64);
+    if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} images {elapsed_precise} eta {eta}") {
+        bar.set_style(style);
+    }
+    let start = Instant::now();
+    let result = generate(&a.out, &cfg, |done, _| bar.set_position(done as u64));
+    bar.finish_and_clear();
+    match result {
+        Ok(s) => {
+            println!("{} images in {:.2} s -> {}", s.images, start.elapsed().as_secs_f64(), a.out.display());
+            for ((id, shape), refset) in s.objects.iter().zip(&s.refsets) {
+                println!("  object {id}: {shape:?}, references {}", refset.display());
+            }
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+    }
+}

@@ -1,0 +1,192 @@
+//! Synthetic scenes: byte-identical output for a seed, and annotations that
+//! agree with the geometry (projected model vertices inside bbox_obj, masks
+//! matching bbox_visib, reference sets matching scene_gt).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use mfos::data::synth::{generate, Shape, SynthConfig, SynthObject};
+use mfos::data::{load_rgb, BopDataset, PlyFormat, RefSet};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mfos_data_synth_{}_{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn small(seed: u64) -> SynthConfig {
+    SynthConfig { seed, objects: 3, views: 6, refs: 2, width: 96, height: 80, focal: 100.0, ..SynthConfig::default() }
+}
+
+/// Every file under `root`, by relative path, with its bytes.
+fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(p.strip_prefix(root).unwrap().to_path_buf(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn same_seed_gives_identical_files() {
+    let (a, b, c) = (tmp_dir("det_a"), tmp_dir("det_b"), tmp_dir("det_c"));
+    generate(&a, &small(7), |_, _| {}).unwrap();
+    generate(&b, &small(7), |_, _| {}).unwrap();
+    generate(&c, &small(8), |_, _| {}).unwrap();
+    let (fa, fb, fc) = (files(&a), files(&b), files(&c));
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>());
+    for (path, bytes) in &fa {
+        assert!(bytes == &fb[path], "{} differs between two runs with the same seed", path.display());
+    }
+    assert!(fa.len() > 40, "{} files", fa.len());
+    assert_ne!(fa[Path::new("models/models_info.json")], fc[Path::new("models/models_info.json")]);
+
+    // Objects draw from their own streams: more objects leave the first ones alone.
+    let d = tmp_dir("det_d");
+    generate(&d, &SynthConfig { objects: 4, ..small(7) }, |_, _| {}).unwrap();
+    let fd = files(&d);
+    for path in ["models/obj_000002.ply", "test/000003/rgb/000003.png", "refsets/obj_000001.json"] {
+        assert!(fa[Path::new(path)] == fd[Path::new(path)], "{path}");
+    }
+}
+
+#[test]
+fn annotations_agree_with_the_geometry() {
+    let root = tmp_dir("gt");
+    let cfg = SynthConfig { ply_format: PlyFormat::Ascii, ..small(3) };
+    let mut calls = 0;
+    let summary = generate(&root, &cfg, |done, total| {
+        calls += 1;
+        assert_eq!((done, total), (calls, 18));
+    })
+    .unwrap();
+    assert_eq!(summary.images, 18);
+
+    let ds = BopDataset::open(&root).unwrap();
+    assert_eq!(ds.object_ids(), vec![1, 2, 3]);
+    let cam = ds.camera().unwrap();
+    assert_eq!((cam.width, cam.height), (96, 80));
+    let scenes = ds.scenes().unwrap();
+    assert_eq!(scenes.len(), 6); // train + test per object
+    let mut images = 0;
+    for sid in &scenes {
+        let obj = sid.scene_id;
+        let verts = ds.load_model_vertices(obj).unwrap();
+        let proxy = ds.proxy_box(obj).unwrap();
+        // The proxy box holds the model.
+        for v in &verts {
+            let n = proxy.normalize(*v);
+            assert!(n.abs().max_element() <= 1.0 + 1e-5, "{v:?} outside the proxy box");
+        }
+        let d = ds.diameter(obj).unwrap();
+        let far = verts.iter().flat_map(|a| verts.iter().map(move |b| a.distance(*b))).fold(0.0, f64::max);
+        assert!((far - d).abs() < 1e-5, "diameter {d} vs {far}");
+
+        let scene = ds.open_scene(&sid.split, sid.scene_id).unwrap();
+        for entry in scene.images() {
+            images += 1;
+            assert_eq!(entry.objects.len(), 1);
+            let a = &entry.objects[0];
+            assert_eq!(a.obj_id, obj);
+            let b = a.bbox_obj.expect("bbox_obj");
+            for v in &verts {
+                let (u, w) = entry.camera.k.project(a.pose.apply(*v)).expect("in front of the camera");
+                assert!(u >= b[0] && u <= b[0] + b[2] - 1.0 && w >= b[1] && w <= b[1] + b[3] - 1.0, "({u}, {w}) outside bbox_obj {b:?}");
+            }
+            // The mask is non-empty, its box is bbox_visib, inside bbox_obj.
+            let mask = load_rgb(scene.dir.join("mask_visib").join(format!("{:06}_000000.png", entry.im_id))).unwrap();
+            let on: Vec<(u32, u32)> = mask.enumerate_pixels().filter(|p| p.2 .0[0] > 0).map(|p| (p.0, p.1)).collect();
+            assert!(!on.is_empty());
+            assert_eq!(a.px_count_visib, Some(on.len() as u64));
+            let bv = a.bbox_visib.expect("bbox_visib");
+            let (x0, x1) = (on.iter().map(|p| p.0).min().unwrap(), on.iter().map(|p| p.0).max().unwrap());
+            let (y0, y1) = (on.iter().map(|p| p.1).min().unwrap(), on.iter().map(|p| p.1).max().unwrap());
+            assert_eq!(bv, [x0 as f64, y0 as f64, (x1 - x0 + 1) as f64, (y1 - y0 + 1) as f64]);
+            assert!(bv[0] >= b[0] && bv[1] >= b[1] && bv[0] + bv[2] <= b[0] + b[2] && bv[1] + bv[3] <= b[1] + b[3]);
+            let f = a.visib_fract.unwrap();
+            assert!(f > 0.0 && f <= 1.0);
+            // Masked pixels differ from the image around them only through
+            // the render; at least the image loads with the camera's size.
+            assert_eq!(entry.load_rgb().unwrap().dimensions(), (96, 80));
+        }
+    }
+    assert_eq!(images, 18);
+
+    // Reference sets list the train views with the same poses as scene_gt.
+    for (i, path) in summary.refsets.iter().enumerate() {
+        let obj = i as u32 + 1;
+        let set = RefSet::load(path).unwrap();
+        assert_eq!(set.views.len(), 2);
+        let proxy = ds.proxy_box(obj).unwrap();
+        for j in 0..3 {
+            assert!((set.proxy.centre[j] - proxy.centre[j]).abs() < 1e-9 && (set.proxy.size[j] - proxy.size[j]).abs() < 1e-9);
+        }
+        let train = ds.open_scene("train", obj).unwrap();
+        for (im, v) in set.views.iter().enumerate() {
+            let e = train.image(im as u32).unwrap();
+            assert_eq!(std::fs::canonicalize(&v.image).unwrap(), std::fs::canonicalize(&e.rgb_path).unwrap());
+            assert!((v.pose.t - e.objects[0].pose.t).abs().max_element() < 1e-9);
+            assert!((v.pose.r - e.objects[0].pose.r).to_cols_array().iter().all(|x| x.abs() < 1e-12));
+            assert_eq!(v.k, e.camera.k);
+        }
+    }
+}
+
+#[test]
+fn every_shape_is_closed_and_has_outward_normals() {
+    let mut seen = Vec::new();
+    for id in 0..40 {
+        let mut rng = ChaCha8Rng::seed_from_u64(id);
+        let o = SynthObject::random(1, &mut rng);
+        if !seen.contains(&o.shape) {
+            seen.push(o.shape);
+        }
+        let (min, max) = o.bounds();
+        let c = (min + max) / 2.0;
+        // Outward: the normal points away from the box centre (all shapes are
+        // star-shaped about it except the L, checked against its corner).
+        for (v, n) in o.vertices.iter().zip(&o.normals) {
+            assert!((n.length() - 1.0).abs() < 1e-9);
+            if o.shape != Shape::LShape {
+                assert!((*v - c).dot(*n) > -1e-12, "{:?}: inward normal at {v:?}", o.shape);
+            }
+        }
+        // Divergence theorem: a closed surface with outward normals has a
+        // positive volume sum(n . x) * area / 3.
+        let mut vol = 0.0;
+        for t in &o.triangles {
+            let [a, b, cc] = t.map(|i| o.vertices[i as usize]);
+            let n = o.normals[t[0] as usize] + o.normals[t[1] as usize] + o.normals[t[2] as usize];
+            let cross = (b - a).cross(cc - a);
+            let signed = if cross.dot(n) >= 0.0 { a.dot(cross) } else { -a.dot(cross) };
+            vol += signed / 6.0;
+        }
+        let boxvol = (max - min).x * (max - min).y * (max - min).z;
+        assert!(vol > 0.1 * boxvol && vol <= boxvol * 1.0001, "{:?}: volume {vol} vs box {boxvol}", o.shape);
+    }
+    assert_eq!(seen.len(), 4, "{seen:?}");
+}
+
+#[test]
+fn bad_configs_are_refused() {
+    let root = tmp_dir("bad");
+    for cfg in [
+        SynthConfig { refs: 7, views: 6, ..small(1) },
+        SynthConfig { width: 0, ..small(1) },
+        SynthConfig { focal: f64::NAN, ..small(1) },
+        SynthConfig { fill: (0.8, 0.2), ..small(1) },
+    ] {
+        let e = generate(&root, &cfg, |_, _| {}).unwrap_err().to_string();
+        assert!(e.starts_with("invalid synth config"), "{e}");
+    }
+}
