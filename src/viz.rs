@@ -117,7 +117,8 @@ fn clip_near(p: DVec3, q: DVec3) -> Option<(DVec3, DVec3)> {
     if !(p.is_finite() && q.is_finite()) || (p.z < NEAR && q.z < NEAR) {
         return None;
     }
-    let cut = |inside: DVec3, outside: DVec3| inside + (outside - inside) * ((NEAR - inside.z) / (outside.z - inside.z));
+    let cut =
+        |inside: DVec3, outside: DVec3| inside + (outside - inside) * ((NEAR - inside.z) / (outside.z - inside.z));
     Some(match (p.z >= NEAR, q.z >= NEAR) {
         (true, true) => (p, q),
         (true, false) => (p, cut(p, q)),
@@ -150,7 +151,12 @@ fn check_len(what: &str, got: usize, want: usize) -> Result<(), DataError> {
 /// Colour a channel-major `[3, H, W]` map of normalized coordinates in
 /// `[-1, 1]` (x -> red, y -> green, z -> blue); black where `valid` is false
 /// or a value is not finite.
-pub fn coords_to_rgb(coords: &[f32], width: usize, height: usize, valid: Option<&[bool]>) -> Result<RgbImage, DataError> {
+pub fn coords_to_rgb(
+    coords: &[f32],
+    width: usize,
+    height: usize,
+    valid: Option<&[bool]>,
+) -> Result<RgbImage, DataError> {
     let n = width * height;
     check_len("coordinate map", coords.len(), 3 * n)?;
     if let Some(m) = valid {

@@ -26,7 +26,20 @@ fn cube_mesh_m() -> PlyMesh {
             if i & 4 != 0 { 0.05 } else { 0.0 },
         ]);
     }
-    let faces = vec![[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]];
+    let faces = vec![
+        [0, 1, 3],
+        [0, 3, 2],
+        [4, 6, 7],
+        [4, 7, 5],
+        [0, 4, 5],
+        [0, 5, 1],
+        [2, 3, 7],
+        [2, 7, 6],
+        [0, 2, 6],
+        [0, 6, 4],
+        [1, 5, 7],
+        [1, 7, 3],
+    ];
     PlyMesh { vertices, normals: None, colors: Some(vec![[10, 20, 30]; 8]), faces }
 }
 
@@ -133,7 +146,10 @@ fn writer_then_reader_round_trip() {
         for (a, b) in entry.objects.iter().zip(objs) {
             assert_eq!(a.obj_id, b.obj_id);
             assert!(close_pose(&a.pose, &b.pose), "{a:?} vs {b:?}");
-            assert_eq!((a.bbox_obj, a.bbox_visib, a.px_count_visib, a.visib_fract), (b.bbox_obj, b.bbox_visib, b.px_count_visib, b.visib_fract));
+            assert_eq!(
+                (a.bbox_obj, a.bbox_visib, a.px_count_visib, a.visib_fract),
+                (b.bbox_obj, b.bbox_visib, b.px_count_visib, b.visib_fract)
+            );
         }
         assert_eq!(entry.load_rgb().unwrap().get_pixel(0, 0).0[0], *im as u8);
     }
@@ -222,7 +238,11 @@ fn malformed_models_info_and_gt_info() {
     assert_eq!(e, format!("{}:2: 0[0].bbox_obj: expected 4 numbers, got 3 (image 0, object 1)", info.display()));
 
     let gt = root.join("test/000002/scene_gt.json");
-    std::fs::write(&gt, "{\n  \"0\": [{\"obj_id\": -1, \"cam_R_m2c\": [1,0,0,0,1,0,0,0,1], \"cam_t_m2c\": [0,0,1]}]\n}").unwrap();
+    std::fs::write(
+        &gt,
+        "{\n  \"0\": [{\"obj_id\": -1, \"cam_R_m2c\": [1,0,0,0,1,0,0,0,1], \"cam_t_m2c\": [0,0,1]}]\n}",
+    )
+    .unwrap();
     let e = BopDataset::open(&root).unwrap().open_scene("test", 2).unwrap_err().to_string();
     assert_eq!(e, format!("{}:2: 0[0].obj_id: expected a non-negative integer, got -1 (image 0)", gt.display()));
 }
@@ -296,7 +316,10 @@ fn ply_binary_doubles_both_endians() {
 #[test]
 fn ply_errors_name_file_and_position() {
     let e = parse_ply(&binary_ply(false, 2), Path::new("t.ply")).unwrap_err().to_string();
-    assert!(e.starts_with("t.ply: byte ") && e.contains("face 0, property vertex_indices: unexpected end of file"), "{e}");
+    assert!(
+        e.starts_with("t.ply: byte ") && e.contains("face 0, property vertex_indices: unexpected end of file"),
+        "{e}"
+    );
 
     let text = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 zz 0\n";
     let e = parse_ply(text.as_bytes(), Path::new("a.ply")).unwrap_err().to_string();
@@ -307,7 +330,9 @@ fn ply_errors_name_file_and_position() {
     let e = parse_ply(text.as_bytes(), Path::new("a.ply")).unwrap_err().to_string();
     assert!(e.contains("face 0 uses a vertex index >= 1"), "{e}");
 
-    let e = parse_ply(b"ply\nformat ascii 1.0\nproperty float x\nend_header\n", Path::new("h.ply")).unwrap_err().to_string();
+    let e = parse_ply(b"ply\nformat ascii 1.0\nproperty float x\nend_header\n", Path::new("h.ply"))
+        .unwrap_err()
+        .to_string();
     assert_eq!(e, "h.ply: line 3: property before any element");
     let e = parse_ply(b"PNG....", Path::new("x.ply")).unwrap_err().to_string();
     assert!(e.starts_with("x.ply: line 1: "), "{e}");

@@ -109,14 +109,19 @@ fn short_k_names_field_and_line() {
 
 #[test]
 fn missing_field() {
-    let views = [good_view(), good_view(), r#"    {"image": "a.png", "K": [1, 0, 0, 0, 1, 0, 0, 0, 1], "R": [1, 0, 0, 0, 1, 0, 0, 0, 1]}"#.to_string()];
+    let views = [
+        good_view(),
+        good_view(),
+        r#"    {"image": "a.png", "K": [1, 0, 0, 0, 1, 0, 0, 0, 1], "R": [1, 0, 0, 0, 1, 0, 0, 0, 1]}"#.to_string(),
+    ];
     assert_eq!(error_of(&doc(PROXY, &views)), "bad.json:6: views[2].t: missing field");
     assert_eq!(error_of("{\"views\": []}"), "bad.json:1: proxy: missing field");
 }
 
 #[test]
 fn rotation_not_orthonormal_names_the_view() {
-    let views = [good_view(), good_view(), good_view(), view("\"d.png\"", K, "[1, 0.2, 0, 0, 1, 0, 0, 0, 1]", "[0, 0, 1]", "")];
+    let views =
+        [good_view(), good_view(), good_view(), view("\"d.png\"", K, "[1, 0.2, 0, 0, 1, 0, 0, 0, 1]", "[0, 0, 1]", "")];
     let e = error_of(&doc(PROXY, &views));
     assert!(e.starts_with("bad.json:7: views[3].R: not a rotation: max |R^T R - I| = "), "{e}");
 }
@@ -157,7 +162,10 @@ fn wrong_types() {
     assert_eq!(error_of(&doc(PROXY, &views)), "bad.json:4: views[0].image: expected a string, got a number");
     let views = [view("\"a.png\"", K, ID, "[0, \"x\", 1]", "")];
     assert_eq!(error_of(&doc(PROXY, &views)), "bad.json:4: views[0].t[1]: expected a number, got a string");
-    assert_eq!(error_of(&doc(PROXY, &[]).replace("\"views\": [\n\n  ]", "\"views\": {}")), "bad.json:3: views: expected an array, got an object");
+    assert_eq!(
+        error_of(&doc(PROXY, &[]).replace("\"views\": [\n\n  ]", "\"views\": {}")),
+        "bad.json:3: views: expected an array, got an object"
+    );
 }
 
 #[test]

@@ -101,7 +101,10 @@ fn annotations_agree_with_the_geometry() {
             let b = a.bbox_obj.expect("bbox_obj");
             for v in &verts {
                 let (u, w) = entry.camera.k.project(a.pose.apply(*v)).expect("in front of the camera");
-                assert!(u >= b[0] && u <= b[0] + b[2] - 1.0 && w >= b[1] && w <= b[1] + b[3] - 1.0, "({u}, {w}) outside bbox_obj {b:?}");
+                assert!(
+                    u >= b[0] && u <= b[0] + b[2] - 1.0 && w >= b[1] && w <= b[1] + b[3] - 1.0,
+                    "({u}, {w}) outside bbox_obj {b:?}"
+                );
             }
             // The mask is non-empty, its box is bbox_visib, inside bbox_obj.
             let mask = load_rgb(scene.dir.join("mask_visib").join(format!("{:06}_000000.png", entry.im_id))).unwrap();
@@ -129,7 +132,10 @@ fn annotations_agree_with_the_geometry() {
         assert_eq!(set.views.len(), 2);
         let proxy = ds.proxy_box(obj).unwrap();
         for j in 0..3 {
-            assert!((set.proxy.centre[j] - proxy.centre[j]).abs() < 1e-9 && (set.proxy.size[j] - proxy.size[j]).abs() < 1e-9);
+            assert!(
+                (set.proxy.centre[j] - proxy.centre[j]).abs() < 1e-9
+                    && (set.proxy.size[j] - proxy.size[j]).abs() < 1e-9
+            );
         }
         let train = ds.open_scene("train", obj).unwrap();
         for (im, v) in set.views.iter().enumerate() {

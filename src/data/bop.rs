@@ -275,7 +275,9 @@ impl Scene {
 
     /// `(im_id, annotation)` for every instance of `obj_id` in the scene.
     pub fn annotations_of(&self, obj_id: u32) -> impl Iterator<Item = (u32, &ObjectAnnotation)> + '_ {
-        self.gt.iter().flat_map(move |(&im, objs)| objs.iter().filter(move |o| o.obj_id == obj_id).map(move |o| (im, o)))
+        self.gt
+            .iter()
+            .flat_map(move |(&im, objs)| objs.iter().filter(move |o| o.obj_id == obj_id).map(move |o| (im, o)))
     }
 
     /// Path of the RGB image: png preferred, jpg when only that exists.
@@ -621,7 +623,8 @@ impl SceneWriter {
 }
 
 fn write_json(path: &Path, v: &Json) -> Result<()> {
-    let mut s = serde_json::to_string_pretty(v).map_err(|e| DataError::invalid(path.display().to_string(), e.to_string()))?;
+    let mut s =
+        serde_json::to_string_pretty(v).map_err(|e| DataError::invalid(path.display().to_string(), e.to_string()))?;
     s.push('\n');
     write_bytes(path, s.as_bytes())
 }
@@ -649,7 +652,9 @@ fn model_info_json(m: &ModelInfo) -> Result<Json> {
         let mut list = Vec::new();
         for c in &m.symmetries_continuous {
             let offset = c.offset.map(|x| x / MM);
-            list.push(json!({ "axis": json::finite_array(&c.axis, &what)?, "offset": json::finite_array(&offset, &what)? }));
+            list.push(
+                json!({ "axis": json::finite_array(&c.axis, &what)?, "offset": json::finite_array(&offset, &what)? }),
+            );
         }
         v["symmetries_continuous"] = Json::Array(list);
     }

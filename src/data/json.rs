@@ -329,12 +329,7 @@ impl<'a> Node<'a> {
 
     /// An error about this value, located at its line.
     pub fn err(&self, msg: impl Into<String>) -> DataError {
-        DataError::Field {
-            path: self.path.to_path_buf(),
-            line: self.v.line,
-            field: self.field_name(),
-            msg: msg.into(),
-        }
+        DataError::Field { path: self.path.to_path_buf(), line: self.v.line, field: self.field_name(), msg: msg.into() }
     }
 
     fn type_name(&self) -> &'static str {

@@ -9,7 +9,9 @@ pub mod ply;
 pub mod refset;
 pub mod synth;
 
-pub use bop::{BopCamera, BopDataset, BopWriter, ImageEntry, ModelInfo, ObjectAnnotation, Scene, SceneCamera, SceneWriter};
+pub use bop::{
+    BopCamera, BopDataset, BopWriter, ImageEntry, ModelInfo, ObjectAnnotation, Scene, SceneCamera, SceneWriter,
+};
 pub use error::{DataError, Result};
 pub use ply::{PlyFormat, PlyMesh};
 pub use refset::{RefSet, RefView};

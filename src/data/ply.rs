@@ -146,7 +146,9 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header> {
             }
             ["property", rest @ ..] => {
                 let el = elements.last_mut().ok_or_else(|| ply_err(path, at.clone(), "property before any element"))?;
-                el.props.push(parse_property(rest).ok_or_else(|| ply_err(path, at, format!("bad property line {line:?}")))?);
+                el.props.push(
+                    parse_property(rest).ok_or_else(|| ply_err(path, at, format!("bad property line {line:?}")))?,
+                );
             }
             ["end_header"] => break,
             _ => return Err(ply_err(path, at, format!("unexpected header line {line:?}"))),

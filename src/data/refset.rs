@@ -192,10 +192,7 @@ fn parse_view(v: Node<'_>, base: &Path) -> Result<RefView> {
 fn view_json(v: &RefView, i: usize, base: &Path) -> Result<String> {
     let what = |f: &str| format!("reference set: views[{i}].{f}");
     let image = path_for_file(&v.image, base);
-    let image = image
-        .to_str()
-        .ok_or_else(|| DataError::invalid(what("image"), "path is not valid UTF-8"))?
-        .to_string();
+    let image = image.to_str().ok_or_else(|| DataError::invalid(what("image"), "path is not valid UTF-8"))?.to_string();
     let mut s = format!(
         "{{\"image\": {}, \"K\": {}, \"R\": {}, \"t\": {}",
         serde_json::Value::String(image),

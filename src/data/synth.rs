@@ -132,7 +132,9 @@ impl Texture {
         let scale = extent * rng.random_range(0.08..0.2);
         let dir = random_unit(rng);
         let spots = (0..rng.random_range(3..8))
-            .map(|_| (centre + random_unit(rng) * extent * 0.5, extent * rng.random_range(0.05..0.15), random_color(rng)))
+            .map(|_| {
+                (centre + random_unit(rng) * extent * 0.5, extent * rng.random_range(0.05..0.15), random_color(rng))
+            })
             .collect();
         Texture { pattern, colors, scale, dir, noise_seed: rng.random(), spots }
     }
@@ -275,7 +277,14 @@ pub struct RenderedView {
 }
 
 /// Render `obj` at `pose` over a random background with a random light.
-pub fn render_view(obj: &SynthObject, k: &Intrinsics, pose: &Pose, w: u32, h: u32, rng: &mut ChaCha8Rng) -> Result<RenderedView> {
+pub fn render_view(
+    obj: &SynthObject,
+    k: &Intrinsics,
+    pose: &Pose,
+    w: u32,
+    h: u32,
+    rng: &mut ChaCha8Rng,
+) -> Result<RenderedView> {
     let mesh = obj.raster_mesh()?;
     let geo = |source| DataError::Geometry { what: format!("rendering object {}", obj.obj_id), source };
     let out = rasterize(&mesh, k, pose, w as usize, h as usize, &RasterOptions::default()).map_err(geo)?;
@@ -343,7 +352,8 @@ fn visible_fraction(
     visible: u64,
     bbox_obj: Option<[f64; 4]>,
 ) -> Result<f64> {
-    let inside = bbox_obj.is_some_and(|b| b[0] >= 0.0 && b[1] >= 0.0 && b[0] + b[2] <= w as f64 && b[1] + b[3] <= h as f64);
+    let inside =
+        bbox_obj.is_some_and(|b| b[0] >= 0.0 && b[1] >= 0.0 && b[0] + b[2] <= w as f64 && b[1] + b[3] <= h as f64);
     if inside || visible == 0 {
         return Ok(if visible == 0 { 0.0 } else { 1.0 });
     }
@@ -588,7 +598,9 @@ fn hash(mut h: u32) -> f64 {
 }
 
 fn lattice(ix: i64, iy: i64, iz: i64, seed: u32) -> f64 {
-    let h = (ix as u32).wrapping_mul(0x8da6_b343) ^ (iy as u32).wrapping_mul(0xd816_3841) ^ (iz as u32).wrapping_mul(0xcb1a_b31f);
+    let h = (ix as u32).wrapping_mul(0x8da6_b343)
+        ^ (iy as u32).wrapping_mul(0xd816_3841)
+        ^ (iz as u32).wrapping_mul(0xcb1a_b31f);
     hash(h ^ seed)
 }
 
