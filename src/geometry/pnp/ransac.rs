@@ -19,7 +19,11 @@ use rand_chacha::ChaCha8Rng;
 
 use super::super::camera::{Intrinsics, Pose};
 use super::super::error::{check_intrinsics, GeometryError, Result};
-use super::{normalize_points, refine_lm_unchecked, sqpnp::check_configuration, sqpnp::solve_unchecked, validate};
+use super::{normalize_points, refine_lm_unchecked, sqpnp::check_configuration, sqpnp::solve_unchecked, sqpnp::solve_with, validate};
+
+/// SQP stopping tolerance (`|delta|^2`) of the minimal solver: `|delta| < 1e-4`
+/// is ~0.05 px at f = 500 px, far below the inlier threshold.
+const MINIMAL_SQP_TOLERANCE: f64 = 1e-8;
 
 /// RANSAC options (defaults = SPEC 6).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -170,7 +174,7 @@ pub fn solve_pnp_ransac(
             sample_obj[s] = object[idx[s]];
             sample_img[s] = norm[idx[s]];
         }
-        let Ok(sol) = solve_unchecked(&sample_obj, &sample_img, None) else { continue };
+        let Ok(sol) = solve_with(&sample_obj, &sample_img, None, MINIMAL_SQP_TOLERANCE) else { continue };
         let best_count = best.as_ref().map_or(0, |b| b.1.count);
         let sc = score(object, image, k, &sol.pose, thr2, best_count);
         let better = match &best {
@@ -187,8 +191,10 @@ pub fn solve_pnp_ransac(
         return Err(GeometryError::RansacFailed(iterations));
     }
 
+    // Refit on the hypothesis' inliers (always kept: it uses all of them),
+    // then re-evaluate and refit while the inlier set grows.
     let mut inliers = inliers_of(object, image, k, &pose, thr2);
-    for _ in 0..3 {
+    for round in 0..4 {
         if inliers.len() < 4 {
             break;
         }
@@ -197,11 +203,11 @@ pub fn solve_pnp_ransac(
         let wts: Option<Vec<f64>> = weights.map(|w| inliers.iter().map(|&i| w[i]).collect());
         let Ok(sol) = solve_unchecked(&obj, &img, wts.as_deref()) else { break };
         let new_inliers = inliers_of(object, image, k, &sol.pose, thr2);
-        if new_inliers.len() < inliers.len() {
+        if round > 0 && new_inliers.len() < inliers.len() {
             break;
         }
-        let same = new_inliers == inliers;
         pose = sol.pose;
+        let same = new_inliers == inliers;
         inliers = new_inliers;
         if same {
             break;

@@ -57,8 +57,15 @@ pub fn sqpnp(object: &[DVec3], image_norm: &[DVec2], weights: Option<&[f64]>) ->
     solve_unchecked(object, image_norm, weights)
 }
 
-/// SQPnP without re-validating the inputs (used by RANSAC).
+/// SQPnP without re-validating the inputs.
 pub(crate) fn solve_unchecked(object: &[DVec3], image: &[DVec2], weights: Option<&[f64]>) -> Result<SqpnpSolution> {
+    solve_with(object, image, weights, SQP_SQUARED_TOLERANCE)
+}
+
+/// SQPnP with a given SQP stopping tolerance on `|delta|^2`. RANSAC's minimal
+/// solver uses a looser one (hypotheses only rank inliers; the final refit
+/// uses the default `1e-10`).
+pub(crate) fn solve_with(object: &[DVec3], image: &[DVec2], weights: Option<&[f64]>, sqp_tol: f64) -> Result<SqpnpSolution> {
     let n = object.len();
     let w = |i: usize| weights.map_or(1.0, |w| w[i]);
     let wsum: f64 = (0..n).map(w).sum();
@@ -178,7 +185,7 @@ pub(crate) fn solve_unchecked(object: &[DVec3], image: &[DVec2], weights: Option
         }
         for sign in [1.0, -1.0] {
             if let Some(r0) = nearest_rotation(&(e * sign)) {
-                if let Some(r) = run_sqp(r0, &omega) {
+                if let Some(r) = run_sqp(r0, &omega, sqp_tol) {
                     consider(r, best);
                 }
             }
@@ -250,12 +257,95 @@ fn orthogonality_sq_error(r: &V9) -> f64 {
     (m * m.transpose() - Matrix3::identity()).norm_squared()
 }
 
-/// Nearest rotation (Frobenius) of a row-major 3x3 matrix, by SVD.
+/// Solve the SPD system `a x = b` by an in-place Cholesky factorization
+/// (small fixed sizes; `None` if `a` is not numerically positive definite).
+#[inline]
+fn chol_solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
+    for j in 0..N {
+        let mut d = a[j][j];
+        for k in 0..j {
+            d -= a[j][k] * a[j][k];
+        }
+        if !(d > 1e-300) {
+            return None;
+        }
+        let d = d.sqrt();
+        a[j][j] = d;
+        for i in j + 1..N {
+            let mut v = a[i][j];
+            for k in 0..j {
+                v -= a[i][k] * a[j][k];
+            }
+            a[i][j] = v / d;
+        }
+    }
+    for i in 0..N {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= a[i][k] * b[k];
+        }
+        b[i] = v / a[i][i];
+    }
+    for i in (0..N).rev() {
+        let mut v = b[i];
+        for k in i + 1..N {
+            v -= a[k][i] * b[k];
+        }
+        b[i] = v / a[i][i];
+    }
+    Some(b)
+}
+
+/// Row-major 3x3 cofactor matrix (`det(M) M^-T`) and determinant.
+#[inline]
+fn cofactor(m: &[f64; 9]) -> ([f64; 9], f64) {
+    let c = [
+        m[4] * m[8] - m[5] * m[7],
+        m[5] * m[6] - m[3] * m[8],
+        m[3] * m[7] - m[4] * m[6],
+        m[2] * m[7] - m[1] * m[8],
+        m[0] * m[8] - m[2] * m[6],
+        m[1] * m[6] - m[0] * m[7],
+        m[1] * m[5] - m[2] * m[4],
+        m[2] * m[3] - m[0] * m[5],
+        m[0] * m[4] - m[1] * m[3],
+    ];
+    let det = m[0] * c[0] + m[1] * c[1] + m[2] * c[2];
+    (c, det)
+}
+
+/// Nearest rotation (Frobenius) of a row-major 3x3 matrix.
+///
+/// For `det > 0` this is the orthogonal polar factor, computed by the scaled
+/// Newton iteration `X <- (g X + (g X)^-T) / 2`, `g = |det X|^(-1/3)`
+/// (quadratic convergence, a few 3x3 cofactor evaluations); otherwise, or if
+/// the iteration does not converge, by SVD (`U diag(1, 1, det(U V^T)) V^T`).
 pub(crate) fn nearest_rotation(r: &V9) -> Option<V9> {
-    let m = Matrix3::new(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]);
-    if !m.iter().all(|v| v.is_finite()) {
+    if !r.iter().all(|v| v.is_finite()) {
         return None;
     }
+    let mut x = [r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]];
+    let (_, d0) = cofactor(&x);
+    let n2 = r.norm_squared();
+    if d0 > 1e-12 * n2 * n2.sqrt() {
+        for _ in 0..20 {
+            let (c, det) = cofactor(&x);
+            if !(det > 0.0) {
+                break;
+            }
+            let g = 1.0 / det.abs().cbrt();
+            let mut diff = 0.0;
+            for i in 0..9 {
+                let nx = 0.5 * (g * x[i] + c[i] / (g * det));
+                diff += (nx - x[i]) * (nx - x[i]);
+                x[i] = nx;
+            }
+            if diff < 1e-26 {
+                return Some(V9::from_column_slice(&x));
+            }
+        }
+    }
+    let m = Matrix3::new(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]);
     let svd = m.svd(true, true);
     let (u, vt) = (svd.u?, svd.v_t?);
     let d = (u * vt).determinant();
@@ -268,12 +358,12 @@ pub(crate) fn nearest_rotation(r: &V9) -> Option<V9> {
 }
 
 /// Run SQP from `r0`; returns the projected rotation (row-major).
-fn run_sqp(r0: V9, omega: &M9) -> Option<V9> {
+fn run_sqp(r0: V9, omega: &M9, tol: f64) -> Option<V9> {
     let mut r = r0;
     for _ in 0..SQP_MAX_STEPS {
         let delta = sqp_step(&r, omega)?;
         r += delta;
-        if delta.norm_squared() < SQP_SQUARED_TOLERANCE {
+        if delta.norm_squared() < tol {
             break;
         }
     }
@@ -283,108 +373,78 @@ fn run_sqp(r0: V9, omega: &M9) -> Option<V9> {
     nearest_rotation(&r)
 }
 
-/// One SQP step: minimize `(r + d)^T Omega (r + d)` s.t. `h(r) + H^T d = 0`.
+/// One SQP step: minimize `(r + d)^T Omega (r + d)` s.t. `h(r) + H^T d = 0`,
+/// where `h` are the 6 orthogonality constraints and `H = dh/dr` (9 x 6).
+///
+/// `d = d_p + N z`: `d_p = -H (H^T H)^-1 h` is the minimum-norm solution of the
+/// linearized constraints (in the range of `H`), and `N` (9 x 3, orthonormal)
+/// spans the null space of `H^T`, i.e. the `d` with `d_R R^T` skew-symmetric:
+/// `d_R = S_k R^-T` for the three skew generators `S_k`. `z` minimizes the
+/// quadratic model over that null space: `(N^T Omega N) z = -N^T Omega (r + d_p)`.
 fn sqp_step(r: &V9, omega: &M9) -> Option<V9> {
-    let r1 = [r[0], r[1], r[2]];
-    let r2 = [r[3], r[4], r[5]];
-    let r3 = [r[6], r[7], r[8]];
+    let row = |i: usize| [r[3 * i], r[3 * i + 1], r[3 * i + 2]];
+    let (r1, r2, r3) = (row(0), row(1), row(2));
     let dot = |a: &[f64; 3], b: &[f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-    let h = [
-        dot(&r1, &r1) - 1.0,
-        dot(&r2, &r2) - 1.0,
-        dot(&r3, &r3) - 1.0,
-        dot(&r1, &r2),
-        dot(&r2, &r3),
-        dot(&r1, &r3),
+    let (n11, n22, n33) = (dot(&r1, &r1), dot(&r2, &r2), dot(&r3, &r3));
+    let (d12, d23, d13) = (dot(&r1, &r2), dot(&r2, &r3), dot(&r1, &r3));
+    let h = [n11 - 1.0, n22 - 1.0, n33 - 1.0, d12, d23, d13];
+    // H columns (as 3x3 row blocks [row1 | row2 | row3]):
+    //   c0 = [2r1, 0, 0], c1 = [0, 2r2, 0], c2 = [0, 0, 2r3],
+    //   c3 = [r2, r1, 0], c4 = [0, r3, r2], c5 = [r3, 0, r1].
+    // Gram matrix H^T H from the row dot products.
+    let g = [
+        [4.0 * n11, 0.0, 0.0, 2.0 * d12, 0.0, 2.0 * d13],
+        [0.0, 4.0 * n22, 0.0, 2.0 * d12, 2.0 * d23, 0.0],
+        [0.0, 0.0, 4.0 * n33, 0.0, 2.0 * d23, 2.0 * d13],
+        [2.0 * d12, 2.0 * d12, 0.0, n22 + n11, d13, d23],
+        [0.0, 2.0 * d23, 2.0 * d23, d13, n33 + n22, d12],
+        [2.0 * d13, 0.0, 2.0 * d13, d23, d12, n33 + n11],
     ];
-    // Columns of H = dh/dr (9 x 6).
-    let mut cols = [[0.0f64; 9]; 6];
+    let y = chol_solve(g, h)?;
+    // d_p = -H y
+    let mut dp = V9::zeros();
     for k in 0..3 {
-        cols[0][k] = 2.0 * r1[k];
-        cols[1][3 + k] = 2.0 * r2[k];
-        cols[2][6 + k] = 2.0 * r3[k];
-        cols[3][k] = r2[k];
-        cols[3][3 + k] = r1[k];
-        cols[4][3 + k] = r3[k];
-        cols[4][6 + k] = r2[k];
-        cols[5][k] = r3[k];
-        cols[5][6 + k] = r1[k];
+        dp[k] = -(2.0 * r1[k] * y[0] + r2[k] * y[3] + r3[k] * y[5]);
+        dp[3 + k] = -(2.0 * r2[k] * y[1] + r1[k] * y[3] + r3[k] * y[4]);
+        dp[6 + k] = -(2.0 * r3[k] * y[2] + r2[k] * y[4] + r1[k] * y[5]);
     }
-    // Modified Gram-Schmidt: H = Q U.
-    let mut q = [[0.0f64; 9]; 6];
-    let mut u = [[0.0f64; 6]; 6];
-    for k in 0..6 {
-        let mut v = cols[k];
-        for j in 0..k {
-            let d: f64 = (0..9).map(|i| q[j][i] * v[i]).sum();
-            u[j][k] = d;
-            for i in 0..9 {
-                v[i] -= d * q[j][i];
+    // Null space of H^T: rows of S_k C where C = R^-T up to scale (cofactor matrix).
+    let (c, det) = cofactor(&[r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]]);
+    if !(det.abs() > 1e-12) {
+        return None;
+    }
+    let cr = |i: usize| [c[3 * i], c[3 * i + 1], c[3 * i + 2]];
+    let (c1, c2, c3) = (cr(0), cr(1), cr(2));
+    let z3 = [0.0; 3];
+    let neg = |a: [f64; 3]| [-a[0], -a[1], -a[2]];
+    // S_x = [[0,0,0],[0,0,-1],[0,1,0]] etc.: S C has rows (0, -c3, c2), (c3, 0, -c1), (-c2, c1, 0).
+    let raw = [[z3, neg(c3), c2], [c3, z3, neg(c1)], [neg(c2), c1, z3]];
+    let mut nmat = SMatrix::<f64, 9, 3>::zeros();
+    for (j, blocks) in raw.iter().enumerate() {
+        let mut v = V9::zeros();
+        for b in 0..3 {
+            for k in 0..3 {
+                v[3 * b + k] = blocks[b][k];
             }
         }
-        let nrm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        for _pass in 0..2 {
+            for i in 0..j {
+                let d = nmat.column(i).dot(&v);
+                v -= nmat.column(i) * d;
+            }
+        }
+        let nrm = v.norm();
         if !(nrm > 1e-12) {
             return None;
         }
-        u[k][k] = nrm;
-        for i in 0..9 {
-            q[k][i] = v[i] / nrm;
-        }
-    }
-    // U^T y = -h (forward substitution), particular solution Q y.
-    let mut y = [0.0f64; 6];
-    for k in 0..6 {
-        let mut s = -h[k];
-        for j in 0..k {
-            s -= u[j][k] * y[j];
-        }
-        y[k] = s / u[k][k];
-    }
-    let mut dp = V9::zeros();
-    for k in 0..6 {
-        for i in 0..9 {
-            dp[i] += q[k][i] * y[k];
-        }
-    }
-    // Null space of H^T: 3 orthonormal vectors completing Q.
-    let mut basis: Vec<[f64; 9]> = q.to_vec();
-    let mut nmat = SMatrix::<f64, 9, 3>::zeros();
-    for c in 0..3 {
-        // Pick the standard basis vector with the largest residual.
-        let mut best_j = 0;
-        let mut best_res = -1.0;
-        for j in 0..9 {
-            let res = 1.0 - basis.iter().map(|b| b[j] * b[j]).sum::<f64>();
-            if res > best_res {
-                best_res = res;
-                best_j = j;
-            }
-        }
-        let mut v = [0.0f64; 9];
-        v[best_j] = 1.0;
-        for _pass in 0..2 {
-            for b in &basis {
-                let d: f64 = (0..9).map(|i| b[i] * v[i]).sum();
-                for i in 0..9 {
-                    v[i] -= d * b[i];
-                }
-            }
-        }
-        let nrm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if !(nrm > 1e-8) {
-            return None;
-        }
-        for i in 0..9 {
-            v[i] /= nrm;
-            nmat[(i, c)] = v[i];
-        }
-        basis.push(v);
+        nmat.set_column(j, &(v / nrm));
     }
     let nt_omega = nmat.transpose() * omega;
     let wm: Matrix3<f64> = nt_omega * nmat;
     let rhs: Vector3<f64> = -(nt_omega * (r + dp));
-    let z = match wm.cholesky() {
-        Some(ch) => ch.solve(&rhs),
+    let wa = [[wm[(0, 0)], wm[(0, 1)], wm[(0, 2)]], [wm[(1, 0)], wm[(1, 1)], wm[(1, 2)]], [wm[(2, 0)], wm[(2, 1)], wm[(2, 2)]]];
+    let z = match chol_solve(wa, [rhs[0], rhs[1], rhs[2]]) {
+        Some(z) => Vector3::new(z[0], z[1], z[2]),
         None => match wm.try_inverse() {
             Some(inv) => inv * rhs,
             None => Vector3::zeros(),
