@@ -19,7 +19,10 @@ use rand_chacha::ChaCha8Rng;
 
 use super::super::camera::{Intrinsics, Pose};
 use super::super::error::{check_intrinsics, GeometryError, Result};
-use super::{normalize_points, refine_lm_unchecked, sqpnp::check_configuration, sqpnp::solve_unchecked, sqpnp::solve_with, validate};
+use super::{
+    normalize_points, refine_lm_unchecked, sqpnp::check_configuration, sqpnp::solve_unchecked, sqpnp::solve_with,
+    validate,
+};
 
 /// SQP stopping tolerance (`|delta|^2`) of the minimal solver: `|delta| < 1e-4`
 /// is ~0.05 px at f = 500 px, far below the inlier threshold.
@@ -47,7 +50,14 @@ pub struct RansacOptions {
 
 impl Default for RansacOptions {
     fn default() -> Self {
-        Self { threshold_px: 5.0, max_iterations: 1000, confidence: 0.999, seed: 0, refine_lm: false, lm_iterations: 20 }
+        Self {
+            threshold_px: 5.0,
+            max_iterations: 1000,
+            confidence: 0.999,
+            seed: 0,
+            refine_lm: false,
+            lm_iterations: 20,
+        }
     }
 }
 
@@ -92,7 +102,10 @@ fn score(object: &[DVec3], image: &[DVec2], k: &Intrinsics, pose: &Pose, thr2: f
             outliers += 1;
             if outliers > max_out {
                 // Cannot reach `stop_below` inliers any more.
-                return Score { count: 0, msac: f64::INFINITY };
+                return Score {
+                    count: 0,
+                    msac: f64::INFINITY,
+                };
             }
         }
     }
@@ -139,13 +152,22 @@ pub fn solve_pnp_ransac(
     check_intrinsics(k)?;
     validate(object, image, weights)?;
     if !(opts.threshold_px.is_finite() && opts.threshold_px > 0.0) {
-        return Err(GeometryError::InvalidOption { name: "threshold_px", value: opts.threshold_px });
+        return Err(GeometryError::InvalidOption {
+            name: "threshold_px",
+            value: opts.threshold_px,
+        });
     }
     if !(opts.confidence > 0.0 && opts.confidence < 1.0) {
-        return Err(GeometryError::InvalidOption { name: "confidence", value: opts.confidence });
+        return Err(GeometryError::InvalidOption {
+            name: "confidence",
+            value: opts.confidence,
+        });
     }
     if opts.max_iterations == 0 {
-        return Err(GeometryError::InvalidOption { name: "max_iterations", value: 0.0 });
+        return Err(GeometryError::InvalidOption {
+            name: "max_iterations",
+            value: 0.0,
+        });
     }
     check_configuration(object, image)?;
     let n = object.len();
@@ -174,7 +196,9 @@ pub fn solve_pnp_ransac(
             sample_obj[s] = object[idx[s]];
             sample_img[s] = norm[idx[s]];
         }
-        let Ok(sol) = solve_with(&sample_obj, &sample_img, None, MINIMAL_SQP_TOLERANCE) else { continue };
+        let Ok(sol) = solve_with(&sample_obj, &sample_img, None, MINIMAL_SQP_TOLERANCE) else {
+            continue;
+        };
         let best_count = best.as_ref().map_or(0, |b| b.1.count);
         let sc = score(object, image, k, &sol.pose, thr2, best_count);
         let better = match &best {
@@ -186,7 +210,9 @@ pub fn solve_pnp_ransac(
             best = Some((sol.pose, sc));
         }
     }
-    let Some((mut pose, best_score)) = best else { return Err(GeometryError::RansacFailed(iterations)) };
+    let Some((mut pose, best_score)) = best else {
+        return Err(GeometryError::RansacFailed(iterations));
+    };
     if best_score.count < 4 {
         return Err(GeometryError::RansacFailed(iterations));
     }
@@ -201,7 +227,9 @@ pub fn solve_pnp_ransac(
         let obj: Vec<DVec3> = inliers.iter().map(|&i| object[i]).collect();
         let img: Vec<DVec2> = inliers.iter().map(|&i| norm[i]).collect();
         let wts: Option<Vec<f64>> = weights.map(|w| inliers.iter().map(|&i| w[i]).collect());
-        let Ok(sol) = solve_unchecked(&obj, &img, wts.as_deref()) else { break };
+        let Ok(sol) = solve_unchecked(&obj, &img, wts.as_deref()) else {
+            break;
+        };
         let new_inliers = inliers_of(object, image, k, &sol.pose, thr2);
         if round > 0 && new_inliers.len() < inliers.len() {
             break;
@@ -227,5 +255,9 @@ pub fn solve_pnp_ransac(
     if inliers.len() < 4 {
         return Err(GeometryError::RansacFailed(iterations));
     }
-    Ok(PnpResult { pose, inliers, iterations })
+    Ok(PnpResult {
+        pose,
+        inliers,
+        iterations,
+    })
 }

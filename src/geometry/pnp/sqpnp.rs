@@ -65,7 +65,12 @@ pub(crate) fn solve_unchecked(object: &[DVec3], image: &[DVec2], weights: Option
 /// SQPnP with a given SQP stopping tolerance on `|delta|^2`. RANSAC's minimal
 /// solver uses a looser one (hypotheses only rank inliers; the final refit
 /// uses the default `1e-10`).
-pub(crate) fn solve_with(object: &[DVec3], image: &[DVec2], weights: Option<&[f64]>, sqp_tol: f64) -> Result<SqpnpSolution> {
+pub(crate) fn solve_with(
+    object: &[DVec3],
+    image: &[DVec2],
+    weights: Option<&[f64]>,
+    sqp_tol: f64,
+) -> Result<SqpnpSolution> {
     let n = object.len();
     let w = |i: usize| weights.map_or(1.0, |w| w[i]);
     let wsum: f64 = (0..n).map(w).sum();
@@ -114,7 +119,11 @@ pub(crate) fn solve_with(object: &[DVec3], image: &[DVec2], weights: Option<&[f6
             continue;
         }
         let (x, y) = (image[i].x, image[i].y);
-        let q = [[wi, 0.0, -wi * x], [0.0, wi, -wi * y], [-wi * x, -wi * y, wi * (x * x + y * y)]];
+        let q = [
+            [wi, 0.0, -wi * x],
+            [0.0, wi, -wi * y],
+            [-wi * x, -wi * y, wi * (x * x + y * y)],
+        ];
         let m = [pts[i].x, pts[i].y, pts[i].z];
         let mm = [
             [m[0] * m[0], m[0] * m[1], m[0] * m[2]],
@@ -142,7 +151,9 @@ pub(crate) fn solve_with(object: &[DVec3], image: &[DVec2], weights: Option<&[f6
     if !(qmin > 1e-12 * qmax) {
         return Err(GeometryError::Degenerate("image points are identical"));
     }
-    let qinv = qsum.try_inverse().ok_or(GeometryError::Degenerate("image points are identical"))?;
+    let qinv = qsum
+        .try_inverse()
+        .ok_or(GeometryError::Degenerate("image points are identical"))?;
     let p_mat: M39 = -(qinv * qb);
     omega += qb.transpose() * p_mat;
     // Symmetrize against rounding.
@@ -216,7 +227,10 @@ pub(crate) fn solve_with(object: &[DVec3], image: &[DVec2], weights: Option<&[f6
     let t_norm = DVec3::new(t[0], t[1], t[2]);
     // X_cam = R M + t = scale (R M' + t'), M' = (M - mean)/scale.
     let t_full = t_norm * scale - rot * mean;
-    Ok(SqpnpSolution { pose: Pose::new(rot, t_full), cost })
+    Ok(SqpnpSolution {
+        pose: Pose::new(rot, t_full),
+        cost,
+    })
 }
 
 /// Whether the object points (unweighted) are all identical or collinear, and
@@ -354,7 +368,9 @@ pub(crate) fn nearest_rotation(r: &V9) -> Option<V9> {
         dm[(2, 2)] = -1.0;
     }
     let q = u * dm * vt;
-    Some(V9::from_iterator((0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| q[(i, j)])))
+    Some(V9::from_iterator(
+        (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| q[(i, j)]),
+    ))
 }
 
 /// Run SQP from `r0`; returns the projected rotation (row-major).
@@ -442,7 +458,11 @@ fn sqp_step(r: &V9, omega: &M9) -> Option<V9> {
     let nt_omega = nmat.transpose() * omega;
     let wm: Matrix3<f64> = nt_omega * nmat;
     let rhs: Vector3<f64> = -(nt_omega * (r + dp));
-    let wa = [[wm[(0, 0)], wm[(0, 1)], wm[(0, 2)]], [wm[(1, 0)], wm[(1, 1)], wm[(1, 2)]], [wm[(2, 0)], wm[(2, 1)], wm[(2, 2)]]];
+    let wa = [
+        [wm[(0, 0)], wm[(0, 1)], wm[(0, 2)]],
+        [wm[(1, 0)], wm[(1, 1)], wm[(1, 2)]],
+        [wm[(2, 0)], wm[(2, 1)], wm[(2, 2)]],
+    ];
     let z = match chol_solve(wa, [rhs[0], rhs[1], rhs[2]]) {
         Some(z) => Vector3::new(z[0], z[1], z[2]),
         None => match wm.try_inverse() {
