@@ -5,4 +5,5 @@
 pub mod data;
 pub mod geometry;
 pub mod gpu;
+pub mod model;
 pub mod viz;

@@ -65,8 +65,11 @@ pub fn linear(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, act: Act, 
     let res = residual.unwrap_or(b);
     let sg = rec.gpu().subgroup_size().filter(|_| rec.gpu().variant() == Variant::Fast && k % 4 == 0);
     if let Some(sg) = sg {
-        let spec = KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg).subgroups();
-        rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(4)), u(m.div_ceil(8)), 1])?;
+        let env = |k: &str, d: u32| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
+        let (ra, cb) = (env("MFOS_RA", 2), env("MFOS_CB", 2));
+        let spec = KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg).with("RA", ra).with("CB", cb).subgroups();
+        let (tm, tn) = ((ra * sg) as usize, (cb * sg) as usize);
+        rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(tn)), u(m.div_ceil(tm)), 1])?;
     } else {
         let spec = KernelSpec::new("linear.wgsl", shaders::LINEAR, "main");
         rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(64)), u(m.div_ceil(64)), 1])?;
@@ -291,5 +294,44 @@ pub fn unpatchify(rec: &mut Recorder, tokens: &Tensor, patch: usize, channels: u
     let spec = KernelSpec::new("patch.wgsl", shaders::PATCH, "unpatchify");
     let groups = elementwise_groups(rec, out.numel());
     rec.dispatch(OP, &spec, &[u(bsz), u(channels), u(n), u(patch), mode as u32], &[tokens, &out], groups)?;
+    Ok(out)
+}
+
+/// Batch entries `[start, start+len)` of a `[B, ...]` tensor, as a new tensor.
+pub fn slice_batch(rec: &mut Recorder, t: &Tensor, start: usize, len: usize) -> Result<Tensor> {
+    let s = t.shape();
+    if s.is_empty() || len == 0 || start + len > s[0] {
+        return Err(GpuError::Shape { op: "slice_batch", tensor: t.name().into(), expected: format!("at least {} batch entries", start + len), got: s.to_vec() });
+    }
+    let per = t.numel() / s[0];
+    let mut shape = s.to_vec();
+    shape[0] = len;
+    let out = rec.gpu().alloc(&format!("{}[{start}..{}]", t.name(), start + len), &shape)?;
+    rec.copy(t, start * per, &out, 0, len * per)?;
+    Ok(out)
+}
+
+/// Concatenate `[B_i, ...]` tensors with equal trailing shapes along the batch axis.
+pub fn concat_batch(rec: &mut Recorder, parts: &[Tensor], name: &str) -> Result<Tensor> {
+    let first = parts.first().ok_or(GpuError::Unsupported { op: "concat_batch", detail: "no tensors".into() })?;
+    if parts.len() == 1 {
+        return Ok(first.clone());
+    }
+    let tail = &first.shape()[1..];
+    let mut total = 0;
+    for p in parts {
+        if &p.shape()[1..] != tail {
+            return Err(GpuError::Shape { op: "concat_batch", tensor: p.name().into(), expected: format!("[_, {tail:?}]"), got: p.shape().to_vec() });
+        }
+        total += p.shape()[0];
+    }
+    let mut shape = first.shape().to_vec();
+    shape[0] = total;
+    let out = rec.gpu().alloc(name, &shape)?;
+    let mut off = 0;
+    for p in parts {
+        rec.copy(p, 0, &out, off, p.numel())?;
+        off += p.numel();
+    }
     Ok(out)
 }

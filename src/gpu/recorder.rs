@@ -103,6 +103,24 @@ impl Recorder {
         Ok(())
     }
 
+    /// Copy `n` f32 elements between tensors (slicing and concatenating batches).
+    pub fn copy(&mut self, src: &Tensor, src_off: usize, dst: &Tensor, dst_off: usize, n: usize) -> Result<()> {
+        if src_off + n > src.numel() || dst_off + n > dst.numel() {
+            return Err(GpuError::Shape {
+                op: "copy",
+                tensor: format!("{} -> {}", src.name(), dst.name()),
+                expected: format!("{n} elements from {src_off} into {dst_off} (sizes {} and {})", src.numel(), dst.numel()),
+                got: src.shape().to_vec(),
+            });
+        }
+        let inner = &self.gpu.inner;
+        let encoder = self
+            .encoder
+            .get_or_insert_with(|| inner.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("mfos") }));
+        encoder.copy_buffer_to_buffer(src.buffer(), src_off as u64 * 4, dst.buffer(), dst_off as u64 * 4, n as u64 * 4);
+        Ok(())
+    }
+
     /// Submit what was recorded; reports validation errors wgpu captured.
     pub fn submit(&mut self) -> Result<()> {
         if let Some(enc) = self.encoder.take() {

@@ -1,0 +1,26 @@
+//! Head: a linear layer to p*p*4 values per token, unpatchified to per-pixel
+//! normalized proxy coordinates (3 channels) and a confidence (SPEC 5.3).
+
+use crate::gpu::ops::{self, ConfMode};
+use crate::gpu::{Act, Recorder, Tensor};
+
+use super::blocks::{Linear, VarBuilder};
+use super::error::Result;
+
+pub struct Head {
+    pub linear: Linear,
+    pub patch: usize,
+    pub conf_mode: ConfMode,
+}
+
+impl Head {
+    pub fn load(vb: &VarBuilder, patch: usize, conf_mode: ConfMode) -> Result<Self> {
+        Ok(Head { linear: Linear::load(vb)?, patch, conf_mode })
+    }
+
+    /// `Z` `[Nq, S, dec]` -> `[Nq, 4, N, N]`: channels 0..3 coordinates, 3 confidence.
+    pub fn forward(&self, rec: &mut Recorder, z: &Tensor) -> Result<Tensor> {
+        let t = self.linear.forward(rec, z, Act::None, None)?;
+        Ok(ops::unpatchify(rec, &t, self.patch, 4, self.conf_mode)?)
+    }
+}

@@ -1,0 +1,265 @@
+//! The MFOS network on the GPU, mirroring the PyTorch module tree (SPEC 5).
+//!
+//! ```no_run
+//! # async fn demo(gpu: mfos::gpu::Gpu, q: Vec<f32>, ri: Vec<f32>, rp: Vec<f32>) -> Result<(), mfos::model::ModelError> {
+//! use mfos::model::{Checkpoint, Mfos};
+//! let ckpt = Checkpoint::from_file("weights.safetensors".as_ref())?;
+//! let model = Mfos::load(&gpu, &ckpt)?;
+//! let n = model.config().img_size;
+//! let refs = model.reference_set(&ri, &rp, ri.len() / (3 * n * n))?;   // once per object
+//! let out = model.predict(&q, 1, &refs).await?;                         // per query batch
+//! # Ok(()) }
+//! ```
+
+mod blocks;
+mod config;
+mod decoder;
+mod encoder;
+mod error;
+mod head;
+mod pose_encoder;
+mod weights;
+
+pub use blocks::{Attention, Block, CrossAttention, DecoderBlock, LayerNorm, Linear, MemoryKv, Mlp, PatchEmbed, VarBuilder};
+pub use config::MfosConfig;
+pub use decoder::{Decoder, ReferenceSet};
+pub use encoder::ImageEncoder;
+pub use error::{ModelError, Result};
+pub use head::Head;
+pub use pose_encoder::PoseEncoder;
+pub use weights::{expected_tensors, Checkpoint, Contents, HostTensor, FORMAT_VERSION};
+
+use crate::gpu::ops;
+use crate::gpu::{Gpu, Recorder, Tensor};
+
+/// Default cap on the GPU memory of one reference set's decoder cache.
+pub const DEFAULT_MEMORY_BUDGET: u64 = 4 << 30;
+
+/// Per-pixel network output for a batch of queries.
+#[derive(Clone, Debug)]
+pub struct Prediction {
+    pub num_queries: usize,
+    pub size: usize,
+    /// `[Nq, 3, N, N]` normalized proxy coordinates.
+    pub coords: Vec<f32>,
+    /// `[Nq, 1, N, N]` confidence tau.
+    pub conf: Vec<f32>,
+}
+
+impl Prediction {
+    /// Coordinates `[3, N, N]` and confidence `[N, N]` of query `i`.
+    pub fn query(&self, i: usize) -> (&[f32], &[f32]) {
+        let n2 = self.size * self.size;
+        (&self.coords[i * 3 * n2..(i + 1) * 3 * n2], &self.conf[i * n2..(i + 1) * n2])
+    }
+}
+
+/// The loaded network.
+pub struct Mfos {
+    gpu: Gpu,
+    config: MfosConfig,
+    pub encoder: ImageEncoder,
+    pub pose_encoder: Option<PoseEncoder>,
+    pub decoder: Decoder,
+    pub head: Option<Head>,
+    rope_enc: Tensor,
+    rope_dec: Tensor,
+    /// Cap on one reference set's cache (bytes); see [`DEFAULT_MEMORY_BUDGET`].
+    pub memory_budget: u64,
+}
+
+fn grid_positions(g: usize) -> Vec<[i32; 2]> {
+    (0..g * g).map(|n| [(n / g) as i32, (n % g) as i32]).collect()
+}
+
+impl Mfos {
+    /// Upload a checked checkpoint. A CroCo initialisation loads too, for the image encoder alone.
+    pub fn load(gpu: &Gpu, ckpt: &Checkpoint) -> Result<Mfos> {
+        let c = &ckpt.config;
+        let vb = VarBuilder::new(ckpt, gpu);
+        let full = ckpt.contents == Contents::Full;
+        let pos = grid_positions(c.grid());
+        Ok(Mfos {
+            gpu: gpu.clone(),
+            config: c.clone(),
+            encoder: ImageEncoder::load(&vb, c)?,
+            pose_encoder: if full { Some(PoseEncoder::load(&vb, c)?) } else { None },
+            decoder: Decoder::load(&vb, c)?,
+            head: if full { Some(Head::load(&vb.pp("head"), c.patch_size, c.conf_mode())?) } else { None },
+            rope_enc: ops::rope_table(gpu, &pos, c.enc_head_dim(), c.rope_freq as f32)?,
+            rope_dec: ops::rope_table(gpu, &pos, c.dec_head_dim(), c.rope_freq as f32)?,
+            memory_budget: DEFAULT_MEMORY_BUDGET,
+        })
+    }
+
+    pub fn config(&self) -> &MfosConfig {
+        &self.config
+    }
+
+    pub fn gpu(&self) -> &Gpu {
+        &self.gpu
+    }
+
+    fn pose_encoder(&self) -> Result<&PoseEncoder> {
+        self.pose_encoder.as_ref().ok_or(ModelError::NotInCheckpoint("the pose encoder"))
+    }
+
+    fn head(&self) -> Result<&Head> {
+        self.head.as_ref().ok_or(ModelError::NotInCheckpoint("the head"))
+    }
+
+    /// Upload `count` normalized images `[count, 3, N, N]` after checking the length.
+    pub fn upload_images(&self, what: &str, data: &[f32], count: usize) -> Result<Tensor> {
+        let n = self.config.img_size;
+        if count == 0 || data.len() != count * 3 * n * n {
+            return Err(ModelError::Input {
+                what: what.into(),
+                message: format!("expected [{count}, 3, {n}, {n}] = {} floats, got {}", count * 3 * n * n, data.len()),
+            });
+        }
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(ModelError::Input { what: what.into(), message: format!("non-finite value at index {i}") });
+        }
+        Ok(self.gpu.upload(what, &[count, 3, n, n], data)?)
+    }
+
+    /// How many images of this model fit one batch under the binding-size limit
+    /// (the MLP hidden activations `[B*S, 4*dim]` are the largest tensor).
+    pub fn max_batch(&self) -> usize {
+        let c = &self.config;
+        let widest = [3 * c.enc_embed_dim, c.mlp_hidden(c.enc_embed_dim), 3 * c.dec_embed_dim, c.mlp_hidden(c.dec_embed_dim)]
+            .into_iter()
+            .max()
+            .unwrap_or(1);
+        let per_image = (c.tokens() * widest * 4) as u64;
+        (self.gpu.limits().max_storage_buffer_binding_size as u64 / per_image).max(1) as usize
+    }
+
+    /// Run `f` on batch chunks of `t` (large batches are split to fit device limits).
+    fn chunked(&self, rec: &mut Recorder, t: &Tensor, name: &str, mut f: impl FnMut(&mut Recorder, &Tensor) -> Result<Tensor>) -> Result<Tensor> {
+        let b = t.shape()[0];
+        let step = self.max_batch();
+        if b <= step {
+            return f(rec, t);
+        }
+        let mut parts = Vec::new();
+        for start in (0..b).step_by(step) {
+            let chunk = ops::slice_batch(rec, t, start, step.min(b - start))?;
+            parts.push(f(rec, &chunk)?);
+        }
+        Ok(ops::concat_batch(rec, &parts, name)?)
+    }
+
+    /// Image encoder: `[B, 3, N, N]` -> `F` `[B, S, enc]`.
+    pub fn encode_images(&self, rec: &mut Recorder, imgs: &Tensor) -> Result<Tensor> {
+        self.chunked(rec, imgs, "features", |rec, x| self.encoder.forward(rec, x, &self.rope_enc))
+    }
+
+    /// Pose encoder: (`P`, `F'`) for reference features and pointmaps.
+    pub fn encode_pose(&self, rec: &mut Recorder, feats: &Tensor, pointmaps: &Tensor) -> Result<(Tensor, Tensor)> {
+        let pe = self.pose_encoder()?;
+        let b = feats.shape()[0];
+        let step = self.max_batch();
+        let (mut ps, mut fs) = (Vec::new(), Vec::new());
+        for start in (0..b).step_by(step) {
+            let len = step.min(b - start);
+            let (f, p) = if len == b {
+                (feats.clone(), pointmaps.clone())
+            } else {
+                (ops::slice_batch(rec, feats, start, len)?, ops::slice_batch(rec, pointmaps, start, len)?)
+            };
+            let (p, f) = pe.forward(rec, &f, &p, &self.rope_enc)?;
+            ps.push(p);
+            fs.push(f);
+        }
+        Ok((ops::concat_batch(rec, &ps, "pose_tokens")?, ops::concat_batch(rec, &fs, "ref_augmented")?))
+    }
+
+    /// Bytes a reference set of `k` views takes (keys + values of every decoder block).
+    pub fn reference_set_bytes(&self, k: usize) -> u64 {
+        let c = &self.config;
+        (c.dec_depth * 2 * k * c.tokens() * c.dec_embed_dim * 4) as u64
+    }
+
+    fn check_memory(&self, k: usize) -> Result<()> {
+        let c = &self.config;
+        let needed = self.reference_set_bytes(k);
+        let per_tensor = (k * c.tokens() * c.dec_embed_dim * 4) as u64;
+        let max_binding = self.gpu.limits().max_storage_buffer_binding_size as u64;
+        let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+        if per_tensor > max_binding {
+            return Err(ModelError::Memory {
+                refs: k,
+                needed_mib: mib(needed),
+                budget_mib: mib(self.memory_budget),
+                why: format!("one block's keys take {:.1} MiB, over the device's max_storage_buffer_binding_size of {:.1} MiB: use fewer references", mib(per_tensor), mib(max_binding)),
+            });
+        }
+        if needed > self.memory_budget {
+            return Err(ModelError::Memory { refs: k, needed_mib: mib(needed), budget_mib: mib(self.memory_budget), why: "raise Mfos::memory_budget or use fewer references".into() });
+        }
+        Ok(())
+    }
+
+    /// Decoder memory caches from augmented reference features `F'` `[K, S, enc]`.
+    pub fn build_memory(&self, rec: &mut Recorder, f_aug: &Tensor) -> Result<ReferenceSet> {
+        self.check_memory(f_aug.shape()[0])?;
+        self.decoder.build_memory(rec, f_aug, &self.rope_dec)
+    }
+
+    /// Encode a reference set once: crops `[K, 3, N, N]` and proxy pointmaps `[K, 3, N, N]`.
+    pub fn reference_set(&self, images: &[f32], pointmaps: &[f32], k: usize) -> Result<ReferenceSet> {
+        self.check_memory(k)?;
+        let imgs = self.upload_images("reference images", images, k)?;
+        let pms = self.upload_images("reference pointmaps", pointmaps, k)?;
+        let mut rec = Recorder::new(&self.gpu);
+        let f = self.encode_images(&mut rec, &imgs)?;
+        let (_, f_aug) = self.encode_pose(&mut rec, &f, &pms)?;
+        let refs = self.build_memory(&mut rec, &f_aug)?;
+        rec.submit()?;
+        Ok(refs)
+    }
+
+    /// Decoder for `Nq` queries packed against one reference set. Large query batches are chunked.
+    pub fn decode(&self, rec: &mut Recorder, fq: &Tensor, refs: &ReferenceSet) -> Result<Tensor> {
+        if refs.memory.len() != self.decoder.blocks.len() {
+            return Err(ModelError::Input { what: "reference set".into(), message: format!("built for {} decoder blocks, model has {}", refs.memory.len(), self.decoder.blocks.len()) });
+        }
+        self.chunked(rec, fq, "decoder_out", |rec, x| self.decoder.forward(rec, x, refs, &self.rope_dec))
+    }
+
+    /// The paper's formulation (per query, memory projections recomputed).
+    pub fn decode_uncached(&self, rec: &mut Recorder, fq: &Tensor, f_aug: &Tensor) -> Result<Tensor> {
+        self.decoder.forward_uncached(rec, fq, f_aug, &self.rope_dec)
+    }
+
+    /// Head: `Z` -> `[Nq, 4, N, N]` (3 coordinate channels, then confidence).
+    pub fn run_head(&self, rec: &mut Recorder, z: &Tensor) -> Result<Tensor> {
+        self.head()?.forward(rec, z)
+    }
+
+    /// Split a head output `[Nq, 4, N, N]` read back to the host.
+    pub fn split_head(&self, raw: &[f32], nq: usize) -> Prediction {
+        let n = self.config.img_size;
+        let n2 = n * n;
+        let mut coords = Vec::with_capacity(nq * 3 * n2);
+        let mut conf = Vec::with_capacity(nq * n2);
+        for q in raw.chunks(4 * n2).take(nq) {
+            coords.extend_from_slice(&q[..3 * n2]);
+            conf.extend_from_slice(&q[3 * n2..]);
+        }
+        Prediction { num_queries: nq, size: n, coords, conf }
+    }
+
+    /// Encoder + packed decoder + head for `nq` normalized query crops.
+    pub async fn predict(&self, query_images: &[f32], nq: usize, refs: &ReferenceSet) -> Result<Prediction> {
+        let q = self.upload_images("query images", query_images, nq)?;
+        let mut rec = Recorder::new(&self.gpu);
+        let fq = self.encode_images(&mut rec, &q)?;
+        let z = self.decode(&mut rec, &fq, refs)?;
+        let out = self.run_head(&mut rec, &z)?;
+        rec.submit()?;
+        let raw = out.read(&self.gpu).await?;
+        Ok(self.split_head(&raw, nq))
+    }
+}

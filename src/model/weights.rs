@@ -1,0 +1,217 @@
+//! Checkpoint loading: one `.safetensors` file whose `__metadata__` holds the
+//! config (SPEC 5.4). Every expected tensor name and shape is checked before
+//! anything touches the GPU, and all problems are reported at once.
+
+use std::collections::{BTreeMap, HashMap};
+
+use rand::{Rng, SeedableRng};
+
+use super::config::MfosConfig;
+use super::error::{ModelError, Result};
+
+/// The `mfos_format_version` this loader understands.
+pub const FORMAT_VERSION: &str = "1";
+
+/// What a checkpoint holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Contents {
+    /// The whole MFOS network.
+    Full,
+    /// A CroCo v2 initialisation: image encoder and decoder, no pose encoder or head.
+    CrocoInit,
+}
+
+/// A tensor on the host, converted to f32.
+#[derive(Clone, Debug)]
+pub struct HostTensor {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+/// A checked checkpoint in host memory.
+pub struct Checkpoint {
+    pub config: MfosConfig,
+    pub contents: Contents,
+    pub tensors: HashMap<String, HostTensor>,
+    /// Where it came from (for errors).
+    pub source: String,
+}
+
+fn linear(out: &mut Vec<(String, Vec<usize>)>, name: &str, din: usize, dout: usize) {
+    out.push((format!("{name}.weight"), vec![dout, din]));
+    out.push((format!("{name}.bias"), vec![dout]));
+}
+
+fn norm(out: &mut Vec<(String, Vec<usize>)>, name: &str, d: usize) {
+    out.push((format!("{name}.weight"), vec![d]));
+    out.push((format!("{name}.bias"), vec![d]));
+}
+
+fn patch_embed(out: &mut Vec<(String, Vec<usize>)>, name: &str, d: usize, p: usize) {
+    out.push((format!("{name}.proj.weight"), vec![d, 3, p, p]));
+    out.push((format!("{name}.proj.bias"), vec![d]));
+}
+
+fn mlp(out: &mut Vec<(String, Vec<usize>)>, name: &str, d: usize, hidden: usize) {
+    linear(out, &format!("{name}.fc1"), d, hidden);
+    linear(out, &format!("{name}.fc2"), hidden, d);
+}
+
+fn block(out: &mut Vec<(String, Vec<usize>)>, name: &str, d: usize, hidden: usize) {
+    norm(out, &format!("{name}.norm1"), d);
+    linear(out, &format!("{name}.attn.qkv"), d, 3 * d);
+    linear(out, &format!("{name}.attn.proj"), d, d);
+    norm(out, &format!("{name}.norm2"), d);
+    mlp(out, &format!("{name}.mlp"), d, hidden);
+}
+
+fn decoder_block(out: &mut Vec<(String, Vec<usize>)>, name: &str, d: usize, hidden: usize) {
+    norm(out, &format!("{name}.norm1"), d);
+    linear(out, &format!("{name}.attn.qkv"), d, 3 * d);
+    linear(out, &format!("{name}.attn.proj"), d, d);
+    norm(out, &format!("{name}.norm_y"), d);
+    norm(out, &format!("{name}.norm2"), d);
+    for p in ["projq", "projk", "projv", "proj"] {
+        linear(out, &format!("{name}.cross_attn.{p}"), d, d);
+    }
+    norm(out, &format!("{name}.norm3"), d);
+    mlp(out, &format!("{name}.mlp"), d, hidden);
+}
+
+/// Every tensor (name, shape) a checkpoint with this config and contents must hold.
+pub fn expected_tensors(c: &MfosConfig, contents: Contents) -> Vec<(String, Vec<usize>)> {
+    let (e, d, p) = (c.enc_embed_dim, c.dec_embed_dim, c.patch_size);
+    let mut out = Vec::new();
+    patch_embed(&mut out, "patch_embed", e, p);
+    for i in 0..c.enc_depth {
+        block(&mut out, &format!("enc_blocks.{i}"), e, c.mlp_hidden(e));
+    }
+    norm(&mut out, "enc_norm", e);
+    if contents == Contents::Full {
+        patch_embed(&mut out, "pose_embed", e, p);
+        for i in 0..c.pose_depth {
+            block(&mut out, &format!("pose_blocks.{i}"), e, c.mlp_hidden(e));
+        }
+        norm(&mut out, "pose_norm", e);
+        for i in 0..c.pose_dec_depth {
+            decoder_block(&mut out, &format!("pose_dec_blocks.{i}"), e, c.mlp_hidden(e));
+        }
+        norm(&mut out, "pose_dec_norm", e);
+    }
+    linear(&mut out, "decoder_embed", e, d);
+    for i in 0..c.dec_depth {
+        decoder_block(&mut out, &format!("dec_blocks.{i}"), d, c.mlp_hidden(d));
+    }
+    norm(&mut out, "dec_norm", d);
+    if contents == Contents::Full {
+        linear(&mut out, "head", d, p * p * 4);
+    }
+    out
+}
+
+fn to_f32(path: &str, name: &str, view: &safetensors::tensor::TensorView<'_>) -> Result<Vec<f32>> {
+    let bytes = view.data();
+    Ok(match view.dtype() {
+        safetensors::Dtype::F32 => bytemuck::pod_collect_to_vec(bytes),
+        safetensors::Dtype::F16 => bytes.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+        safetensors::Dtype::BF16 => bytes.chunks_exact(2).map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+        other => return Err(ModelError::Dtype { path: path.into(), tensor: name.into(), dtype: format!("{other:?}") }),
+    })
+}
+
+impl std::fmt::Debug for Checkpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Checkpoint({}, {:?}, {} tensors)", self.source, self.contents, self.tensors.len())
+    }
+}
+
+impl Checkpoint {
+    pub fn from_file(path: &std::path::Path) -> Result<Checkpoint> {
+        let label = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: label.clone(), source })?;
+        Self::from_bytes(&bytes, &label)
+    }
+
+    /// Parse and check a safetensors checkpoint held in memory.
+    pub fn from_bytes(bytes: &[u8], source: &str) -> Result<Checkpoint> {
+        let path = source.to_string();
+        let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
+            .map_err(|e| ModelError::Format { path: path.clone(), message: e.to_string() })?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        let config_json = meta.get("mfos_config").ok_or_else(|| ModelError::Metadata {
+            path: path.clone(),
+            message: "no `mfos_config` entry in __metadata__ (convert the checkpoint with weights_convert/convert.py)".into(),
+        })?;
+        let version = meta.get("mfos_format_version").map(String::as_str).unwrap_or("(absent)");
+        if version != FORMAT_VERSION {
+            return Err(ModelError::Metadata {
+                path,
+                message: format!("mfos_format_version {version}, this build reads version {FORMAT_VERSION}"),
+            });
+        }
+        let config = MfosConfig::from_json(config_json)
+            .map_err(|e| ModelError::Metadata { path: path.clone(), message: e.to_string() })?;
+        let contents = match meta.get("mfos_contents").map(String::as_str) {
+            None | Some("full") => Contents::Full,
+            Some("croco_init") => Contents::CrocoInit,
+            Some(other) => {
+                return Err(ModelError::Metadata { path, message: format!("unknown mfos_contents {other:?}") });
+            }
+        };
+        let st = safetensors::SafeTensors::deserialize(bytes)
+            .map_err(|e| ModelError::Format { path: path.clone(), message: e.to_string() })?;
+
+        // Names and shapes first, all of them, before converting any data.
+        let expected: BTreeMap<String, Vec<usize>> = expected_tensors(&config, contents).into_iter().collect();
+        let present: BTreeMap<String, Vec<usize>> = st.tensors().into_iter().map(|(n, v)| (n, v.shape().to_vec())).collect();
+        let missing: Vec<String> = expected.keys().filter(|k| !present.contains_key(*k)).cloned().collect();
+        let unexpected: Vec<String> = present.keys().filter(|k| !expected.contains_key(*k)).cloned().collect();
+        let misshaped: Vec<String> = expected
+            .iter()
+            .filter_map(|(k, want)| {
+                let got = present.get(k)?;
+                (got != want).then(|| format!("{k} is {got:?}, config needs {want:?}"))
+            })
+            .collect();
+        if !missing.is_empty() || !unexpected.is_empty() || !misshaped.is_empty() {
+            return Err(ModelError::Tensors { path, missing, unexpected, misshaped });
+        }
+        let mut tensors = HashMap::new();
+        for (name, view) in st.tensors() {
+            let data = to_f32(&path, &name, &view)?;
+            tensors.insert(name, HostTensor { shape: view.shape().to_vec(), data });
+        }
+        Ok(Checkpoint { config, contents, tensors, source: path })
+    }
+
+    /// Random weights with sensible scales, for benchmarks and tests.
+    pub fn random(config: &MfosConfig, seed: u64) -> Result<Checkpoint> {
+        config.validate()?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut tensors = HashMap::new();
+        for (name, shape) in expected_tensors(config, Contents::Full) {
+            let n: usize = shape.iter().product();
+            let is_norm = shape.len() == 1 && (name.contains("norm"));
+            let data: Vec<f32> = if is_norm && name.ends_with("weight") {
+                (0..n).map(|_| 1.0 + rng.random_range(-0.1..0.1)).collect()
+            } else if shape.len() == 1 {
+                (0..n).map(|_| rng.random_range(-0.05..0.05)).collect()
+            } else {
+                let fan_in: usize = shape[1..].iter().product();
+                let a = (3.0 / fan_in as f32).sqrt();
+                (0..n).map(|_| rng.random_range(-a..a)).collect()
+            };
+            tensors.insert(name, HostTensor { shape, data });
+        }
+        Ok(Checkpoint { config: config.clone(), contents: Contents::Full, tensors, source: format!("random(seed {seed})") })
+    }
+
+    pub fn get(&self, name: &str) -> Result<&HostTensor> {
+        self.tensors.get(name).ok_or_else(|| ModelError::Tensors {
+            path: self.source.clone(),
+            missing: vec![name.to_string()],
+            unexpected: vec![],
+            misshaped: vec![],
+        })
+    }
+}

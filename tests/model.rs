@@ -1,0 +1,232 @@
+//! The whole network against PyTorch goldens (every tap), plus the exact
+//! reformulations the GPU path relies on (cached memory, packed queries).
+//!
+//! Tolerance: coordinates within 1e-4 absolute on the tiny config, 1e-3 on
+//! the base-width config; every tap prints its max abs / rel error.
+
+mod common;
+
+use common::*;
+use mfos::gpu::{Gpu, Recorder, Tensor};
+use mfos::model::{Checkpoint, Mfos, MfosConfig, ModelError};
+
+const TAPS: [&str; 7] = ["query_features", "ref_features", "pose_tokens", "ref_augmented", "decoder_out", "coords", "conf"];
+
+fn read(gpu: &Gpu, t: &Tensor) -> Vec<f32> {
+    t.read_blocking(gpu).unwrap()
+}
+
+/// Run every stage on the golden inputs; returns the taps in TAPS order.
+fn run_taps(model: &Mfos, io: &Golden) -> Vec<Vec<f32>> {
+    let gpu = model.gpu();
+    let up = |name: &str| {
+        let a = io.get(name);
+        gpu.upload(name, &a.shape, a.f32()).unwrap()
+    };
+    let (q, ri, rp) = (up("query_images"), up("ref_images"), up("ref_pointmaps"));
+    let nq = q.shape()[0];
+    let mut rec = Recorder::new(gpu);
+    let fq = model.encode_images(&mut rec, &q).unwrap();
+    let fr = model.encode_images(&mut rec, &ri).unwrap();
+    let (p, f_aug) = model.encode_pose(&mut rec, &fr, &rp).unwrap();
+    let refs = model.build_memory(&mut rec, &f_aug).unwrap();
+    let z = model.decode(&mut rec, &fq, &refs).unwrap();
+    let head = model.run_head(&mut rec, &z).unwrap();
+    rec.submit().unwrap();
+    let pred = model.split_head(&read(gpu, &head), nq);
+    vec![read(gpu, &fq), read(gpu, &fr), read(gpu, &p), read(gpu, &f_aug), read(gpu, &z), pred.coords, pred.conf]
+}
+
+fn check_goldens(weights: &str, io: &str, coords_atol: f32) -> bool {
+    let dir = golden_dir();
+    let (Some(_), Some(io)) = (std::fs::metadata(dir.join(weights)).ok(), load_golden(&dir.join(io))) else {
+        eprintln!("note: {weights} / {io} absent (generate with `python weights_convert/make_goldens.py --large`); skipped");
+        return false;
+    };
+    let ckpt = Checkpoint::from_file(&dir.join(weights)).unwrap();
+    let mut failures = Vec::new();
+    for (variant, gpu) in variants() {
+        let model = Mfos::load(&gpu, &ckpt).unwrap();
+        let taps = run_taps(&model, &io);
+        for (name, got) in TAPS.iter().zip(&taps) {
+            let want = io.get(name).f32();
+            // Features pass through many layers: report them with a looser rule,
+            // gate on the coordinates (the output the pose is computed from).
+            let (atol, rtol) = match *name {
+                "coords" => (coords_atol, 0.0),
+                "conf" => (coords_atol, 1e-3),
+                _ => (coords_atol, 1e-3),
+            };
+            let s = compare(got, want, atol, rtol);
+            if !report(&format!("{weights} {name} [{variant:?}]"), &s, atol, rtol) {
+                failures.push(format!("{name} [{variant:?}]"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{weights}: taps out of tolerance: {failures:?}");
+    true
+}
+
+#[test]
+fn tiny_model_matches_torch_on_every_tap() {
+    assert!(check_goldens("tiny.safetensors", "tiny_io.safetensors", 1e-4), "committed tiny goldens must exist");
+}
+
+#[test]
+fn base_width_model_matches_torch() {
+    check_goldens("generated/base_width.safetensors", "generated/base_width_io.safetensors", 1e-3);
+}
+
+fn random_inputs(n: usize, count: usize, seed: u32) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(747796405).wrapping_add(2891336453);
+    (0..count * 3 * n * n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            (s as f32 / u32::MAX as f32) * 4.0 - 2.0
+        })
+        .collect()
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+#[test]
+fn cached_memory_equals_paper_formulation_and_packing_equals_one_by_one() {
+    let gpu = gpu();
+    let cfg = MfosConfig::tiny();
+    let model = Mfos::load(gpu, &Checkpoint::random(&cfg, 7).unwrap()).unwrap();
+    let n = cfg.img_size;
+    for k in [1usize, 3, 16] {
+        let nq = 3;
+        let q = model.upload_images("q", &random_inputs(n, nq, 1), nq).unwrap();
+        let ri = model.upload_images("ri", &random_inputs(n, k, 2), k).unwrap();
+        let rp = model.upload_images("rp", &random_inputs(n, k, 3), k).unwrap();
+        let mut rec = Recorder::new(gpu);
+        let fq = model.encode_images(&mut rec, &q).unwrap();
+        let fr = model.encode_images(&mut rec, &ri).unwrap();
+        let (_, f_aug) = model.encode_pose(&mut rec, &fr, &rp).unwrap();
+        let refs = model.build_memory(&mut rec, &f_aug).unwrap();
+        let packed = model.decode(&mut rec, &fq, &refs).unwrap();
+        let uncached = model.decode_uncached(&mut rec, &fq, &f_aug).unwrap();
+        let singles: Vec<Tensor> = (0..nq)
+            .map(|i| {
+                let one = mfos::gpu::ops::slice_batch(&mut rec, &fq, i, 1).unwrap();
+                model.decode(&mut rec, &one, &refs).unwrap()
+            })
+            .collect();
+        rec.submit().unwrap();
+        let p = read(gpu, &packed);
+        assert!(p.iter().all(|v| v.is_finite()), "K={k}: non-finite decoder output");
+        let d_cache = max_diff(&p, &read(gpu, &uncached));
+        let one_by_one: Vec<f32> = singles.iter().flat_map(|t| read(gpu, t)).collect();
+        let d_pack = max_diff(&p, &one_by_one);
+        eprintln!("K={k:>2}: |cached - paper| = {d_cache:.2e}, |packed - one-by-one| = {d_pack:.2e}, cache {} KiB", refs.bytes() / 1024);
+        assert!(d_cache <= 1e-5, "K={k}: cached vs uncached differ by {d_cache}");
+        assert!(d_pack <= 1e-5, "K={k}: packed vs one-by-one differ by {d_pack}");
+        assert_eq!(refs.bytes(), model.reference_set_bytes(k));
+    }
+}
+
+#[test]
+fn predict_api_gives_finite_maps_of_the_right_size() {
+    let gpu = gpu();
+    let cfg = MfosConfig::tiny();
+    let model = Mfos::load(gpu, &Checkpoint::random(&cfg, 3).unwrap()).unwrap();
+    let n = cfg.img_size;
+    let refs = model.reference_set(&random_inputs(n, 2, 5), &random_inputs(n, 2, 6), 2).unwrap();
+    let pred = pollster::block_on(model.predict(&random_inputs(n, 2, 9), 2, &refs)).unwrap();
+    assert_eq!(pred.coords.len(), 2 * 3 * n * n);
+    assert_eq!(pred.conf.len(), 2 * n * n);
+    assert!(pred.conf.iter().all(|c| c.is_finite() && *c > 0.0), "exp confidence must be positive");
+    // Bad input is an error naming the input.
+    let err = pollster::block_on(model.predict(&[0.0; 10], 1, &refs)).unwrap_err();
+    assert!(err.to_string().contains("query images") && err.to_string().contains("[1, 3, 32, 32]"), "{err}");
+    let mut nan = random_inputs(n, 1, 1);
+    nan[5] = f32::NAN;
+    assert!(pollster::block_on(model.predict(&nan, 1, &refs)).unwrap_err().to_string().contains("non-finite"));
+}
+
+#[test]
+fn reference_sets_over_the_memory_budget_are_refused_with_the_number() {
+    let gpu = gpu();
+    let cfg = MfosConfig::tiny();
+    let mut model = Mfos::load(gpu, &Checkpoint::random(&cfg, 3).unwrap()).unwrap();
+    model.memory_budget = 1000;
+    let n = cfg.img_size;
+    let err = model.reference_set(&random_inputs(n, 2, 5), &random_inputs(n, 2, 6), 2).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, ModelError::Memory { refs: 2, .. }), "{msg}");
+    assert!(msg.contains("MiB"), "{msg}");
+    eprintln!("{msg}");
+}
+
+// ---- checkpoint errors -------------------------------------------------------
+
+fn golden_bytes() -> Vec<u8> {
+    std::fs::read(golden_dir().join("tiny.safetensors")).unwrap()
+}
+
+/// Rewrite a checkpoint with edited tensors / metadata.
+fn rewrite(edit: impl FnOnce(&mut Vec<(String, Vec<usize>, Vec<f32>)>, &mut std::collections::HashMap<String, String>)) -> Vec<u8> {
+    let bytes = golden_bytes();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let mut meta = meta.metadata().clone().unwrap();
+    let mut tensors: Vec<(String, Vec<usize>, Vec<f32>)> =
+        st.tensors().into_iter().map(|(n, v)| (n, v.shape().to_vec(), bytemuck::pod_collect_to_vec(v.data()))).collect();
+    edit(&mut tensors, &mut meta);
+    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
+        .iter()
+        .map(|(n, s, d)| (n.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), bytemuck::cast_slice(d)).unwrap()))
+        .collect();
+    safetensors::serialize(views, Some(meta)).unwrap()
+}
+
+#[test]
+fn checkpoint_errors_name_every_bad_tensor() {
+    let bytes = rewrite(|t, _| {
+        t.retain(|(n, _, _)| n != "head.weight" && n != "enc_norm.bias");
+        t.push(("extra.tensor".into(), vec![2], vec![0.0, 1.0]));
+        let (_, shape, data) = t.iter_mut().find(|(n, _, _)| n == "dec_norm.weight").unwrap();
+        *shape = vec![data.len() - 1];
+        data.pop();
+    });
+    let msg = Checkpoint::from_bytes(&bytes, "edited.safetensors").err().expect("must fail").to_string();
+    eprintln!("{msg}");
+    for needle in ["edited.safetensors", "head.weight", "enc_norm.bias", "extra.tensor", "dec_norm.weight", "missing (2)", "unexpected (1)", "mis-shaped (1)"] {
+        assert!(msg.contains(needle), "`{needle}` not in: {msg}");
+    }
+}
+
+#[test]
+fn malformed_files_are_errors_not_panics() {
+    let good = golden_bytes();
+    let cases: Vec<(&str, Vec<u8>)> = vec![
+        ("empty", vec![]),
+        ("truncated header", good[..20].to_vec()),
+        ("truncated data", good[..good.len() - 100].to_vec()),
+        ("garbage header", { let mut b = good.clone(); for x in &mut b[8..40] { *x = b'#'; } b }),
+        ("oversized header length", { let mut b = good.clone(); b[..8].copy_from_slice(&u64::MAX.to_le_bytes()); b }),
+        ("no config", rewrite(|_, m| { m.remove("mfos_config"); })),
+        ("wrong version", rewrite(|_, m| { m.insert("mfos_format_version".into(), "99".into()); })),
+        ("config disagrees with shapes", rewrite(|_, m| {
+            let c = m["mfos_config"].replace("\"enc_embed_dim\": 32", "\"enc_embed_dim\": 64");
+            m.insert("mfos_config".into(), c);
+        })),
+        ("invalid config", rewrite(|_, m| {
+            let c = m["mfos_config"].replace("\"patch_size\": 8", "\"patch_size\": 7");
+            m.insert("mfos_config".into(), c);
+        })),
+    ];
+    for (label, bytes) in cases {
+        let err = Checkpoint::from_bytes(&bytes, "bad.safetensors").err().unwrap_or_else(|| panic!("{label}: accepted"));
+        let msg = err.to_string();
+        eprintln!("{label:<30} -> {msg}");
+        assert!(msg.contains("bad.safetensors") || label == "invalid config", "{label}: {msg}");
+    }
+    assert!(Checkpoint::from_file("/nonexistent/w.safetensors".as_ref()).unwrap_err().to_string().contains("/nonexistent/w.safetensors"));
+}
