@@ -23,6 +23,12 @@ struct Args {
     /// Skip the PyTorch baseline.
     #[arg(long)]
     no_torch: bool,
+    /// Only run cases whose name contains this substring.
+    #[arg(long)]
+    only: Option<String>,
+    /// Only the fast (subgroup) variant.
+    #[arg(long)]
+    fast_only: bool,
 }
 
 fn random(gpu: &Gpu, name: &str, shape: &[usize], seed: u32) -> Tensor {
@@ -93,12 +99,19 @@ fn main() {
         std::process::exit(1)
     });
     println!("device: {}", gpu.describe());
-    let mut variants = vec![gpu.with_variant(Variant::Portable).unwrap()];
+    let mut variants = vec![];
+    if !args.fast_only {
+        variants.push(gpu.with_variant(Variant::Portable).unwrap());
+    }
     variants.extend(gpu.with_variant(Variant::Fast));
+    let wanted = |name: &str| args.only.as_deref().is_none_or(|o| name.contains(o));
 
     // (name, flops, GFLOP/s per variant)
     let mut rows: Vec<(String, f64, Vec<f64>)> = Vec::new();
     for (m, k, n) in [(196usize, 768usize, 2304usize), (3136, 768, 768), (196, 3072, 768)] {
+        if !wanted(&format!("matmul_bias_{m}x{k}x{n}")) {
+            continue;
+        }
         let flops = 2.0 * (m * n * k) as f64;
         let mut g = Vec::new();
         for v in &variants {
@@ -115,7 +128,7 @@ fn main() {
     let (tq, tk, h, hd) = (196usize, 3136usize, 12usize, 64usize);
     let flops = 4.0 * (tq * tk * h * hd) as f64;
     let mut g = Vec::new();
-    for v in &variants {
+    for v in variants.iter().filter(|_| wanted("attention")) {
         let q = random(v, "q", &[1, tq, h * hd], 4);
         let k = random(v, "k", &[1, tk, h * hd], 5);
         let vv = random(v, "v", &[1, tk, h * hd], 6);
@@ -125,7 +138,9 @@ fn main() {
         });
         g.push(flops / t / 1e9);
     }
-    rows.push((format!("attention_{tq}x{tk}_h{h}_hd{hd}"), flops, g));
+    if !g.is_empty() {
+        rows.push((format!("attention_{tq}x{tk}_h{h}_hd{hd}"), flops, g));
+    }
 
     let torch = if args.no_torch { None } else { torch_baseline(&args.python.clone().unwrap_or_else(default_python), args.reps) };
     let torch_gflops = |name: &str| -> Option<f64> {

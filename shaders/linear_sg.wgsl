@@ -1,12 +1,18 @@
 // Linear layer (fast, subgroups): Y[M,N] = act(X[M,K] . W[N,K]^T + b[N]) (+ R[M,N]).
 // Layout: row-major f32, W in PyTorch [out, in] order; X and W bound as vec4
 // arrays, so K % 4 == 0 is required (the launcher falls back to linear.wgsl).
-// Tiling: one workgroup = one subgroup of SG lanes (SG is specialized to the
-// adapter's fixed subgroup size) computing a BR x BC = 8 x 4 block of Y with
-// register blocking. The lanes split K: lane l reads vec4 number l, l+SG, ... of
-// each X and W row, so one subgroup load is SG consecutive vec4s, and each lane
-// keeps 32 partial dot products that subgroupAdd sums at the end. No shared
-// memory and no barriers. flags as in linear.wgsl.
+// Tiling: one workgroup = one subgroup of SG >= 8 lanes (SG is specialized to the
+// adapter's fixed subgroup size) computing a TM x TN = (8*RA) x (4*SG) tile of Y
+// as a register-blocked outer product. Lane l owns the 4 output columns
+// col0 + l + SG*j (j < 4), one vec4 accumulator per tile row. Per vec4 step of K,
+// lane l loads one vec4 of W per owned column and, for each group of 8 rows, one
+// vec4 of X (row row0 + 8g + l%8); each X vec4 reaches all lanes through
+// subgroupBroadcast from constant lanes 0..7. So every X and W element of the
+// tile is read from memory once: on CPU drivers (lavapipe) each per-lane storage
+// load is a scalar loop, which makes loads, not FMAs, the cost. Everything but
+// the K loop is unrolled by hand (constant indices only, so accumulators stay in
+// registers/stack slots and need no per-lane masking).
+// No shared memory, no barriers. flags as in linear.wgsl.
 
 struct Params { m: u32, n: u32, k: u32, flags: u32 }
 
@@ -18,8 +24,10 @@ struct Params { m: u32, n: u32, k: u32, flags: u32 }
 @group(0) @binding(5) var<storage, read_write> y: array<f32>;
 
 const SG: u32 = 8u;
-const BR: u32 = 8u;
-const BC: u32 = 4u;
+// Row groups of 8 per tile, 1..4.
+const RA: u32 = 4u;
+const TM: u32 = 8u * RA;
+const TN: u32 = 4u * SG;
 
 fn erf_approx(v: f32) -> f32 {
     let a = abs(v);
@@ -33,46 +41,136 @@ fn gelu(v: f32) -> f32 {
     return 0.5 * v * (1.0 + erf_approx(v * 0.70710678118654752));
 }
 
+// acc + sum_c xb[c] * wc, where wc holds K component c of the lane's 4 columns.
+fn upd(a: vec4<f32>, xb: vec4<f32>, w0: vec4<f32>, w1: vec4<f32>, w2: vec4<f32>, w3: vec4<f32>) -> vec4<f32> {
+    return fma(vec4<f32>(xb.w), w3, fma(vec4<f32>(xb.z), w2, fma(vec4<f32>(xb.y), w1, fma(vec4<f32>(xb.x), w0, a))));
+}
+
+fn finish(row: u32, c: u32, v0: f32) {
+    if (row < p.m && c < p.n) {
+        var v = v0 + bias[c];
+        if ((p.flags & 1u) != 0u) {
+            v = gelu(v);
+        }
+        if ((p.flags & 2u) != 0u) {
+            v = v + res[row * p.n + c];
+        }
+        y[row * p.n + c] = v;
+    }
+}
+
+fn store_row(row: u32, col: u32, a: vec4<f32>) {
+    finish(row, col, a.x);
+    finish(row, col + SG, a.y);
+    finish(row, col + 2u * SG, a.z);
+    finish(row, col + 3u * SG, a.w);
+}
+
 @compute @workgroup_size(SG)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
-    let row0 = wg.y * BR;
-    let col0 = wg.x * BC;
+    let row0 = wg.y * TM;
+    let col0 = wg.x * TN;
     let k4 = p.k / 4u;
+    let l8 = lane & 7u;
     // Rows/cols past the edge read a valid row (clamped) and are not stored.
-    var xr: array<u32, 8>;
-    for (var i = 0u; i < BR; i = i + 1u) {
-        xr[i] = min(row0 + i, p.m - 1u) * k4;
-    }
-    var wr: array<u32, 4>;
-    for (var j = 0u; j < BC; j = j + 1u) {
-        wr[j] = min(col0 + j, p.n - 1u) * k4;
-    }
-    var acc: array<f32, 32>;
-    for (var kv = lane; kv < k4; kv = kv + SG) {
-        var xv: array<vec4<f32>, 8>;
-        for (var i = 0u; i < BR; i = i + 1u) {
-            xv[i] = x[xr[i] + kv];
+    let xr0 = min(row0 + l8, p.m - 1u) * k4;
+    let xr1 = min(row0 + 8u + l8, p.m - 1u) * k4;
+    let xr2 = min(row0 + 16u + l8, p.m - 1u) * k4;
+    let xr3 = min(row0 + 24u + l8, p.m - 1u) * k4;
+    let wr0 = min(col0 + lane, p.n - 1u) * k4;
+    let wr1 = min(col0 + SG + lane, p.n - 1u) * k4;
+    let wr2 = min(col0 + 2u * SG + lane, p.n - 1u) * k4;
+    let wr3 = min(col0 + 3u * SG + lane, p.n - 1u) * k4;
+    var acc: array<vec4<f32>, 32>;
+    for (var kv = 0u; kv < k4; kv = kv + 1u) {
+        let wa = w[wr0 + kv];
+        let wb = w[wr1 + kv];
+        let wc = w[wr2 + kv];
+        let wd = w[wr3 + kv];
+        let w0 = vec4<f32>(wa.x, wb.x, wc.x, wd.x);
+        let w1 = vec4<f32>(wa.y, wb.y, wc.y, wd.y);
+        let w2 = vec4<f32>(wa.z, wb.z, wc.z, wd.z);
+        let w3 = vec4<f32>(wa.w, wb.w, wc.w, wd.w);
+        let x0 = x[xr0 + kv];
+        acc[0] = upd(acc[0], subgroupBroadcast(x0, 0u), w0, w1, w2, w3);
+        acc[1] = upd(acc[1], subgroupBroadcast(x0, 1u), w0, w1, w2, w3);
+        acc[2] = upd(acc[2], subgroupBroadcast(x0, 2u), w0, w1, w2, w3);
+        acc[3] = upd(acc[3], subgroupBroadcast(x0, 3u), w0, w1, w2, w3);
+        acc[4] = upd(acc[4], subgroupBroadcast(x0, 4u), w0, w1, w2, w3);
+        acc[5] = upd(acc[5], subgroupBroadcast(x0, 5u), w0, w1, w2, w3);
+        acc[6] = upd(acc[6], subgroupBroadcast(x0, 6u), w0, w1, w2, w3);
+        acc[7] = upd(acc[7], subgroupBroadcast(x0, 7u), w0, w1, w2, w3);
+        if (RA > 1u) {
+            let x1 = x[xr1 + kv];
+            acc[8] = upd(acc[8], subgroupBroadcast(x1, 0u), w0, w1, w2, w3);
+            acc[9] = upd(acc[9], subgroupBroadcast(x1, 1u), w0, w1, w2, w3);
+            acc[10] = upd(acc[10], subgroupBroadcast(x1, 2u), w0, w1, w2, w3);
+            acc[11] = upd(acc[11], subgroupBroadcast(x1, 3u), w0, w1, w2, w3);
+            acc[12] = upd(acc[12], subgroupBroadcast(x1, 4u), w0, w1, w2, w3);
+            acc[13] = upd(acc[13], subgroupBroadcast(x1, 5u), w0, w1, w2, w3);
+            acc[14] = upd(acc[14], subgroupBroadcast(x1, 6u), w0, w1, w2, w3);
+            acc[15] = upd(acc[15], subgroupBroadcast(x1, 7u), w0, w1, w2, w3);
         }
-        for (var j = 0u; j < BC; j = j + 1u) {
-            let wv = w[wr[j] + kv];
-            for (var i = 0u; i < BR; i = i + 1u) {
-                acc[i * BC + j] = acc[i * BC + j] + dot(xv[i], wv);
-            }
+        if (RA > 2u) {
+            let x2 = x[xr2 + kv];
+            acc[16] = upd(acc[16], subgroupBroadcast(x2, 0u), w0, w1, w2, w3);
+            acc[17] = upd(acc[17], subgroupBroadcast(x2, 1u), w0, w1, w2, w3);
+            acc[18] = upd(acc[18], subgroupBroadcast(x2, 2u), w0, w1, w2, w3);
+            acc[19] = upd(acc[19], subgroupBroadcast(x2, 3u), w0, w1, w2, w3);
+            acc[20] = upd(acc[20], subgroupBroadcast(x2, 4u), w0, w1, w2, w3);
+            acc[21] = upd(acc[21], subgroupBroadcast(x2, 5u), w0, w1, w2, w3);
+            acc[22] = upd(acc[22], subgroupBroadcast(x2, 6u), w0, w1, w2, w3);
+            acc[23] = upd(acc[23], subgroupBroadcast(x2, 7u), w0, w1, w2, w3);
+        }
+        if (RA > 3u) {
+            let x3 = x[xr3 + kv];
+            acc[24] = upd(acc[24], subgroupBroadcast(x3, 0u), w0, w1, w2, w3);
+            acc[25] = upd(acc[25], subgroupBroadcast(x3, 1u), w0, w1, w2, w3);
+            acc[26] = upd(acc[26], subgroupBroadcast(x3, 2u), w0, w1, w2, w3);
+            acc[27] = upd(acc[27], subgroupBroadcast(x3, 3u), w0, w1, w2, w3);
+            acc[28] = upd(acc[28], subgroupBroadcast(x3, 4u), w0, w1, w2, w3);
+            acc[29] = upd(acc[29], subgroupBroadcast(x3, 5u), w0, w1, w2, w3);
+            acc[30] = upd(acc[30], subgroupBroadcast(x3, 6u), w0, w1, w2, w3);
+            acc[31] = upd(acc[31], subgroupBroadcast(x3, 7u), w0, w1, w2, w3);
         }
     }
-    for (var e = 0u; e < BR * BC; e = e + 1u) {
-        let total = subgroupAdd(acc[e]);
-        let r = row0 + e / BC;
-        let c = col0 + e % BC;
-        if (e % SG == lane && r < p.m && c < p.n) {
-            var v = total + bias[c];
-            if ((p.flags & 1u) != 0u) {
-                v = gelu(v);
-            }
-            if ((p.flags & 2u) != 0u) {
-                v = v + res[r * p.n + c];
-            }
-            y[r * p.n + c] = v;
-        }
+    let col = col0 + lane;
+    store_row(row0 + 0u, col, acc[0]);
+    store_row(row0 + 1u, col, acc[1]);
+    store_row(row0 + 2u, col, acc[2]);
+    store_row(row0 + 3u, col, acc[3]);
+    store_row(row0 + 4u, col, acc[4]);
+    store_row(row0 + 5u, col, acc[5]);
+    store_row(row0 + 6u, col, acc[6]);
+    store_row(row0 + 7u, col, acc[7]);
+    if (RA > 1u) {
+        store_row(row0 + 8u, col, acc[8]);
+        store_row(row0 + 9u, col, acc[9]);
+        store_row(row0 + 10u, col, acc[10]);
+        store_row(row0 + 11u, col, acc[11]);
+        store_row(row0 + 12u, col, acc[12]);
+        store_row(row0 + 13u, col, acc[13]);
+        store_row(row0 + 14u, col, acc[14]);
+        store_row(row0 + 15u, col, acc[15]);
+    }
+    if (RA > 2u) {
+        store_row(row0 + 16u, col, acc[16]);
+        store_row(row0 + 17u, col, acc[17]);
+        store_row(row0 + 18u, col, acc[18]);
+        store_row(row0 + 19u, col, acc[19]);
+        store_row(row0 + 20u, col, acc[20]);
+        store_row(row0 + 21u, col, acc[21]);
+        store_row(row0 + 22u, col, acc[22]);
+        store_row(row0 + 23u, col, acc[23]);
+    }
+    if (RA > 3u) {
+        store_row(row0 + 24u, col, acc[24]);
+        store_row(row0 + 25u, col, acc[25]);
+        store_row(row0 + 26u, col, acc[26]);
+        store_row(row0 + 27u, col, acc[27]);
+        store_row(row0 + 28u, col, acc[28]);
+        store_row(row0 + 29u, col, acc[29]);
+        store_row(row0 + 30u, col, acc[30]);
+        store_row(row0 + 31u, col, acc[31]);
     }
 }

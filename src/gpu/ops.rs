@@ -63,12 +63,13 @@ pub fn linear(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, act: Act, 
     let flags = (act == Act::Gelu) as u32 | (residual.is_some() as u32) << 1;
     let params = [u(m), u(n), u(k), flags];
     let res = residual.unwrap_or(b);
-    let sg = rec.gpu().subgroup_size().filter(|_| rec.gpu().variant() == Variant::Fast && k % 4 == 0);
+    let sg = rec.gpu().subgroup_size().filter(|&sg| rec.gpu().variant() == Variant::Fast && k % 4 == 0 && sg >= 8);
     if let Some(sg) = sg {
-        let env = |k: &str, d: u32| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
-        let (ra, cb) = (env("MFOS_RA", 2), env("MFOS_CB", 2));
-        let spec = KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg).with("RA", ra).with("CB", cb).subgroups();
-        let (tm, tn) = ((ra * sg) as usize, (cb * sg) as usize);
+        // Row groups of 8 per tile: 4 (32 rows) amortizes the X/W loads best;
+        // fewer for short inputs so a single row does not compute 32.
+        let ra = u(m.div_ceil(8).clamp(1, 4));
+        let spec = KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg).with("RA", ra).subgroups();
+        let (tm, tn) = ((ra * 8) as usize, (4 * sg) as usize);
         rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(tn)), u(m.div_ceil(tm)), 1])?;
     } else {
         let spec = KernelSpec::new("linear.wgsl", shaders::LINEAR, "main");
