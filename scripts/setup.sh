@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Installs what the tests need on a fresh Debian/Ubuntu machine, idempotently:
+#   - Mesa lavapipe (software Vulkan) so wgpu finds an adapter without a GPU,
+#   - the wasm32 Rust target (the library must build for WebGPU),
+#   - a Python venv with torch, numpy, safetensors, OpenCV, pytest, kept outside
+#     the clone (torch is ~5 GB) in $MFOS_VENV (default ~/.cache/mfos/venv).
+# Usage: bash scripts/setup.sh [--no-python]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+SUDO=""
+if [ "$(id -u)" != 0 ] && command -v sudo >/dev/null; then SUDO=sudo; fi
+
+if ! dpkg -s mesa-vulkan-drivers >/dev/null 2>&1; then
+    echo "setup: installing mesa-vulkan-drivers (lavapipe)"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq mesa-vulkan-drivers libvulkan1 >/dev/null
+fi
+
+if command -v rustup >/dev/null && ! rustup target list --installed | grep -q wasm32-unknown-unknown; then
+    echo "setup: adding the wasm32-unknown-unknown target"
+    rustup target add wasm32-unknown-unknown
+fi
+
+[ "${1:-}" = "--no-python" ] && exit 0
+
+VENV=${MFOS_VENV:-$HOME/.cache/mfos/venv}
+if ! "$VENV/bin/python" -c "import torch, numpy, safetensors, cv2, pytest" >/dev/null 2>&1; then
+    echo "setup: creating the Python venv in $VENV (torch is large: this takes a while once)"
+    python3 -m venv "$VENV"
+    "$VENV/bin/pip" install -q --upgrade pip
+    "$VENV/bin/pip" install -q -r weights_convert/requirements.txt
+fi
+echo "setup: ok (venv $VENV)"

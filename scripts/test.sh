@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The project's one test command (the README and .ci/run call it):
+# goldens, Python tests, Rust tests on lavapipe, and the wasm build.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+
+export MFOS_PYTHON=${MFOS_PYTHON:-${MFOS_VENV:-$HOME/.cache/mfos/venv}/bin/python}
+# Two cores: bound lavapipe's rasterizer threads; the Vulkan loader wants a runtime dir.
+export LP_NUM_THREADS=${LP_NUM_THREADS:-2}
+export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp/xdg-runtime-$(id -u)}
+mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"
+
+echo "== goldens (base-width and ViT-B kernel cases into tests/golden/generated/)"
+"$MFOS_PYTHON" weights_convert/make_goldens.py --large --out-dir tests/golden
+
+echo "== Python tests"
+"$MFOS_PYTHON" -m pytest -q weights_convert/tests
+
+echo "== Rust tests (release profile, shared with the examples so nothing compiles twice)"
+cargo test --release -- --test-threads=2
+
+echo "== wasm32 library build"
+cargo build --lib --target wasm32-unknown-unknown
