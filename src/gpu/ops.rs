@@ -234,7 +234,7 @@ pub fn attention(
         u(v.batch_stride / 4), u(dim / 4), u(q.tokens * dim / 4), 0,
     ];
     let tensors = [q.t, k.t, v.t, &out];
-    match rec.gpu().subgroup_size().filter(|_| rec.gpu().variant() == Variant::Fast) {
+    match rec.gpu().subgroup_size().filter(|&sg| rec.gpu().variant() == Variant::Fast && sg >= 8) {
         Some(sg) => {
             let spec = KernelSpec::new("attention_sg.wgsl", shaders::ATTENTION_SG, "main")
                 .with("HD", u(head_dim))
