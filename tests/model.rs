@@ -8,33 +8,20 @@ mod common;
 
 use common::*;
 use mfos::gpu::{Gpu, Recorder, Tensor};
-use mfos::model::{Checkpoint, Mfos, MfosConfig, ModelError};
-
-const TAPS: [&str; 7] = ["query_features", "ref_features", "pose_tokens", "ref_augmented", "decoder_out", "coords", "conf"];
+use mfos::model::{compute_taps, Checkpoint, HostTensor, Mfos, MfosConfig, ModelError, TAP_NAMES as TAPS};
 
 fn read(gpu: &Gpu, t: &Tensor) -> Vec<f32> {
     t.read_blocking(gpu).unwrap()
 }
 
-/// Run every stage on the golden inputs; returns the taps in TAPS order.
+/// Every tap through the public conformance entry point, in TAPS order.
 fn run_taps(model: &Mfos, io: &Golden) -> Vec<Vec<f32>> {
-    let gpu = model.gpu();
-    let up = |name: &str| {
-        let a = io.get(name);
-        gpu.upload(name, &a.shape, a.f32()).unwrap()
-    };
-    let (q, ri, rp) = (up("query_images"), up("ref_images"), up("ref_pointmaps"));
-    let nq = q.shape()[0];
-    let mut rec = Recorder::new(gpu);
-    let fq = model.encode_images(&mut rec, &q).unwrap();
-    let fr = model.encode_images(&mut rec, &ri).unwrap();
-    let (p, f_aug) = model.encode_pose(&mut rec, &fr, &rp).unwrap();
-    let refs = model.build_memory(&mut rec, &f_aug).unwrap();
-    let z = model.decode(&mut rec, &fq, &refs).unwrap();
-    let head = model.run_head(&mut rec, &z).unwrap();
-    rec.submit().unwrap();
-    let pred = model.split_head(&read(gpu, &head), nq);
-    vec![read(gpu, &fq), read(gpu, &fr), read(gpu, &p), read(gpu, &f_aug), read(gpu, &z), pred.coords, pred.conf]
+    let inputs: Vec<(String, HostTensor)> = ["query_images", "ref_images", "ref_pointmaps"]
+        .iter()
+        .map(|n| (n.to_string(), HostTensor { shape: io.get(n).shape.clone(), data: io.get(n).f32().to_vec() }))
+        .collect();
+    let taps = pollster::block_on(compute_taps(model, &inputs)).unwrap();
+    TAPS.iter().map(|n| taps.iter().find(|(t, _)| t == n).unwrap_or_else(|| panic!("tap {n} missing")).1.data.clone()).collect()
 }
 
 fn check_goldens(weights: &str, io: &str, coords_atol: f32) -> bool {
@@ -229,4 +216,27 @@ fn malformed_files_are_errors_not_panics() {
         assert!(msg.contains("bad.safetensors") || label == "invalid config", "{label}: {msg}");
     }
     assert!(Checkpoint::from_file("/nonexistent/w.safetensors".as_ref()).unwrap_err().to_string().contains("/nonexistent/w.safetensors"));
+}
+
+#[test]
+fn croco_init_checkpoint_runs_the_image_encoder_alone() {
+    // The tiny golden minus the MFOS-only tensors, flagged as a CroCo initialisation.
+    let bytes = rewrite(|t, m| {
+        t.retain(|(n, _, _)| !(n.starts_with("pose_") || n.starts_with("head.")));
+        m.insert("mfos_contents".into(), "croco_init".into());
+    });
+    let ckpt = Checkpoint::from_bytes(&bytes, "croco.safetensors").unwrap();
+    let model = Mfos::load(gpu(), &ckpt).unwrap();
+    let io = load_golden(&golden_dir().join("tiny_io.safetensors")).unwrap();
+    let all: Vec<(String, HostTensor)> = ["query_images", "ref_images", "ref_pointmaps"]
+        .iter()
+        .map(|n| (n.to_string(), HostTensor { shape: io.get(n).shape.clone(), data: io.get(n).f32().to_vec() }))
+        .collect();
+    let taps = pollster::block_on(compute_taps(&model, &all)).unwrap();
+    assert_eq!(taps.len(), 1, "encoder-only checkpoint gives query_features only");
+    let s = compare(&taps[0].1.data, io.get("query_features").f32(), 1e-4, 1e-3);
+    assert!(report("croco_init query_features", &s, 1e-4, 1e-3));
+    // The missing parts are a clear error, not a panic.
+    let err = model.reference_set(&all[1].1.data, &all[2].1.data, 3).unwrap_err();
+    assert!(err.to_string().contains("pose encoder"), "{err}");
 }

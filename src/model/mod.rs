@@ -18,6 +18,7 @@ mod encoder;
 mod error;
 mod head;
 mod pose_encoder;
+mod taps;
 mod weights;
 
 pub use blocks::{Attention, Block, CrossAttention, DecoderBlock, LayerNorm, Linear, MemoryKv, Mlp, PatchEmbed, VarBuilder};
@@ -27,6 +28,7 @@ pub use encoder::ImageEncoder;
 pub use error::{ModelError, Result};
 pub use head::Head;
 pub use pose_encoder::PoseEncoder;
+pub use taps::{compute_taps, TAP_NAMES};
 pub use weights::{expected_tensors, Checkpoint, Contents, HostTensor, FORMAT_VERSION};
 
 use crate::gpu::ops;

@@ -1,0 +1,107 @@
+//! Run the GPU network on input tensors and write every intermediate tensor,
+//! to compare a port against a PyTorch model (names as the reference's taps).
+//!
+//!     cargo run --release --example conformance -- \
+//!         --weights tests/golden/tiny.safetensors \
+//!         --inputs tests/golden/tiny_io.safetensors \
+//!         --out out/taps.safetensors [--check tests/golden/tiny_io.safetensors]
+//!
+//! Inputs: `query_images [Nq,3,N,N]`, `ref_images [K,3,N,N]`,
+//! `ref_pointmaps [K,3,N,N]` (normalized as SPEC 2). Outputs: `query_features`,
+//! `ref_features`, `pose_tokens`, `ref_augmented`, `decoder_out`,
+//! `coords [Nq,3,N,N]`, `conf [Nq,1,N,N]` (only `query_features` with an
+//! encoder-only checkpoint). `--check` compares each tap with the same-named
+//! tensor of another file and prints the max abs / rel error.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use mfos::gpu::Gpu;
+use mfos::model::{compute_taps, Checkpoint, HostTensor, Mfos};
+
+#[derive(Parser)]
+struct Args {
+    #[arg(long)]
+    weights: PathBuf,
+    #[arg(long)]
+    inputs: PathBuf,
+    #[arg(long, default_value = "out/taps.safetensors")]
+    out: PathBuf,
+    /// Compare the taps against this file's tensors of the same names.
+    #[arg(long)]
+    check: Option<PathBuf>,
+}
+
+fn read_tensors(path: &PathBuf) -> Result<Vec<(String, HostTensor)>, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut out = Vec::new();
+    for (name, v) in st.tensors() {
+        if v.dtype() != safetensors::Dtype::F32 {
+            continue;
+        }
+        out.push((name, HostTensor { shape: v.shape().to_vec(), data: bytemuck::pod_collect_to_vec(v.data()) }));
+    }
+    Ok(out)
+}
+
+fn run(args: Args) -> Result<(), String> {
+    let gpu = pollster::block_on(Gpu::new()).map_err(|e| e.to_string())?;
+    eprintln!("device: {}", gpu.describe());
+    let ckpt = Checkpoint::from_file(&args.weights).map_err(|e| e.to_string())?;
+    let model = Mfos::load(&gpu, &ckpt).map_err(|e| e.to_string())?;
+    let inputs = read_tensors(&args.inputs)?;
+    let taps = pollster::block_on(compute_taps(&model, &inputs)).map_err(|e| e.to_string())?;
+
+    let views: Vec<(String, safetensors::tensor::TensorView)> = taps
+        .iter()
+        .map(|(n, t)| {
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, t.shape.clone(), bytemuck::cast_slice(&t.data))
+                .map(|v| (n.clone(), v))
+                .map_err(|e| e.to_string())
+        })
+        .collect::<Result<_, _>>()?;
+    if let Some(dir) = args.out.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let meta = HashMap::from([("mfos_config".to_string(), model.config().to_json())]);
+    safetensors::serialize_to_file(views, Some(meta), &args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    println!("wrote {} taps to {}", taps.len(), args.out.display());
+    for (n, t) in &taps {
+        println!("  {n:<16} {:?}", t.shape);
+    }
+
+    if let Some(check) = args.check {
+        let want: HashMap<String, HostTensor> = read_tensors(&check)?.into_iter().collect();
+        println!("\n{:<16} {:>12} {:>12}   (vs {})", "tap", "max_abs", "max_rel", check.display());
+        for (n, t) in &taps {
+            let Some(w) = want.get(n) else {
+                println!("{n:<16} not in {}", check.display());
+                continue;
+            };
+            if w.shape != t.shape {
+                println!("{n:<16} shape {:?} vs {:?}", t.shape, w.shape);
+                continue;
+            }
+            let (mut abs, mut rel) = (0f32, 0f32);
+            for (a, b) in t.data.iter().zip(&w.data) {
+                abs = abs.max((a - b).abs());
+                rel = rel.max((a - b).abs() / b.abs().max(1e-6));
+            }
+            println!("{n:<16} {abs:>12.3e} {rel:>12.3e}");
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
