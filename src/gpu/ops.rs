@@ -240,7 +240,7 @@ pub fn attention(
                 .with("HD", u(head_dim))
                 .with("SG", sg)
                 .subgroups();
-            rec.dispatch(OP, &spec, &params, &tensors, [u(q.tokens.div_ceil(sg as usize)), u(heads), u(batch)])?;
+            rec.dispatch(OP, &spec, &params, &tensors, [u(q.tokens.div_ceil(2 * sg as usize)), u(heads), u(batch)])?;
         }
         None => {
             let spec = KernelSpec::new("attention.wgsl", shaders::ATTENTION, "main").with("HD", u(head_dim));
