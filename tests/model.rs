@@ -240,3 +240,46 @@ fn croco_init_checkpoint_runs_the_image_encoder_alone() {
     let err = model.reference_set(&all[1].1.data, &all[2].1.data, 3).unwrap_err();
     assert!(err.to_string().contains("pose encoder"), "{err}");
 }
+
+#[test]
+fn f16_and_bf16_checkpoints_load_to_f32() {
+    let bytes = golden_bytes();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let f32_ckpt = Checkpoint::from_bytes(&bytes, "f32").unwrap();
+    for (dtype, label) in [(safetensors::Dtype::F16, "f16"), (safetensors::Dtype::BF16, "bf16")] {
+        let halves: Vec<(String, Vec<usize>, Vec<u8>)> = st
+            .tensors()
+            .into_iter()
+            .map(|(n, v)| {
+                let vals: Vec<f32> = bytemuck::pod_collect_to_vec(v.data());
+                let raw: Vec<u8> = vals
+                    .iter()
+                    .flat_map(|x| if label == "f16" { half::f16::from_f32(*x).to_le_bytes() } else { half::bf16::from_f32(*x).to_le_bytes() })
+                    .collect();
+                (n, v.shape().to_vec(), raw)
+            })
+            .collect();
+        let views: Vec<(String, safetensors::tensor::TensorView)> =
+            halves.iter().map(|(n, s, d)| (n.clone(), safetensors::tensor::TensorView::new(dtype, s.clone(), d).unwrap())).collect();
+        let file = safetensors::serialize(views, meta.metadata().clone()).unwrap();
+        let ckpt = Checkpoint::from_bytes(&file, label).unwrap();
+        let mut worst = 0f32;
+        for (name, t) in &f32_ckpt.tensors {
+            let h = &ckpt.tensors[name];
+            assert_eq!(h.shape, t.shape, "{label} {name}");
+            for (a, b) in h.data.iter().zip(&t.data) {
+                worst = worst.max((a - b).abs() / b.abs().max(1e-3));
+            }
+        }
+        let bound = if label == "f16" { 1e-3 } else { 8e-3 };
+        eprintln!("{label}: worst relative rounding {worst:.2e} (bound {bound:.0e})");
+        assert!(worst <= bound, "{label}: {worst}");
+        // And the network runs from it.
+        let model = Mfos::load(gpu(), &ckpt).unwrap();
+        let io = load_golden(&golden_dir().join("tiny_io.safetensors")).unwrap();
+        let coords = &run_taps(&model, &io)[5];
+        let s = compare(coords, io.get("coords").f32(), 5e-2, 0.0);
+        assert!(report(&format!("{label} weights: coords vs f32 torch"), &s, 5e-2, 0.0));
+    }
+}
