@@ -477,25 +477,18 @@ impl Estimator {
         mut load: impl FnMut(usize) -> Result<RgbImage>,
     ) -> Result<EncodedReferences> {
         let clock = Clock::start();
-        if candidates.is_empty() {
-            return Err(input_error("references", "no reference views given"));
-        }
-        let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
-        let chosen = self.select_references(&poses, &proxy)?;
         let n = self.img_size();
-        let mut views = Vec::with_capacity(chosen.len());
+        let prepared = prepare_references(&self.options, candidates, &proxy, kind, n, &mut load)?;
         let (mut images, mut pointmaps) = (Vec::new(), Vec::new());
-        for &i in &chosen {
-            let image = load(i)?;
-            let (view, pointmap) = prepare_reference(i, &image, &candidates[i], &proxy, kind, self.options.crop_scale, n)?;
-            images.extend(normalize_chw(&view.image));
-            pointmaps.extend(pointmap);
-            views.push(view);
+        for p in &prepared {
+            images.extend(normalize_chw(&p.view.image));
+            pointmaps.extend_from_slice(&p.pointmap);
         }
         let set = self
             .model
-            .reference_set(&images, &pointmaps, views.len())
-            .context(|| format!("encoding {} reference views", views.len()))?;
+            .reference_set(&images, &pointmaps, prepared.len())
+            .context(|| format!("encoding {} reference views", prepared.len()))?;
+        let views = prepared.into_iter().map(|p| p.view).collect();
         Ok(EncodedReferences { proxy, kind, views, encode_ms: clock.ms(), set })
     }
 
@@ -558,6 +551,38 @@ pub fn select_reference_views(poses: &[Pose], proxy: &ProxyBox, k: usize, seed: 
         .context(|| "selecting reference views".to_string())
 }
 
+/// A selected reference view, cropped, with its proxy pointmap (CPU work only).
+#[derive(Clone, Debug)]
+pub struct PreparedReference {
+    pub view: EncodedView,
+    /// Proxy pointmap coordinates in the crop camera, `[3, N, N]`, 0 off the proxy.
+    pub pointmap: Vec<f32>,
+}
+
+/// Select `opts.num_refs` views (SPEC 7), load them with `load(index)`, crop
+/// them to `n x n` (SPEC 3) and render their proxy pointmaps (SPEC 4). The
+/// CPU half of [`Estimator::build_references_with`]; no GPU needed.
+pub fn prepare_references(
+    opts: &EstimatorOptions,
+    candidates: &[ReferenceCandidate],
+    proxy: &ProxyBox,
+    kind: ProxyKind,
+    n: usize,
+    mut load: impl FnMut(usize) -> Result<RgbImage>,
+) -> Result<Vec<PreparedReference>> {
+    if candidates.is_empty() {
+        return Err(input_error("references", "no reference views given"));
+    }
+    let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
+    let chosen = select_reference_views(&poses, proxy, opts.num_refs, opts.seed)?;
+    let mut out = Vec::with_capacity(chosen.len());
+    for i in chosen {
+        let image = load(i)?;
+        out.push(prepare_reference(i, &image, &candidates[i], proxy, kind, opts.crop_scale, n)?);
+    }
+    Ok(out)
+}
+
 /// Crop one reference view and render its proxy pointmap in the crop camera.
 fn prepare_reference(
     index: usize,
@@ -567,7 +592,7 @@ fn prepare_reference(
     kind: ProxyKind,
     scale: f64,
     n: usize,
-) -> Result<(EncodedView, Vec<f32>)> {
+) -> Result<PreparedReference> {
     let what = || format!("reference view {index}");
     let crop = match view.bbox {
         Some(b) => CropBox::from_bbox(b, scale),
@@ -579,7 +604,7 @@ fn prepare_reference(
     let crop_img = crop_image(image, &crop, n).context(what)?;
     let pointmap_pixels = pm.valid_count();
     let view = EncodedView { source_index: index, crop, k, pose: view.pose, image: crop_img, pointmap_pixels };
-    Ok((view, pm.coords))
+    Ok(PreparedReference { view, pointmap: pm.coords })
 }
 
 /// The query's crop box and crop camera (SPEC 3); an unusable box or camera is [`NoPose::InvalidQuery`].

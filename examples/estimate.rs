@@ -1,0 +1,473 @@
+//! Estimate the pose of one query from posed reference views.
+//!
+//! ```text
+//! cargo run --release --example estimate                      # the demo under demo/
+//! cargo run --release --example estimate -- --weights mfos.safetensors \
+//!     --refs refset.json --image query.png --k 600,600,320,240 --box 250,180,120,110 --out out.png
+//! cargo run --release --example estimate -- --weights mfos.safetensors \
+//!     --bop data/lm --scene 1 --obj 1 --split train --bop-image 42 --query-split test --out out.png
+//! ```
+//!
+//! Prints the pose as JSON on stdout (R row-major, t metres; errors against
+//! the ground truth when a BOP query gives one) and writes the figure.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::Parser;
+use image::RgbImage;
+use mfos::data::synth::{generate, SynthConfig};
+use mfos::data::{load_rgb, save_rgb, BopDataset, PlyFormat, RefSet};
+use mfos::estimator::eval::{candidates, query_metrics, scene_views, ObjectModel, PoseJson};
+use mfos::estimator::{
+    estimate_oracle, prepare_references, Context, EncodedView, Estimate, Estimator, EstimatorError, EstimatorOptions,
+    Query, ReferenceCandidate,
+};
+use mfos::geometry::{Intrinsics, Pose, ProxyBox, ProxyKind};
+use mfos::viz::{self, EstimateParts, MapView, RefThumb};
+use serde_json::{json, Value};
+
+const DEMO_DIR: &str = "demo";
+const DEMO_WEIGHTS: &str = "demo/mfos_demo.safetensors";
+const TINY_WEIGHTS: &str = "tests/golden/tiny.safetensors";
+const DEMO_OUT: &str = "out/estimate_demo.png";
+
+#[derive(Parser, Debug)]
+#[command(about = "MFOS: estimate an object pose from posed reference views (no arguments: run the demo in demo/)")]
+struct Args {
+    /// Network weights (safetensors).
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Reference-set JSON (proxy box + posed views).
+    #[arg(long, conflicts_with = "bop")]
+    refs: Option<PathBuf>,
+    /// BOP dataset root: references are the views of --obj in --split/--scene.
+    #[arg(long)]
+    bop: Option<PathBuf>,
+    #[arg(long, requires = "bop")]
+    scene: Option<u32>,
+    #[arg(long, requires = "bop")]
+    obj: Option<u32>,
+    /// BOP split of the references.
+    #[arg(long, default_value = "train")]
+    split: String,
+    /// Query image.
+    #[arg(long, conflicts_with = "bop_image")]
+    image: Option<PathBuf>,
+    /// Query intrinsics: fx,fy,cx,cy or the 9 numbers of K row-major.
+    #[arg(long)]
+    k: Option<String>,
+    /// Query 2D box x,y,w,h (pixels).
+    #[arg(long = "box")]
+    bbox: Option<String>,
+    /// Query = this image id of --query-split/--query-scene of the BOP dataset (gives K, box and the GT pose).
+    #[arg(long, requires = "bop")]
+    bop_image: Option<u32>,
+    #[arg(long, default_value = "test")]
+    query_split: String,
+    /// Scene of the query (default: --scene).
+    #[arg(long)]
+    query_scene: Option<u32>,
+    /// Use bbox_visib instead of bbox_obj for a BOP query.
+    #[arg(long)]
+    visib_box: bool,
+    /// Use the ground-truth proxy pointmap of the query instead of the network (needs a BOP query).
+    #[arg(long)]
+    oracle: bool,
+    /// Output figure.
+    #[arg(long, default_value = "out/estimate.png")]
+    out: PathBuf,
+    /// Reference views kept by farthest-point sampling.
+    #[arg(long, default_value_t = 16)]
+    num_refs: usize,
+    /// Confidence threshold tau_min.
+    #[arg(long, default_value_t = mfos::estimator::DEFAULT_TAU_MIN)]
+    tau_min: f32,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Levenberg-Marquardt polish after RANSAC.
+    #[arg(long)]
+    lm: bool,
+    /// Proxy kind for BOP references (a refset file names its own).
+    #[arg(long, value_enum, default_value_t = Kind::Cuboid)]
+    proxy_kind: Kind,
+    /// Crop side of the oracle path when no weights are loaded.
+    #[arg(long, default_value_t = 224)]
+    img_size: usize,
+    /// Regenerate the demo data into demo/ and exit.
+    #[arg(long)]
+    write_demo: bool,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Kind {
+    Cuboid,
+    Ellipsoid,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let no_args = std::env::args().len() == 1;
+    let result = if args.write_demo {
+        write_demo(Path::new(DEMO_DIR))
+    } else if no_args {
+        run_demo()
+    } else {
+        run(&args)
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", chain(&*e));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+type AnyResult<T> = Result<T, Box<dyn std::error::Error>>;
+
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let m = c.to_string();
+        if !s.contains(&m) {
+            s.push_str(&format!(": {m}"));
+        }
+        cur = c.source();
+    }
+    s
+}
+
+// ---------------------------------------------------------------- inputs
+
+/// References as candidates with a loader, plus the proxy.
+struct RefSource {
+    proxy: ProxyBox,
+    kind: ProxyKind,
+    candidates: Vec<ReferenceCandidate>,
+    paths: Vec<PathBuf>,
+}
+
+impl RefSource {
+    fn from_refset(path: &Path) -> AnyResult<Self> {
+        let set = RefSet::load(path)?;
+        let candidates = set.views.iter().map(|v| ReferenceCandidate { k: v.k, pose: v.pose, bbox: v.bbox }).collect();
+        let paths = set.views.iter().map(|v| v.image.clone()).collect();
+        Ok(RefSource { proxy: set.proxy, kind: set.kind, candidates, paths })
+    }
+
+    fn from_bop(ds: &BopDataset, split: &str, scene: u32, obj: u32, kind: ProxyKind) -> AnyResult<Self> {
+        let views = scene_views(ds, split, scene, obj)?;
+        if views.is_empty() {
+            return Err(format!("no view of object {obj} in {split}/{scene:06}").into());
+        }
+        let proxy = ds.proxy_box(obj)?;
+        Ok(RefSource { proxy, kind, candidates: candidates(&views), paths: views.iter().map(|v| v.rgb_path.clone()).collect() })
+    }
+
+    fn load(&self, i: usize) -> Result<RgbImage, EstimatorError> {
+        load_rgb(&self.paths[i]).context(|| format!("reference view {i}"))
+    }
+}
+
+/// The query: image, camera, box, and the ground truth when known.
+struct QuerySource {
+    image: RgbImage,
+    k: Intrinsics,
+    bbox: [f64; 4],
+    gt: Option<Pose>,
+    model: Option<ObjectModel>,
+    label: String,
+}
+
+fn parse_numbers(s: &str, what: &str) -> AnyResult<Vec<f64>> {
+    s.split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{what}: {x:?}: {e}").into()))
+        .collect()
+}
+
+fn parse_k(s: &str) -> AnyResult<Intrinsics> {
+    let v = parse_numbers(s, "--k")?;
+    match v.len() {
+        4 => Ok(Intrinsics::new(v[0], v[1], v[2], v[3])),
+        9 => Ok(Intrinsics::new(v[0], v[4], v[2], v[5])),
+        n => Err(format!("--k: expected fx,fy,cx,cy or 9 numbers, got {n}").into()),
+    }
+}
+
+fn parse_box(s: &str) -> AnyResult<[f64; 4]> {
+    let v = parse_numbers(s, "--box")?;
+    <[f64; 4]>::try_from(v.as_slice()).map_err(|_| "--box: expected x,y,w,h".into())
+}
+
+fn bop_query(ds: &BopDataset, split: &str, scene: u32, obj: u32, im_id: u32, visib: bool) -> AnyResult<QuerySource> {
+    let views = scene_views(ds, split, scene, obj)?;
+    let v = views
+        .iter()
+        .find(|v| v.im_id == im_id)
+        .ok_or_else(|| format!("object {obj} is not annotated in image {im_id} of {split}/{scene:06}"))?;
+    let bbox = if visib { v.bbox_visib } else { v.bbox_obj }
+        .ok_or_else(|| format!("image {im_id}: no {} box", if visib { "bbox_visib" } else { "bbox_obj" }))?;
+    Ok(QuerySource {
+        image: load_rgb(&v.rgb_path)?,
+        k: v.k,
+        bbox,
+        gt: Some(v.pose),
+        model: ObjectModel::load(ds, obj).ok(),
+        label: format!("{split}/{scene:06}/{im_id:06}"),
+    })
+}
+
+// ---------------------------------------------------------------- running
+
+fn options(a: &Args) -> EstimatorOptions {
+    let mut o = EstimatorOptions { num_refs: a.num_refs, tau_min: a.tau_min, seed: a.seed, ..Default::default() };
+    o.ransac.refine_lm = a.lm;
+    o
+}
+
+fn run(a: &Args) -> AnyResult<()> {
+    let kind = match a.proxy_kind {
+        Kind::Cuboid => ProxyKind::Cuboid,
+        Kind::Ellipsoid => ProxyKind::Ellipsoid,
+    };
+    let ds = a.bop.as_ref().map(BopDataset::open).transpose()?;
+    let refs = match (&a.refs, &ds) {
+        (Some(p), _) => RefSource::from_refset(p)?,
+        (None, Some(ds)) => {
+            let (Some(scene), Some(obj)) = (a.scene, a.obj) else {
+                return Err("--bop needs --scene and --obj".into());
+            };
+            RefSource::from_bop(ds, &a.split, scene, obj, kind)?
+        }
+        (None, None) => return Err("give references with --refs FILE or --bop DIR --scene ID --obj ID".into()),
+    };
+    let query = match (a.bop_image, &ds) {
+        (Some(im), Some(ds)) => {
+            let (Some(scene), Some(obj)) = (a.query_scene.or(a.scene), a.obj) else {
+                return Err("--bop-image needs --obj and --scene (or --query-scene)".into());
+            };
+            bop_query(ds, &a.query_split, scene, obj, im, a.visib_box)?
+        }
+        _ => {
+            let (Some(image), Some(k), Some(b)) = (&a.image, &a.k, &a.bbox) else {
+                return Err("give the query with --image, --k and --box (or --bop-image ID)".into());
+            };
+            QuerySource { image: load_rgb(image)?, k: parse_k(k)?, bbox: parse_box(b)?, gt: None, model: None, label: image.display().to_string() }
+        }
+    };
+    let opts = options(a);
+    let (report, figure) = if a.oracle {
+        let gt = query.gt.ok_or("--oracle needs the ground-truth pose: use a BOP query (--bop-image)")?;
+        let n = a.img_size;
+        eprintln!("oracle: ground-truth proxy pointmap of {} ({n}x{n} crop) -> PnP", query.label);
+        let e = estimate_oracle(&opts, &refs.proxy, refs.kind, &query_of(&query), &gt, n);
+        let views = cpu_reference_crops(&opts, &refs, n)?;
+        (describe(&e, &query, "oracle")?, figure(&e, &query, &refs, &views, &opts)?)
+    } else {
+        let weights = a.weights.clone().ok_or("--weights FILE is required (or --oracle)")?;
+        let (e, views) = network_estimate(&weights, &opts, &refs, &query)?;
+        (describe(&e, &query, "network")?, figure(&e, &query, &refs, &views, &opts)?)
+    };
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    save_rgb(&figure, &a.out)?;
+    eprintln!("figure: {}", a.out.display());
+    Ok(())
+}
+
+fn query_of(q: &QuerySource) -> Query<'_> {
+    Query { image: &q.image, k: q.k, bbox: q.bbox }
+}
+
+fn network_estimate(
+    weights: &Path,
+    opts: &EstimatorOptions,
+    refs: &RefSource,
+    query: &QuerySource,
+) -> AnyResult<(Estimate, Vec<EncodedView>)> {
+    eprintln!("starting the GPU...");
+    let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
+    eprintln!("device: {}", gpu.describe());
+    eprintln!("loading {}...", weights.display());
+    let est = Estimator::from_checkpoint(&gpu, weights, opts.clone())?;
+    eprintln!("encoding up to {} of {} reference views...", opts.num_refs, refs.candidates.len());
+    let encoded = est.build_references_with(&refs.candidates, refs.proxy, refs.kind, |i| refs.load(i))?;
+    eprintln!("  {} views in {:.0} ms", encoded.views.len(), encoded.encode_ms);
+    eprintln!("estimating {}...", query.label);
+    let mut out = pollster::block_on(est.estimate(&encoded, &[query_of(query)]))?;
+    let e = out.pop().ok_or("no estimate returned")?;
+    Ok((e, encoded.views))
+}
+
+/// Reference crops for the figure without the GPU.
+fn cpu_reference_crops(opts: &EstimatorOptions, refs: &RefSource, n: usize) -> AnyResult<Vec<EncodedView>> {
+    let prepared = prepare_references(opts, &refs.candidates, &refs.proxy, refs.kind, n, |i| refs.load(i))?;
+    Ok(prepared.into_iter().map(|p| p.view).collect())
+}
+
+// ---------------------------------------------------------------- output
+
+fn describe(e: &Estimate, q: &QuerySource, mode: &str) -> AnyResult<Value> {
+    let t = &e.timings;
+    let mut v = json!({
+        "mode": mode,
+        "query": q.label,
+        "box": q.bbox,
+        "timings_ms": {"crop": t.crop_ms, "network": t.network_ms, "pnp": t.pnp_ms, "total": t.total_ms},
+    });
+    match &e.result {
+        Ok(p) => {
+            v["pose"] = serde_json::to_value(PoseJson::from(&p.pose))?;
+            v["inliers"] = json!(p.inliers);
+            v["iterations"] = json!(p.iterations);
+            v["kept_pixels"] = json!(p.kept_pixels);
+            v["sampled_points"] = json!(p.sampled_points);
+            v["mean_confidence"] = json!(p.mean_confidence);
+            if let Some(gt) = &q.gt {
+                v["errors"] = errors(q, gt, &p.pose)?;
+            }
+        }
+        Err(why) => {
+            v["no_pose"] = json!(why.tag());
+            v["reason"] = json!(why.to_string());
+        }
+    }
+    Ok(v)
+}
+
+fn errors(q: &QuerySource, gt: &Pose, est: &Pose) -> AnyResult<Value> {
+    let mut v = json!({
+        "rotation_deg": mfos::geometry::rotation_error_deg(gt, est),
+        "translation_cm": mfos::geometry::translation_error(gt, est) * 100.0,
+    });
+    if let Some(m) = &q.model {
+        let qm = query_metrics(m, &q.k, gt, est)?;
+        v["add_m"] = json!(qm.add);
+        v["add_s_m"] = json!(qm.add_s);
+        v["add_threshold_m"] = json!(0.1 * m.diameter);
+        v["add_correct"] = json!(qm.add_correct);
+        v["proj2d_px"] = json!(qm.proj2d_px);
+        v["cm_deg_5"] = json!(qm.cm_deg[2]);
+    }
+    Ok(v)
+}
+
+fn figure(
+    e: &Estimate,
+    q: &QuerySource,
+    refs: &RefSource,
+    views: &[EncodedView],
+    opts: &EstimatorOptions,
+) -> AnyResult<RgbImage> {
+    let mut parts = EstimateParts::new(&q.image, q.k, refs.proxy);
+    parts.pred = e.pose().copied();
+    parts.gt = q.gt;
+    if let Some(m) = &e.maps {
+        parts.coords = Some(MapView { data: &m.coords, width: m.size, height: m.size });
+        parts.conf = Some(MapView { data: &m.conf, width: m.size, height: m.size });
+        let hi = m.conf.iter().copied().filter(|c| c.is_finite()).fold(opts.tau_min + 1.0, f32::max);
+        parts.conf_range = (0.0, hi);
+    }
+    parts.conf_threshold = opts.tau_min;
+    parts.refs = views.iter().map(|v| RefThumb { image: &v.image, k: v.k, pose: v.pose }).collect();
+    Ok(viz::estimate_figure(&parts)?)
+}
+
+// ---------------------------------------------------------------- demo
+
+fn demo_query(ds: &BopDataset) -> AnyResult<QuerySource> {
+    bop_query(ds, "test", 1, 1, 0, false)
+}
+
+/// No arguments: references from demo/refsets, query = demo test image 0;
+/// the network path (trained weights if shipped, else the tiny test network)
+/// and the oracle path side by side.
+fn run_demo() -> AnyResult<()> {
+    let root = Path::new(DEMO_DIR);
+    let ds = BopDataset::open(root).map_err(|e| format!("demo data missing ({e}); regenerate with --write-demo"))?;
+    let refs = RefSource::from_refset(&root.join("refsets/obj_000001.json"))?;
+    let query = demo_query(&ds)?;
+    let opts = EstimatorOptions::default();
+    let trained = Path::new(DEMO_WEIGHTS).is_file();
+    let weights = if trained {
+        PathBuf::from(DEMO_WEIGHTS)
+    } else {
+        eprintln!("note: {DEMO_WEIGHTS} (trained weights) is missing: no trained MFOS weights exist yet.");
+        eprintln!("      The network estimate below uses the UNTRAINED tiny test network {TINY_WEIGHTS}:");
+        eprintln!("      it exercises the full GPU path, but its pose is meaningless.");
+        eprintln!("      The oracle estimate after it (ground-truth pointmap -> PnP) shows the correct pose.");
+        PathBuf::from(TINY_WEIGHTS)
+    };
+    let net = network_estimate(&weights, &opts, &refs, &query);
+    let mut report = json!({"weights": weights, "trained_weights": trained});
+    let mut panels = Vec::new();
+    let net_ok = match &net {
+        Ok((e, views)) => {
+            report["network"] = describe(e, &query, "network")?;
+            panels.push(figure(e, &query, &refs, views, &opts)?);
+            true
+        }
+        Err(err) => {
+            eprintln!("error: network path failed: {}", chain(&**err));
+            report["network"] = json!({"error": chain(&**err)});
+            false
+        }
+    };
+    eprintln!("oracle: ground-truth proxy pointmap of {} -> PnP", query.label);
+    let n = 224;
+    let oracle = estimate_oracle(&opts, &refs.proxy, refs.kind, &query_of(&query), &query.gt.ok_or("demo query has no GT")?, n);
+    report["oracle"] = describe(&oracle, &query, "oracle")?;
+    let views = cpu_reference_crops(&opts, &refs, n)?;
+    panels.push(figure(&oracle, &query, &refs, &views, &opts)?);
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    let out = viz::hstack(&panels, 12);
+    save_rgb(&out, DEMO_OUT)?;
+    eprintln!("figure: {DEMO_OUT} (left: network{}, right: oracle)", if trained { "" } else { " with the untrained tiny network" });
+    if !net_ok {
+        return Err("the network path failed (see above)".into());
+    }
+    Ok(())
+}
+
+/// The demo dataset: one synthetic object, 24 reference views (train) and 2
+/// queries (test), 256x256, images stored as JPEG to keep the repository small.
+fn write_demo(root: &Path) -> AnyResult<()> {
+    let cfg = SynthConfig {
+        seed: 7,
+        objects: 1,
+        views: 26,
+        refs: 24,
+        width: 256,
+        height: 256,
+        focal: 280.0,
+        fill: (0.45, 0.7),
+        ply_format: PlyFormat::BinaryLittleEndian,
+    };
+    for sub in ["train", "test", "models", "refsets"] {
+        let _ = std::fs::remove_dir_all(root.join(sub));
+    }
+    let summary = generate(root, &cfg, |_, _| {})?;
+    // PNG -> JPEG (quality 90); the BOP reader falls back to .jpg.
+    for split in ["train", "test"] {
+        let dir = root.join(split).join("000001").join("rgb");
+        for entry in std::fs::read_dir(&dir)? {
+            let png = entry?.path();
+            if png.extension().is_some_and(|e| e == "png") {
+                let img = load_rgb(&png)?;
+                let file = std::fs::File::create(png.with_extension("jpg"))?;
+                image::codecs::jpeg::JpegEncoder::new_with_quality(file, 90).encode_image(&img)?;
+                std::fs::remove_file(&png)?;
+            }
+        }
+    }
+    for path in &summary.refsets {
+        let mut set = RefSet::load(path)?;
+        for v in &mut set.views {
+            v.image = v.image.with_extension("jpg");
+        }
+        set.save(path)?;
+    }
+    eprintln!("demo data written to {} ({} images)", root.display(), summary.images);
+    Ok(())
+}
