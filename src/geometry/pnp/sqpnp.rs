@@ -190,8 +190,9 @@ pub(crate) fn solve_with(
     };
     let run_from = |e: V9, best: &mut Option<(f64, V9)>| {
         if orthogonality_sq_error(&e) < ORTHOGONALITY_SQ_THRESHOLD {
-            let d = det9(&e);
-            consider(if d < 0.0 { -e } else { e }, best);
+            let e = if det9(&e) < 0.0 { -e } else { e };
+            // Nearly orthogonal is not a rotation (|R^T R - I| up to 1e-4): project it.
+            consider(nearest_rotation(&e).unwrap_or(e), best);
             return;
         }
         for sign in [1.0, -1.0] {
