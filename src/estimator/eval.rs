@@ -270,13 +270,32 @@ pub struct QueryMetrics {
     /// The one the ADD(S)-0.1d criterion uses.
     pub add_used: f64,
     pub add_correct: bool,
-    /// Mean reprojection distance of the model vertices, pixels (full image).
+    /// Mean reprojection distance of the model vertices, pixels (full image);
+    /// infinite (`null` in JSON) when a vertex is behind the camera.
+    #[serde(with = "finite_or_null")]
     pub proj2d_px: f64,
     pub proj2d_correct: bool,
     pub rotation_error_deg: f64,
     pub translation_error_cm: f64,
     /// n cm - n deg for n = 1, 3, 5.
     pub cm_deg: [bool; 3],
+}
+
+/// JSON has no infinity: write it as `null`, read `null` back as `+inf`.
+mod finite_or_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
+    }
 }
 
 /// ADD(-S), Proj2D, rotation/translation errors of `est` against `gt` (SPEC 8).

@@ -1,0 +1,217 @@
+//! Evaluate on a BOP-format dataset: per-object and mean ADD(S)-0.1d,
+//! Proj2D@5px, 1/3/5 cm-deg, median errors and per-query timing (SPEC 8).
+//!
+//! ```text
+//! cargo run --release --example synth -- --out /tmp/synth --objects 3 --views 40 --refs 24
+//! cargo run --release --example evaluate -- /tmp/synth --oracle --md out/eval.md --json out/eval.json
+//! cargo run --release --example evaluate -- /tmp/synth --weights mfos.safetensors --k 16
+//! cargo run --release --example evaluate -- data/lm --split test --every 10 --weights mfos.safetensors
+//! cargo run --release --example evaluate -- /tmp/synth --oracle --shard 0/2 --json s0.json   # and 1/2
+//! cargo run --release --example evaluate -- --merge s0.json s1.json --md out/eval.md
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use mfos::estimator::eval::{evaluate, markdown, merge_reports, BoxSource, EvalConfig, EvalReport, Shard, SplitMode};
+use mfos::estimator::{Estimator, EstimatorOptions, DEFAULT_TAU_MIN};
+use mfos::geometry::{ProxyKind, DEFAULT_CROP_SCALE};
+
+#[derive(Parser, Debug)]
+#[command(about = "MFOS evaluation on a BOP-format dataset (references: --ref-split or every n-th image)")]
+struct Args {
+    /// Dataset root (BOP layout).
+    dataset: Option<PathBuf>,
+    /// Split holding the reference views.
+    #[arg(long, default_value = "train")]
+    ref_split: String,
+    /// Split holding the queries.
+    #[arg(long, default_value = "test")]
+    query_split: String,
+    /// Instead: every N-th image of --split is a reference, the rest are queries.
+    #[arg(long)]
+    every: Option<usize>,
+    /// The split of --every.
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Object ids (comma separated); default all.
+    #[arg(long, value_delimiter = ',')]
+    obj: Vec<u32>,
+    /// Reference views per object (farthest-point sampling).
+    #[arg(long, default_value_t = 16)]
+    k: usize,
+    /// Ground-truth box to crop queries around.
+    #[arg(long = "box", value_enum, default_value_t = GtBox::Obj)]
+    gt_box: GtBox,
+    /// BOP detections file instead of ground-truth boxes.
+    #[arg(long)]
+    boxes: Option<PathBuf>,
+    /// Network weights.
+    #[arg(long, conflicts_with = "oracle")]
+    weights: Option<PathBuf>,
+    /// Ground-truth proxy pointmaps of the queries instead of the network.
+    #[arg(long)]
+    oracle: bool,
+    #[arg(long, default_value_t = DEFAULT_TAU_MIN)]
+    tau_min: f32,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Crop side of the oracle (the network uses its own).
+    #[arg(long, default_value_t = 224)]
+    img_size: usize,
+    #[arg(long, value_enum, default_value_t = Kind::Cuboid)]
+    proxy_kind: Kind,
+    /// Evaluate only the first N queries.
+    #[arg(long)]
+    max_queries: Option<usize>,
+    /// Process the deterministic subset i of n (queries with index % n == i).
+    #[arg(long)]
+    shard: Option<String>,
+    /// Merge shard reports into the final tables (no evaluation).
+    #[arg(long, num_args = 1.., conflicts_with = "dataset")]
+    merge: Vec<PathBuf>,
+    /// Write the report (config, per-query records, tables) as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write the Markdown table (it is also printed).
+    #[arg(long)]
+    md: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum GtBox {
+    Obj,
+    Visib,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Kind {
+    Cuboid,
+    Ellipsoid,
+}
+
+type AnyResult<T> = Result<T, Box<dyn std::error::Error>>;
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let mut msg = e.to_string();
+            let mut cur = e.source();
+            while let Some(c) = cur {
+                if !msg.contains(&c.to_string()) {
+                    msg.push_str(&format!(": {c}"));
+                }
+                cur = c.source();
+            }
+            eprintln!("error: {msg}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(a: &Args) -> AnyResult<()> {
+    let report = if !a.merge.is_empty() {
+        let parts = a.merge.iter().map(|p| EvalReport::load(p)).collect::<Result<Vec<_>, _>>()?;
+        eprintln!("merging {} shard reports", parts.len());
+        merge_reports(parts)?
+    } else {
+        evaluate_dataset(a)?
+    };
+    let md = markdown(&report.summary);
+    println!("{md}");
+    if let Some(p) = &a.json {
+        report.save(p)?;
+        eprintln!("report: {}", p.display());
+    }
+    if let Some(p) = &a.md {
+        write_text(p, &md)?;
+        eprintln!("table: {}", p.display());
+    }
+    print_failures(&report);
+    Ok(())
+}
+
+fn config(a: &Args, dataset: &Path, img_size: usize) -> EvalConfig {
+    EvalConfig {
+        dataset: dataset.to_path_buf(),
+        split: match a.every {
+            Some(n) => SplitMode::Every { split: a.split.clone(), n },
+            None => SplitMode::Splits { references: a.ref_split.clone(), queries: a.query_split.clone() },
+        },
+        objects: a.obj.clone(),
+        boxes: match (&a.boxes, a.gt_box) {
+            (Some(p), _) => BoxSource::Detections(p.clone()),
+            (None, GtBox::Obj) => BoxSource::Obj,
+            (None, GtBox::Visib) => BoxSource::Visib,
+        },
+        method: a.weights.as_ref().map_or("oracle".into(), |w| w.display().to_string()),
+        num_refs: a.k,
+        tau_min: a.tau_min,
+        crop_scale: DEFAULT_CROP_SCALE,
+        seed: a.seed,
+        img_size,
+        proxy_kind: match a.proxy_kind {
+            Kind::Cuboid => ProxyKind::Cuboid,
+            Kind::Ellipsoid => ProxyKind::Ellipsoid,
+        },
+        max_queries: a.max_queries,
+    }
+}
+
+fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
+    let dataset = a.dataset.as_ref().ok_or("give a dataset folder (or --merge reports)")?;
+    if a.every == Some(0) {
+        return Err("--every must be at least 1".into());
+    }
+    let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+    let estimator = match (&a.weights, a.oracle) {
+        (Some(w), _) => {
+            eprintln!("starting the GPU...");
+            let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
+            eprintln!("device: {}", gpu.describe());
+            let opts = EstimatorOptions { num_refs: a.k, tau_min: a.tau_min, seed: a.seed, ..Default::default() };
+            Some(Estimator::from_checkpoint(&gpu, w, opts)?)
+        }
+        (None, true) => None,
+        (None, false) => return Err("give --weights FILE or --oracle".into()),
+    };
+    let img_size = estimator.as_ref().map_or(a.img_size, |e| e.img_size());
+    let cfg = config(a, dataset, img_size);
+    let bar = ProgressBar::new(0);
+    if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} queries {elapsed_precise} eta {eta} {per_sec}") {
+        bar.set_style(style);
+    }
+    let report = pollster::block_on(evaluate(&cfg, estimator.as_ref(), shard, |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    }))?;
+    bar.finish_and_clear();
+    let shard_note = shard.map_or(String::new(), |s| format!(" (shard {}/{} of {})", s.index, s.count, report.total_queries));
+    eprintln!("{} queries evaluated{shard_note}", report.records.len());
+    Ok(report)
+}
+
+fn write_text(p: &Path, text: &str) -> AnyResult<()> {
+    if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(p, text).map_err(|e| format!("{}: {e}", p.display()).into())
+}
+
+/// Failure counts by reason on stderr.
+fn print_failures(r: &EvalReport) {
+    let mut counts = std::collections::BTreeMap::<&str, usize>::new();
+    for rec in &r.records {
+        if let Some(f) = &rec.failure {
+            *counts.entry(f.as_str()).or_default() += 1;
+        }
+    }
+    if !counts.is_empty() {
+        let list: Vec<String> = counts.iter().map(|(k, v)| format!("{k}: {v}")).collect();
+        eprintln!("no pose: {}", list.join(", "));
+    }
+}
