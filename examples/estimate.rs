@@ -152,9 +152,22 @@ struct RefSource {
 impl RefSource {
     fn from_refset(path: &Path) -> AnyResult<Self> {
         let set = RefSet::load(path)?;
-        let candidates = set.views.iter().map(|v| ReferenceCandidate { k: v.k, pose: v.pose, bbox: v.bbox }).collect();
+        let candidates = set
+            .views
+            .iter()
+            .map(|v| ReferenceCandidate {
+                k: v.k,
+                pose: v.pose,
+                bbox: v.bbox,
+            })
+            .collect();
         let paths = set.views.iter().map(|v| v.image.clone()).collect();
-        Ok(RefSource { proxy: set.proxy, kind: set.kind, candidates, paths })
+        Ok(RefSource {
+            proxy: set.proxy,
+            kind: set.kind,
+            candidates,
+            paths,
+        })
     }
 
     fn from_bop(ds: &BopDataset, split: &str, scene: u32, obj: u32, kind: ProxyKind) -> AnyResult<Self> {
@@ -163,7 +176,12 @@ impl RefSource {
             return Err(format!("no view of object {obj} in {split}/{scene:06}").into());
         }
         let proxy = ds.proxy_box(obj)?;
-        Ok(RefSource { proxy, kind, candidates: candidates(&views), paths: views.iter().map(|v| v.rgb_path.clone()).collect() })
+        Ok(RefSource {
+            proxy,
+            kind,
+            candidates: candidates(&views),
+            paths: views.iter().map(|v| v.rgb_path.clone()).collect(),
+        })
     }
 
     fn load(&self, i: usize) -> Result<RgbImage, EstimatorError> {
@@ -183,7 +201,11 @@ struct QuerySource {
 
 fn parse_numbers(s: &str, what: &str) -> AnyResult<Vec<f64>> {
     s.split(',')
-        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{what}: {x:?}: {e}").into()))
+        .map(|x| {
+            x.trim()
+                .parse::<f64>()
+                .map_err(|e| format!("{what}: {x:?}: {e}").into())
+        })
         .collect()
 }
 
@@ -207,8 +229,12 @@ fn bop_query(ds: &BopDataset, split: &str, scene: u32, obj: u32, im_id: u32, vis
         .iter()
         .find(|v| v.im_id == im_id)
         .ok_or_else(|| format!("object {obj} is not annotated in image {im_id} of {split}/{scene:06}"))?;
-    let bbox = if visib { v.bbox_visib } else { v.bbox_obj }
-        .ok_or_else(|| format!("image {im_id}: no {} box", if visib { "bbox_visib" } else { "bbox_obj" }))?;
+    let bbox = if visib { v.bbox_visib } else { v.bbox_obj }.ok_or_else(|| {
+        format!(
+            "image {im_id}: no {} box",
+            if visib { "bbox_visib" } else { "bbox_obj" }
+        )
+    })?;
     Ok(QuerySource {
         image: load_rgb(&v.rgb_path)?,
         k: v.k,
@@ -222,7 +248,12 @@ fn bop_query(ds: &BopDataset, split: &str, scene: u32, obj: u32, im_id: u32, vis
 // ---------------------------------------------------------------- running
 
 fn options(a: &Args) -> EstimatorOptions {
-    let mut o = EstimatorOptions { num_refs: a.num_refs, tau_min: a.tau_min, seed: a.seed, ..Default::default() };
+    let mut o = EstimatorOptions {
+        num_refs: a.num_refs,
+        tau_min: a.tau_min,
+        seed: a.seed,
+        ..Default::default()
+    };
     o.ransac.refine_lm = a.lm;
     o
 }
@@ -254,21 +285,39 @@ fn run(a: &Args) -> AnyResult<()> {
             let (Some(image), Some(k), Some(b)) = (&a.image, &a.k, &a.bbox) else {
                 return Err("give the query with --image, --k and --box (or --bop-image ID)".into());
             };
-            QuerySource { image: load_rgb(image)?, k: parse_k(k)?, bbox: parse_box(b)?, gt: None, model: None, label: image.display().to_string() }
+            QuerySource {
+                image: load_rgb(image)?,
+                k: parse_k(k)?,
+                bbox: parse_box(b)?,
+                gt: None,
+                model: None,
+                label: image.display().to_string(),
+            }
         }
     };
     let opts = options(a);
     let (report, figure) = if a.oracle {
-        let gt = query.gt.ok_or("--oracle needs the ground-truth pose: use a BOP query (--bop-image)")?;
+        let gt = query
+            .gt
+            .ok_or("--oracle needs the ground-truth pose: use a BOP query (--bop-image)")?;
         let n = a.img_size;
-        eprintln!("oracle: ground-truth proxy pointmap of {} ({n}x{n} crop) -> PnP", query.label);
+        eprintln!(
+            "oracle: ground-truth proxy pointmap of {} ({n}x{n} crop) -> PnP",
+            query.label
+        );
         let e = estimate_oracle(&opts, &refs.proxy, refs.kind, &query_of(&query), &gt, n);
         let views = cpu_reference_crops(&opts, &refs, n)?;
-        (describe(&e, &query, "oracle")?, figure(&e, &query, &refs, &views, &opts)?)
+        (
+            describe(&e, &query, "oracle")?,
+            figure(&e, &query, &refs, &views, &opts)?,
+        )
     } else {
         let weights = a.weights.clone().ok_or("--weights FILE is required (or --oracle)")?;
         let (e, views) = network_estimate(&weights, &opts, &refs, &query)?;
-        (describe(&e, &query, "network")?, figure(&e, &query, &refs, &views, &opts)?)
+        (
+            describe(&e, &query, "network")?,
+            figure(&e, &query, &refs, &views, &opts)?,
+        )
     };
     println!("{}", serde_json::to_string_pretty(&report)?);
     save_rgb(&figure, &a.out)?;
@@ -277,7 +326,11 @@ fn run(a: &Args) -> AnyResult<()> {
 }
 
 fn query_of(q: &QuerySource) -> Query<'_> {
-    Query { image: &q.image, k: q.k, bbox: q.bbox }
+    Query {
+        image: &q.image,
+        k: q.k,
+        bbox: q.bbox,
+    }
 }
 
 fn network_estimate(
@@ -291,7 +344,11 @@ fn network_estimate(
     eprintln!("device: {}", gpu.describe());
     eprintln!("loading {}...", weights.display());
     let est = Estimator::from_checkpoint(&gpu, weights, opts.clone())?;
-    eprintln!("encoding up to {} of {} reference views...", opts.num_refs, refs.candidates.len());
+    eprintln!(
+        "encoding up to {} of {} reference views...",
+        opts.num_refs,
+        refs.candidates.len()
+    );
     let encoded = est.build_references_with(&refs.candidates, refs.proxy, refs.kind, |i| refs.load(i))?;
     eprintln!("  {} views in {:.0} ms", encoded.views.len(), encoded.encode_ms);
     eprintln!("estimating {}...", query.label);
@@ -364,13 +421,33 @@ fn figure(
     parts.pred = e.pose().copied();
     parts.gt = q.gt;
     if let Some(m) = &e.maps {
-        parts.coords = Some(MapView { data: &m.coords, width: m.size, height: m.size });
-        parts.conf = Some(MapView { data: &m.conf, width: m.size, height: m.size });
-        let hi = m.conf.iter().copied().filter(|c| c.is_finite()).fold(opts.tau_min + 1.0, f32::max);
+        parts.coords = Some(MapView {
+            data: &m.coords,
+            width: m.size,
+            height: m.size,
+        });
+        parts.conf = Some(MapView {
+            data: &m.conf,
+            width: m.size,
+            height: m.size,
+        });
+        let hi = m
+            .conf
+            .iter()
+            .copied()
+            .filter(|c| c.is_finite())
+            .fold(opts.tau_min + 1.0, f32::max);
         parts.conf_range = (0.0, hi);
     }
     parts.conf_threshold = opts.tau_min;
-    parts.refs = views.iter().map(|v| RefThumb { image: &v.image, k: v.k, pose: v.pose }).collect();
+    parts.refs = views
+        .iter()
+        .map(|v| RefThumb {
+            image: &v.image,
+            k: v.k,
+            pose: v.pose,
+        })
+        .collect();
     Ok(viz::estimate_figure(&parts)?)
 }
 
@@ -416,14 +493,28 @@ fn run_demo() -> AnyResult<()> {
     };
     eprintln!("oracle: ground-truth proxy pointmap of {} -> PnP", query.label);
     let n = 224;
-    let oracle = estimate_oracle(&opts, &refs.proxy, refs.kind, &query_of(&query), &query.gt.ok_or("demo query has no GT")?, n);
+    let oracle = estimate_oracle(
+        &opts,
+        &refs.proxy,
+        refs.kind,
+        &query_of(&query),
+        &query.gt.ok_or("demo query has no GT")?,
+        n,
+    );
     report["oracle"] = describe(&oracle, &query, "oracle")?;
     let views = cpu_reference_crops(&opts, &refs, n)?;
     panels.push(figure(&oracle, &query, &refs, &views, &opts)?);
     println!("{}", serde_json::to_string_pretty(&report)?);
     let out = viz::hstack(&panels, 12);
     save_rgb(&out, DEMO_OUT)?;
-    eprintln!("figure: {DEMO_OUT} (left: network{}, right: oracle)", if trained { "" } else { " with the untrained tiny network" });
+    eprintln!(
+        "figure: {DEMO_OUT} (left: network{}, right: oracle)",
+        if trained {
+            ""
+        } else {
+            " with the untrained tiny network"
+        }
+    );
     if !net_ok {
         return Err("the network path failed (see above)".into());
     }

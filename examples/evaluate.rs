@@ -115,7 +115,11 @@ fn main() -> ExitCode {
 
 fn run(a: &Args) -> AnyResult<()> {
     let report = if !a.merge.is_empty() {
-        let parts = a.merge.iter().map(|p| EvalReport::load(p)).collect::<Result<Vec<_>, _>>()?;
+        let parts = a
+            .merge
+            .iter()
+            .map(|p| EvalReport::load(p))
+            .collect::<Result<Vec<_>, _>>()?;
         eprintln!("merging {} shard reports", parts.len());
         merge_reports(parts)?
     } else {
@@ -139,8 +143,14 @@ fn config(a: &Args, dataset: &Path, img_size: usize) -> EvalConfig {
     EvalConfig {
         dataset: dataset.to_path_buf(),
         split: match a.every {
-            Some(n) => SplitMode::Every { split: a.split.clone(), n },
-            None => SplitMode::Splits { references: a.ref_split.clone(), queries: a.query_split.clone() },
+            Some(n) => SplitMode::Every {
+                split: a.split.clone(),
+                n,
+            },
+            None => SplitMode::Splits {
+                references: a.ref_split.clone(),
+                queries: a.query_split.clone(),
+            },
         },
         objects: a.obj.clone(),
         boxes: match (&a.boxes, a.gt_box) {
@@ -173,7 +183,12 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
             eprintln!("starting the GPU...");
             let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
             eprintln!("device: {}", gpu.describe());
-            let opts = EstimatorOptions { num_refs: a.k, tau_min: a.tau_min, seed: a.seed, ..Default::default() };
+            let opts = EstimatorOptions {
+                num_refs: a.k,
+                tau_min: a.tau_min,
+                seed: a.seed,
+                ..Default::default()
+            };
             Some(Estimator::from_checkpoint(&gpu, w, opts)?)
         }
         (None, true) => None,
@@ -182,7 +197,9 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
     let img_size = estimator.as_ref().map_or(a.img_size, |e| e.img_size());
     let cfg = config(a, dataset, img_size);
     let bar = ProgressBar::new(0);
-    if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} queries {elapsed_precise} eta {eta} {per_sec}") {
+    if let Ok(style) =
+        ProgressStyle::with_template("{bar:40} {pos}/{len} queries {elapsed_precise} eta {eta} {per_sec}")
+    {
         bar.set_style(style);
     }
     let report = pollster::block_on(evaluate(&cfg, estimator.as_ref(), shard, |done, total| {
@@ -190,7 +207,9 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
         bar.set_position(done as u64);
     }))?;
     bar.finish_and_clear();
-    let shard_note = shard.map_or(String::new(), |s| format!(" (shard {}/{} of {})", s.index, s.count, report.total_queries));
+    let shard_note = shard.map_or(String::new(), |s| {
+        format!(" (shard {}/{} of {})", s.index, s.count, report.total_queries)
+    });
     eprintln!("{} queries evaluated{shard_note}", report.records.len());
     Ok(report)
 }

@@ -101,26 +101,27 @@ pub const ORACLE_CONFIDENCE: f32 = 10.0;
 // ---------------------------------------------------------------- errors
 
 /// The estimator's one error type. Each variant says which input was bad
-/// (file, view index, query index) in `context`.
+/// (file, view index, query index) in `context`. Sources are boxed to keep
+/// `Result`s small.
 #[derive(Debug, Error)]
 pub enum EstimatorError {
     #[error("{context}: {source}")]
     Model {
         context: String,
         #[source]
-        source: ModelError,
+        source: Box<ModelError>,
     },
     #[error("{context}: {source}")]
     Geometry {
         context: String,
         #[source]
-        source: GeometryError,
+        source: Box<GeometryError>,
     },
     #[error("{context}: {source}")]
     Data {
         context: String,
         #[source]
-        source: DataError,
+        source: Box<DataError>,
     },
     /// An option or an in-memory input is unusable.
     #[error("{what}: {message}")]
@@ -138,7 +139,10 @@ macro_rules! impl_context {
     ($err:ty, $variant:ident) => {
         impl<T> Context<T> for std::result::Result<T, $err> {
             fn context(self, what: impl FnOnce() -> String) -> Result<T> {
-                self.map_err(|source| EstimatorError::$variant { context: what(), source })
+                self.map_err(|source| EstimatorError::$variant {
+                    context: what(),
+                    source: Box::new(source),
+                })
             }
         }
     };
@@ -148,7 +152,10 @@ impl_context!(GeometryError, Geometry);
 impl_context!(DataError, Data);
 
 fn input_error(what: impl Into<String>, message: impl Into<String>) -> EstimatorError {
-    EstimatorError::Input { what: what.into(), message: message.into() }
+    EstimatorError::Input {
+        what: what.into(),
+        message: message.into(),
+    }
 }
 
 /// Why a query got no pose. Recorded per query; never fails a batch.
@@ -232,7 +239,10 @@ impl EstimatorOptions {
             return bad("crop_scale", format!("must be finite and > 0, got {}", self.crop_scale));
         }
         if self.max_points < 4 {
-            return bad("max_points", format!("PnP needs at least 4 points, got {}", self.max_points));
+            return bad(
+                "max_points",
+                format!("PnP needs at least 4 points, got {}", self.max_points),
+            );
         }
         if self.query_batch == 0 {
             return bad("query_batch", "must be at least 1".into());
@@ -241,7 +251,10 @@ impl EstimatorOptions {
     }
 
     fn ransac(&self) -> RansacOptions {
-        RansacOptions { seed: self.seed, ..self.ransac }
+        RansacOptions {
+            seed: self.seed,
+            ..self.ransac
+        }
     }
 }
 
@@ -408,7 +421,11 @@ impl Estimate {
             crop: None,
             maps: None,
             result: Err(why),
-            timings: Timings { crop_ms, total_ms: crop_ms, ..Timings::default() },
+            timings: Timings {
+                crop_ms,
+                total_ms: crop_ms,
+                ..Timings::default()
+            },
         }
     }
 }
@@ -462,8 +479,14 @@ impl Estimator {
         proxy: ProxyBox,
         kind: ProxyKind,
     ) -> Result<EncodedReferences> {
-        let candidates: Vec<ReferenceCandidate> =
-            views.iter().map(|v| ReferenceCandidate { k: v.k, pose: v.pose, bbox: v.bbox }).collect();
+        let candidates: Vec<ReferenceCandidate> = views
+            .iter()
+            .map(|v| ReferenceCandidate {
+                k: v.k,
+                pose: v.pose,
+                bbox: v.bbox,
+            })
+            .collect();
         self.build_references_with(&candidates, proxy, kind, |i| Ok(views[i].image.clone()))
     }
 
@@ -489,13 +512,26 @@ impl Estimator {
             .reference_set(&images, &pointmaps, prepared.len())
             .context(|| format!("encoding {} reference views", prepared.len()))?;
         let views = prepared.into_iter().map(|p| p.view).collect();
-        Ok(EncodedReferences { proxy, kind, views, encode_ms: clock.ms(), set })
+        Ok(EncodedReferences {
+            proxy,
+            kind,
+            views,
+            encode_ms: clock.ms(),
+            set,
+        })
     }
 
     /// References from a reference-set file (SPEC 9); only the selected images are read.
     pub fn references_from_refset(&self, set: &RefSet) -> Result<EncodedReferences> {
-        let candidates: Vec<ReferenceCandidate> =
-            set.views.iter().map(|v| ReferenceCandidate { k: v.k, pose: v.pose, bbox: v.bbox }).collect();
+        let candidates: Vec<ReferenceCandidate> = set
+            .views
+            .iter()
+            .map(|v| ReferenceCandidate {
+                k: v.k,
+                pose: v.pose,
+                bbox: v.bbox,
+            })
+            .collect();
         self.build_references_with(&candidates, set.proxy, set.kind, |i| {
             set.views[i].load_image().context(|| format!("reference view {i}"))
         })
@@ -529,7 +565,11 @@ impl Estimator {
             let network_ms = clock.ms() / batch.len() as f64;
             for (j, (i, crop, _, crop_ms)) in batch.iter().enumerate() {
                 let (coords, conf) = pred.query(j);
-                let maps = Maps { size: n, coords: coords.to_vec(), conf: conf.to_vec() };
+                let maps = Maps {
+                    size: n,
+                    coords: coords.to_vec(),
+                    conf: conf.to_vec(),
+                };
                 let mut e = estimate_from_maps(&self.options, &refs.proxy, *crop, maps);
                 e.timings.crop_ms = *crop_ms;
                 e.timings.network_ms = network_ms;
@@ -578,7 +618,15 @@ pub fn prepare_references(
     let mut out = Vec::with_capacity(chosen.len());
     for i in chosen {
         let image = load(i)?;
-        out.push(prepare_reference(i, &image, &candidates[i], proxy, kind, opts.crop_scale, n)?);
+        out.push(prepare_reference(
+            i,
+            &image,
+            &candidates[i],
+            proxy,
+            kind,
+            opts.crop_scale,
+            n,
+        )?);
     }
     Ok(out)
 }
@@ -603,20 +651,37 @@ fn prepare_reference(
     let pm = proxy_pointmap(proxy, kind, &k, &view.pose, n).context(what)?;
     let crop_img = crop_image(image, &crop, n).context(what)?;
     let pointmap_pixels = pm.valid_count();
-    let view = EncodedView { source_index: index, crop, k, pose: view.pose, image: crop_img, pointmap_pixels };
-    Ok(PreparedReference { view, pointmap: pm.coords })
+    let view = EncodedView {
+        source_index: index,
+        crop,
+        k,
+        pose: view.pose,
+        image: crop_img,
+        pointmap_pixels,
+    };
+    Ok(PreparedReference {
+        view,
+        pointmap: pm.coords,
+    })
 }
 
 /// The query's crop box and crop camera (SPEC 3); an unusable box or camera is [`NoPose::InvalidQuery`].
 pub fn prepare_query(query: &Query<'_>, scale: f64, n: usize) -> std::result::Result<QueryCrop, NoPose> {
     if !query.k.is_valid() {
-        return Err(NoPose::InvalidQuery(format!("intrinsics not invertible or not finite: {:?}", query.k)));
+        return Err(NoPose::InvalidQuery(format!(
+            "intrinsics not invertible or not finite: {:?}",
+            query.k
+        )));
     }
     if query.image.width() == 0 || query.image.height() == 0 {
         return Err(NoPose::InvalidQuery("empty image".into()));
     }
     let crop = CropBox::from_bbox(query.bbox, scale).map_err(|e| NoPose::InvalidQuery(e.to_string()))?;
-    Ok(QueryCrop { crop, k: crop.intrinsics(&query.k, n), size: n })
+    Ok(QueryCrop {
+        crop,
+        k: crop.intrinsics(&query.k, n),
+        size: n,
+    })
 }
 
 /// The normalized network input of a query crop.
@@ -636,7 +701,11 @@ pub fn estimate_from_maps(opts: &EstimatorOptions, proxy: &ProxyBox, crop: Query
         crop: Some(crop),
         maps: Some(maps),
         result,
-        timings: Timings { pnp_ms, total_ms: pnp_ms, ..Timings::default() },
+        timings: Timings {
+            pnp_ms,
+            total_ms: pnp_ms,
+            ..Timings::default()
+        },
     }
 }
 
@@ -651,18 +720,32 @@ pub fn solve_from_maps(
     maps.check()?;
     let n = maps.size;
     let np = n * n;
-    let coord = |p: usize| DVec3::new(maps.coords[p] as f64, maps.coords[np + p] as f64, maps.coords[2 * np + p] as f64);
+    let coord = |p: usize| {
+        DVec3::new(
+            maps.coords[p] as f64,
+            maps.coords[np + p] as f64,
+            maps.coords[2 * np + p] as f64,
+        )
+    };
     // Non-finite network outputs are treated as not confident.
-    let kept: Vec<usize> =
-        (0..np).filter(|&p| maps.conf[p] > opts.tau_min && maps.conf[p].is_finite() && coord(p).is_finite()).collect();
+    let kept: Vec<usize> = (0..np)
+        .filter(|&p| maps.conf[p] > opts.tau_min && maps.conf[p].is_finite() && coord(p).is_finite())
+        .collect();
     let needed = opts.min_points.max(4);
     if kept.len() < needed {
-        return Err(NoPose::TooFewPixels { kept: kept.len(), needed, tau_min: opts.tau_min });
+        return Err(NoPose::TooFewPixels {
+            kept: kept.len(),
+            needed,
+            tau_min: opts.tau_min,
+        });
     }
     let mean_confidence = kept.iter().map(|&p| maps.conf[p] as f64).sum::<f64>() / kept.len() as f64;
     let sampled = sample_by_weight(&kept, |p| maps.conf[p] as f64, opts.max_points, opts.seed);
     let object: Vec<DVec3> = sampled.iter().map(|&p| proxy.denormalize(coord(p))).collect();
-    let image: Vec<DVec2> = sampled.iter().map(|&p| DVec2::new((p % n) as f64, (p / n) as f64)).collect();
+    let image: Vec<DVec2> = sampled
+        .iter()
+        .map(|&p| DVec2::new((p % n) as f64, (p / n) as f64))
+        .collect();
     let weights: Vec<f64> = sampled.iter().map(|&p| maps.conf[p] as f64).collect();
     let r = solve_pnp_ransac(&object, &image, crop_k, Some(&weights), &opts.ransac()).map_err(NoPose::Pnp)?;
     Ok(PoseEstimate {
@@ -704,8 +787,16 @@ fn sample_by_weight(items: &[usize], weight: impl Fn(usize) -> f64, k: usize, se
 /// proxy and 0 elsewhere.
 pub fn oracle_maps(proxy: &ProxyBox, kind: ProxyKind, crop: &QueryCrop, gt: &Pose) -> Result<Maps, GeometryError> {
     let pm = proxy_pointmap(proxy, kind, &crop.k, gt, crop.size)?;
-    let conf = pm.mask.iter().map(|&m| if m { ORACLE_CONFIDENCE } else { 0.0 }).collect();
-    Ok(Maps { size: crop.size, coords: pm.coords, conf })
+    let conf = pm
+        .mask
+        .iter()
+        .map(|&m| if m { ORACLE_CONFIDENCE } else { 0.0 })
+        .collect();
+    Ok(Maps {
+        size: crop.size,
+        coords: pm.coords,
+        conf,
+    })
 }
 
 /// The PnP stage fed with the ground-truth proxy pointmap of the query
@@ -777,11 +868,28 @@ mod tests {
     #[test]
     fn bad_maps_are_no_pose() {
         let opts = EstimatorOptions::default();
-        let proxy = ProxyBox { centre: [0.0; 3], size: [0.1; 3] };
+        let proxy = ProxyBox {
+            centre: [0.0; 3],
+            size: [0.1; 3],
+        };
         let k = Intrinsics::new(100.0, 100.0, 16.0, 16.0);
-        let maps = Maps { size: 32, coords: vec![0.0; 10], conf: vec![0.0; 1024] };
-        assert!(matches!(solve_from_maps(&opts, &proxy, &k, &maps), Err(NoPose::InvalidQuery(_))));
-        let maps = Maps { size: 32, coords: vec![f32::NAN; 3 * 1024], conf: vec![5.0; 1024] };
-        assert!(matches!(solve_from_maps(&opts, &proxy, &k, &maps), Err(NoPose::TooFewPixels { kept: 0, .. })));
+        let maps = Maps {
+            size: 32,
+            coords: vec![0.0; 10],
+            conf: vec![0.0; 1024],
+        };
+        assert!(matches!(
+            solve_from_maps(&opts, &proxy, &k, &maps),
+            Err(NoPose::InvalidQuery(_))
+        ));
+        let maps = Maps {
+            size: 32,
+            coords: vec![f32::NAN; 3 * 1024],
+            conf: vec![5.0; 1024],
+        };
+        assert!(matches!(
+            solve_from_maps(&opts, &proxy, &k, &maps),
+            Err(NoPose::TooFewPixels { kept: 0, .. })
+        ));
     }
 }

@@ -86,7 +86,9 @@ pub struct Shard {
 impl Shard {
     /// Parse `"i/n"` with `i < n`.
     pub fn parse(s: &str) -> std::result::Result<Shard, String> {
-        let (i, n) = s.split_once('/').ok_or_else(|| format!("shard {s:?}: expected i/n, e.g. 0/4"))?;
+        let (i, n) = s
+            .split_once('/')
+            .ok_or_else(|| format!("shard {s:?}: expected i/n, e.g. 0/4"))?;
         let index = i.trim().parse::<usize>().map_err(|e| format!("shard {s:?}: {e}"))?;
         let count = n.trim().parse::<usize>().map_err(|e| format!("shard {s:?}: {e}"))?;
         if count == 0 || index >= count {
@@ -117,7 +119,9 @@ pub struct BopView {
 
 /// Every instance of `obj_id` in `split` (all scenes), in scene, image order.
 pub fn object_views(ds: &BopDataset, split: &str, obj_id: u32) -> Result<Vec<BopView>> {
-    let scenes = ds.scenes().context(|| format!("listing the scenes of {}", ds.root().display()))?;
+    let scenes = ds
+        .scenes()
+        .context(|| format!("listing the scenes of {}", ds.root().display()))?;
     let mut out = Vec::new();
     for sid in scenes.into_iter().filter(|s| s.split == split) {
         out.extend(scene_views(ds, split, sid.scene_id, obj_id)?);
@@ -127,7 +131,9 @@ pub fn object_views(ds: &BopDataset, split: &str, obj_id: u32) -> Result<Vec<Bop
 
 /// Every instance of `obj_id` in one scene, in image order.
 pub fn scene_views(ds: &BopDataset, split: &str, scene_id: u32, obj_id: u32) -> Result<Vec<BopView>> {
-    let scene = ds.open_scene(split, scene_id).context(|| format!("scene {split}/{scene_id:06}"))?;
+    let scene = ds
+        .open_scene(split, scene_id)
+        .context(|| format!("scene {split}/{scene_id:06}"))?;
     let mut out = Vec::new();
     for img in scene.images() {
         for (gt_id, o) in img.objects.iter().enumerate().filter(|(_, o)| o.obj_id == obj_id) {
@@ -149,7 +155,14 @@ pub fn scene_views(ds: &BopDataset, split: &str, scene_id: u32, obj_id: u32) -> 
 
 /// References (crops from the projected proxy box, SPEC 3) for a list of views.
 pub fn candidates(views: &[BopView]) -> Vec<ReferenceCandidate> {
-    views.iter().map(|v| ReferenceCandidate { k: v.k, pose: v.pose, bbox: None }).collect()
+    views
+        .iter()
+        .map(|v| ReferenceCandidate {
+            k: v.k,
+            pose: v.pose,
+            bbox: None,
+        })
+        .collect()
 }
 
 /// The references and queries of one object.
@@ -164,20 +177,28 @@ pub struct ObjectPlan {
 /// Split every object's views into references and queries, number the
 /// queries globally, apply `max_queries` and keep this shard's queries.
 pub fn plan(ds: &BopDataset, cfg: &EvalConfig, shard: Option<Shard>) -> Result<Vec<ObjectPlan>> {
-    let objects = if cfg.objects.is_empty() { ds.object_ids() } else { cfg.objects.clone() };
+    let objects = if cfg.objects.is_empty() {
+        ds.object_ids()
+    } else {
+        cfg.objects.clone()
+    };
     let mut next = 0usize;
     let mut plans = Vec::new();
     for obj_id in objects {
         ds.model_info(obj_id).context(|| format!("object {obj_id}"))?;
         let (references, queries) = match &cfg.split {
-            SplitMode::Splits { references, queries } => {
-                (object_views(ds, references, obj_id)?, object_views(ds, queries, obj_id)?)
-            }
+            SplitMode::Splits { references, queries } => (
+                object_views(ds, references, obj_id)?,
+                object_views(ds, queries, obj_id)?,
+            ),
             SplitMode::Every { split, n } => {
                 let n = (*n).max(1);
                 let all = object_views(ds, split, obj_id)?;
                 let (r, q): (Vec<_>, Vec<_>) = all.into_iter().enumerate().partition(|(j, _)| j % n == 0);
-                (r.into_iter().map(|x| x.1).collect(), q.into_iter().map(|x| x.1).collect())
+                (
+                    r.into_iter().map(|x| x.1).collect(),
+                    q.into_iter().map(|x| x.1).collect(),
+                )
             }
         };
         let mut numbered = Vec::new();
@@ -190,7 +211,11 @@ pub fn plan(ds: &BopDataset, cfg: &EvalConfig, shard: Option<Shard>) -> Result<V
             }
             next += 1;
         }
-        plans.push(ObjectPlan { obj_id, references, queries: numbered });
+        plans.push(ObjectPlan {
+            obj_id,
+            references,
+            queries: numbered,
+        });
     }
     Ok(plans)
 }
@@ -207,12 +232,19 @@ pub fn load_detections(path: &Path) -> Result<HashMap<(u32, u32, u32), [f64; 4]>
         score: f64,
     }
     let what = || format!("detections {}", path.display());
-    let text = std::fs::read_to_string(path).map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })?;
-    let dets: Vec<Det> =
-        serde_json::from_str(&text).map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })?;
+    let text = std::fs::read_to_string(path).map_err(|e| EstimatorError::Input {
+        what: what(),
+        message: e.to_string(),
+    })?;
+    let dets: Vec<Det> = serde_json::from_str(&text).map_err(|e| EstimatorError::Input {
+        what: what(),
+        message: e.to_string(),
+    })?;
     let mut best: HashMap<(u32, u32, u32), (f64, [f64; 4])> = HashMap::new();
     for d in dets {
-        let e = best.entry((d.scene_id, d.image_id, d.category_id)).or_insert((f64::NEG_INFINITY, d.bbox));
+        let e = best
+            .entry((d.scene_id, d.image_id, d.category_id))
+            .or_insert((f64::NEG_INFINITY, d.bbox));
         if d.score > e.0 {
             *e = (d.score, d.bbox);
         }
@@ -236,7 +268,12 @@ impl ObjectModel {
         let info = ds.model_info(obj_id).context(what)?;
         let vertices = ds.load_model_vertices(obj_id).context(what)?;
         let index = ModelIndex::new(&vertices).context(what)?;
-        Ok(ObjectModel { obj_id, index, diameter: info.diameter, symmetric: info.symmetric() })
+        Ok(ObjectModel {
+            obj_id,
+            index,
+            diameter: info.diameter,
+            symmetric: info.symmetric(),
+        })
     }
 }
 
@@ -250,7 +287,10 @@ pub struct PoseJson {
 
 impl From<&Pose> for PoseJson {
     fn from(p: &Pose) -> Self {
-        PoseJson { r: p.r_row_major(), t: p.t.to_array() }
+        PoseJson {
+            r: p.r_row_major(),
+            t: p.t.to_array(),
+        }
     }
 }
 
@@ -467,13 +507,20 @@ fn pct(records: &[&QueryRecord], ok: impl Fn(&QueryMetrics) -> bool) -> f64 {
 
 /// Median with failures as `+inf`; `None` when the median is infinite or there are no records.
 fn median(records: &[&QueryRecord], f: impl Fn(&QueryMetrics) -> f64) -> Option<f64> {
-    let mut v: Vec<f64> = records.iter().map(|r| r.metrics.as_ref().map_or(f64::INFINITY, &f)).collect();
+    let mut v: Vec<f64> = records
+        .iter()
+        .map(|r| r.metrics.as_ref().map_or(f64::INFINITY, &f))
+        .collect();
     if v.is_empty() {
         return None;
     }
     v.sort_by(f64::total_cmp);
     let m = v.len() / 2;
-    let med = if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) };
+    let med = if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
+    };
     med.is_finite().then_some(med)
 }
 
@@ -510,8 +557,17 @@ pub fn summarize(records: &[QueryRecord], symmetric: &BTreeMap<u32, bool>) -> Su
     for r in records {
         by_obj.entry(r.obj_id).or_default().push(r);
     }
-    let metric_of = |id: u32| if symmetric.get(&id).copied().unwrap_or(false) { "ADD-S" } else { "ADD" };
-    let objects: Vec<Row> = by_obj.iter().map(|(&id, recs)| row(Some(id), metric_of(id).into(), recs)).collect();
+    let metric_of = |id: u32| {
+        if symmetric.get(&id).copied().unwrap_or(false) {
+            "ADD-S"
+        } else {
+            "ADD"
+        }
+    };
+    let objects: Vec<Row> = by_obj
+        .iter()
+        .map(|(&id, recs)| row(Some(id), metric_of(id).into(), recs))
+        .collect();
     let all: Vec<&QueryRecord> = records.iter().collect();
     let metrics: Vec<&str> = by_obj.keys().map(|&id| metric_of(id)).collect();
     let metric = if metrics.iter().all(|m| *m == "ADD") {
@@ -590,25 +646,43 @@ pub struct EvalReport {
 impl EvalReport {
     pub fn load(path: &Path) -> Result<Self> {
         let what = || format!("report {}", path.display());
-        let text =
-            std::fs::read_to_string(path).map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })?;
-        serde_json::from_str(&text).map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })
+        let text = std::fs::read_to_string(path).map_err(|e| EstimatorError::Input {
+            what: what(),
+            message: e.to_string(),
+        })?;
+        serde_json::from_str(&text).map_err(|e| EstimatorError::Input {
+            what: what(),
+            message: e.to_string(),
+        })
     }
 
     pub fn save(&self, path: &Path) -> Result<()> {
         let what = || format!("report {}", path.display());
-        let text =
-            serde_json::to_string_pretty(self).map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })?;
+        let text = serde_json::to_string_pretty(self).map_err(|e| EstimatorError::Input {
+            what: what(),
+            message: e.to_string(),
+        })?;
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| DataError::Io { path: dir.to_path_buf(), source: e }).context(what)?;
+            std::fs::create_dir_all(dir)
+                .map_err(|e| DataError::Io {
+                    path: dir.to_path_buf(),
+                    source: e,
+                })
+                .context(what)?;
         }
-        std::fs::write(path, text).map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })
+        std::fs::write(path, text).map_err(|e| EstimatorError::Input {
+            what: what(),
+            message: e.to_string(),
+        })
     }
 }
 
 /// Combine shard reports (same config, shards `0..n` each once) into the unsharded report.
 pub fn merge_reports(parts: Vec<EvalReport>) -> Result<EvalReport> {
-    let bad = |m: String| EstimatorError::Input { what: "merge".into(), message: m };
+    let bad = |m: String| EstimatorError::Input {
+        what: "merge".into(),
+        message: m,
+    };
     let Some(first) = parts.first() else {
         return Err(bad("no reports given".into()));
     };
@@ -623,7 +697,10 @@ pub fn merge_reports(parts: Vec<EvalReport>) -> Result<EvalReport> {
         }
         let s = p.shard.unwrap_or(Shard { index: 0, count: 1 });
         if s.count != count || seen[s.index] {
-            return Err(bad(format!("report {i}: shard {}/{} repeated or from another split of {count}", s.index, s.count)));
+            return Err(bad(format!(
+                "report {i}: shard {}/{} repeated or from another split of {count}",
+                s.index, s.count
+            )));
         }
         seen[s.index] = true;
         records.extend(p.records);
@@ -636,10 +713,21 @@ pub fn merge_reports(parts: Vec<EvalReport>) -> Result<EvalReport> {
     }
     records.sort_by_key(|r| r.index);
     if records.len() != total || records.iter().enumerate().any(|(i, r)| r.index != i) {
-        return Err(bad(format!("{} records for {total} queries (duplicates or gaps)", records.len())));
+        return Err(bad(format!(
+            "{} records for {total} queries (duplicates or gaps)",
+            records.len()
+        )));
     }
     let summary = summarize(&records, &symmetric);
-    Ok(EvalReport { config, shard: None, total_queries: total, symmetric, records, summary, encode_ms })
+    Ok(EvalReport {
+        config,
+        shard: None,
+        total_queries: total,
+        symmetric,
+        records,
+        summary,
+        encode_ms,
+    })
 }
 
 // ---------------------------------------------------------------- running
@@ -710,11 +798,18 @@ pub async fn evaluate(
             for (j, v) in chunk {
                 images.push(load_rgb(&v.rgb_path).context(|| format!("query {j} ({})", v.rgb_path.display()))?);
             }
-            let boxes: Vec<Option<[f64; 4]>> = chunk.iter().map(|(_, v)| query_box(v, p.obj_id, &cfg.boxes, &dets)).collect();
+            let boxes: Vec<Option<[f64; 4]>> = chunk
+                .iter()
+                .map(|(_, v)| query_box(v, p.obj_id, &cfg.boxes, &dets))
+                .collect();
             let with_box: Vec<usize> = (0..chunk.len()).filter(|&i| boxes[i].is_some()).collect();
             let queries: Vec<Query<'_>> = with_box
                 .iter()
-                .map(|&i| Query { image: &images[i], k: chunk[i].1.k, bbox: boxes[i].unwrap_or_default() })
+                .map(|&i| Query {
+                    image: &images[i],
+                    k: chunk[i].1.k,
+                    bbox: boxes[i].unwrap_or_default(),
+                })
                 .collect();
             let estimates: Vec<Estimate> = match (&refs, estimator) {
                 (Some(r), Some(e)) => e.estimate(r, &queries).await?,
@@ -739,5 +834,13 @@ pub async fn evaluate(
         }
     }
     let summary = summarize(&records, &symmetric);
-    Ok(EvalReport { config: cfg.clone(), shard, total_queries, symmetric, records, summary, encode_ms })
+    Ok(EvalReport {
+        config: cfg.clone(),
+        shard,
+        total_queries,
+        symmetric,
+        records,
+        summary,
+        encode_ms,
+    })
 }
