@@ -746,6 +746,27 @@ fn query_box(
     }
 }
 
+/// The report must describe what ran: the estimator's options and crop size must be the config's.
+fn check_matches(cfg: &EvalConfig, e: &super::Estimator) -> Result<()> {
+    let o = e.options();
+    let same = o.num_refs == cfg.num_refs
+        && o.tau_min == cfg.tau_min
+        && o.crop_scale == cfg.crop_scale
+        && o.seed == cfg.seed
+        && e.img_size() == cfg.img_size;
+    if same {
+        return Ok(());
+    }
+    Err(EstimatorError::Input {
+        what: "evaluation config".into(),
+        message: format!(
+            "differs from the estimator: num_refs {} vs {}, tau_min {} vs {}, crop_scale {} vs {}, seed {} vs {}, img_size {} vs {}",
+            cfg.num_refs, o.num_refs, cfg.tau_min, o.tau_min, cfg.crop_scale, o.crop_scale, cfg.seed, o.seed,
+            cfg.img_size, e.img_size()
+        ),
+    })
+}
+
 /// Run an evaluation. `estimator = None` is the oracle (ground-truth proxy
 /// pointmaps of the queries, no GPU); otherwise the network. `progress(done,
 /// total)` is called after every query of this shard.
@@ -764,6 +785,9 @@ pub async fn evaluate(
         ..estimator.map_or_else(EstimatorOptions::default, |e| e.options().clone())
     };
     opts.validate()?;
+    if let Some(e) = estimator {
+        check_matches(cfg, e)?;
+    }
     let dets = match &cfg.boxes {
         BoxSource::Detections(p) => load_detections(p)?,
         _ => HashMap::new(),
