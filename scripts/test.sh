@@ -18,7 +18,8 @@ echo "== Python tests"
 "$MFOS_PYTHON" -m pytest -q weights_convert/tests
 
 echo "== Rust tests (release profile, shared with the examples so nothing compiles twice)"
-cargo test --release -- --test-threads=2
+# --show-output: every conformance test prints the max error it measured.
+cargo test --release -- --test-threads=2 --show-output
 
 echo "== wasm32 library build"
 cargo build --lib --target wasm32-unknown-unknown
