@@ -53,10 +53,10 @@ pub fn linear(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, act: Act, 
     let n = w.shape()[0];
     b.expect_shape(OP, &[Some(n)])?;
     let mut out_shape = x.shape().to_vec();
-    *out_shape.last_mut().unwrap_or(&mut 0) = n;
+    let last = out_shape.len() - 1; // rows_and_last checked there are >= 2 dims
+    out_shape[last] = n;
     if let Some(r) = residual {
-        let exp: Vec<Option<usize>> = out_shape.iter().map(|&d| Some(d)).collect();
-        r.expect_shape(OP, &exp)?;
+        r.expect_dims(OP, &out_shape)?;
     }
     check_u32_range(OP, x)?;
     let y = rec.gpu().alloc(&format!("{}·{}", x.name(), w.name()), &out_shape)?;
@@ -94,8 +94,7 @@ pub fn layernorm(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, eps: f3
 /// Elementwise `a + b` (same shapes).
 pub fn add(rec: &mut Recorder, a: &Tensor, b: &Tensor) -> Result<Tensor> {
     const OP: &str = "add";
-    let exp: Vec<Option<usize>> = a.shape().iter().map(|&d| Some(d)).collect();
-    b.expect_shape(OP, &exp)?;
+    b.expect_dims(OP, a.shape())?;
     let out = rec.gpu().alloc(&format!("{}+{}", a.name(), b.name()), a.shape())?;
     let spec = KernelSpec::new("elementwise.wgsl", shaders::ELEMENTWISE, "add");
     let groups = elementwise_groups(rec, a.numel());

@@ -197,6 +197,12 @@ impl Tensor {
         })
     }
 
+    /// Check the shape is exactly `dims`.
+    pub fn expect_dims(&self, op: &'static str, dims: &[usize]) -> Result<()> {
+        let expected: Vec<Option<usize>> = dims.iter().map(|&d| Some(d)).collect();
+        self.expect_shape(op, &expected)
+    }
+
     /// Copy to the CPU. Works on wasm (awaits the map callback) and natively.
     pub async fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
         let bytes = self.read_bytes(gpu).await?;
