@@ -2,6 +2,8 @@
 # Installs what the tests need on a fresh Debian/Ubuntu machine, idempotently:
 #   - Mesa lavapipe (software Vulkan) so wgpu finds an adapter without a GPU,
 #   - the wasm32 Rust target (the library must build for WebGPU),
+#   - for the tests only: Chromium, wasm-bindgen-cli (the version in Cargo.lock)
+#     and playwright-core, for scripts/webgpu_test.sh,
 #   - a Python venv with torch, numpy, safetensors, OpenCV, pytest, kept outside
 #     the clone (torch is ~5 GB) in $MFOS_VENV (default ~/.cache/mfos/venv).
 # Usage: bash scripts/setup.sh [--no-python]
@@ -23,6 +25,8 @@ if command -v rustup >/dev/null && ! rustup target list --installed | grep -q wa
 fi
 
 [ "${1:-}" = "--no-python" ] && exit 0
+
+bash scripts/webgpu_test.sh --install-only
 
 VENV=${MFOS_VENV:-$HOME/.cache/mfos/venv}
 if ! "$VENV/bin/python" -c "import torch, numpy, safetensors, cv2, pytest" >/dev/null 2>&1; then

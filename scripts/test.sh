@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The project's one test command (the README and .ci/run call it):
-# goldens, Python tests, Rust tests on lavapipe, and the wasm build.
+# goldens, Python tests, Rust tests on lavapipe, the wasm build, and the
+# WebGPU run in headless Chromium.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -23,3 +24,8 @@ cargo test --release -- --test-threads=2 --show-output
 
 echo "== wasm32 library build"
 cargo build --lib --target wasm32-unknown-unknown
+
+echo "== WebGPU in headless Chromium"
+# examples/webgpu_smoke.rs as wasm in Chromium's SwiftShader WebGPU: kernels vs a
+# CPU reference and the tiny network vs the goldens (about 2 min cold, 10 s warm).
+bash scripts/webgpu_test.sh

@@ -1,0 +1,94 @@
+#!/usr/bin/env bash
+# End-to-end WebGPU test in headless Chromium: builds examples/webgpu_smoke.rs
+# for wasm32 (release), runs wasm-bindgen --target web, serves it with the tiny
+# goldens on 127.0.0.1, and drives Debian's Chromium (SwiftShader WebGPU)
+# through playwright-core until the page reports its JSON result. Prints that
+# line; exits non-zero when `ok` is not true or nothing comes within the bound.
+#
+# Usage: bash scripts/webgpu_test.sh [--install-only]
+# Env: WEBGPU_TEST_TIMEOUT (seconds the page may take, default 120),
+#      MFOS_NODE_DIR (playwright-core install, default ~/.cache/mfos/webgpu-node).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+SUDO=""
+if [ "$(id -u)" != 0 ] && command -v sudo >/dev/null; then SUDO=sudo; fi
+TIMEOUT=${WEBGPU_TEST_TIMEOUT:-120}
+NODE_DIR=${MFOS_NODE_DIR:-$HOME/.cache/mfos/webgpu-node}
+PLAYWRIGHT_VERSION=1.64.1
+export PATH="$HOME/.cargo/bin:$PATH"
+
+# --- one-time installs (idempotent) -----------------------------------------
+if ! command -v chromium >/dev/null; then
+    echo "webgpu_test: installing chromium"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium >/dev/null
+fi
+if ! command -v node >/dev/null || ! command -v npm >/dev/null; then
+    echo "webgpu_test: installing nodejs + npm"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq nodejs npm >/dev/null
+fi
+# wasm-bindgen-cli must match the wasm-bindgen crate in Cargo.lock exactly.
+WB_VERSION=$(awk '/^name = "wasm-bindgen"$/ { getline; gsub(/[^0-9.]/, ""); print; exit }' Cargo.lock)
+if [ "$(wasm-bindgen --version 2>/dev/null | awk '{print $2}')" != "$WB_VERSION" ]; then
+    echo "webgpu_test: installing wasm-bindgen-cli $WB_VERSION into ~/.cargo/bin"
+    # --locked first; its lock file can name a dependency release the registry no
+    # longer serves (seen: webpki-roots 1.0.11), then resolve afresh.
+    cargo install -q --locked wasm-bindgen-cli --version "=$WB_VERSION" ||
+        cargo install -q wasm-bindgen-cli --version "=$WB_VERSION"
+fi
+if [ ! -f "$NODE_DIR/node_modules/playwright-core/package.json" ] ||
+    ! grep -q "\"version\": \"$PLAYWRIGHT_VERSION\"" "$NODE_DIR/node_modules/playwright-core/package.json"; then
+    echo "webgpu_test: installing playwright-core $PLAYWRIGHT_VERSION into $NODE_DIR"
+    mkdir -p "$NODE_DIR"
+    npm install --prefix "$NODE_DIR" --no-audit --no-fund --silent "playwright-core@$PLAYWRIGHT_VERSION" >/dev/null
+fi
+if ! rustup target list --installed 2>/dev/null | grep -q wasm32-unknown-unknown; then
+    rustup target add wasm32-unknown-unknown
+fi
+[ "${1:-}" = "--install-only" ] && exit 0
+
+# --- build --------------------------------------------------------------------
+echo "webgpu_test: building examples/webgpu_smoke.rs for wasm32 (release)"
+cargo build -q --release --example webgpu_smoke --target wasm32-unknown-unknown
+SITE=$(mktemp -d /tmp/mfos-webgpu.XXXXXX)
+PROFILE=$(mktemp -d /tmp/mfos-chromium.XXXXXX)
+SERVER_PID=""
+cleanup() {
+    if [ -n "$SERVER_PID" ]; then kill "$SERVER_PID" 2>/dev/null || true; fi
+    rm -rf "$SITE" "$PROFILE"
+}
+trap cleanup EXIT
+wasm-bindgen --target web --no-typescript --out-dir "$SITE" --out-name webgpu_smoke \
+    "${CARGO_TARGET_DIR:-target}/wasm32-unknown-unknown/release/examples/webgpu_smoke.wasm"
+cp scripts/webgpu/index.html "$SITE/"
+cp tests/golden/tiny.safetensors tests/golden/tiny_io.safetensors "$SITE/"
+
+# --- serve on loopback (a free port picked by the OS) ----------------------------
+PORT=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+python3 -m http.server "$PORT" --bind 127.0.0.1 --directory "$SITE" >"$SITE.http.log" 2>&1 &
+SERVER_PID=$!
+for _ in $(seq 50); do
+    python3 -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:$PORT/index.html')" 2>/dev/null && break
+    sleep 0.1
+done
+
+# --- headless Chromium ------------------------------------------------------------
+# WebGPU on SwiftShader (Vulkan on the CPU); the network flags keep Chromium off
+# the (closed) network: without them it retries Google's hosts at every start.
+# (playwright adds --headless.) --enable-unsafe-webgpu is the one that matters:
+# without it requestAdapter() returns null ("No available adapters").
+export CHROMIUM_FLAGS="--no-sandbox --enable-unsafe-webgpu --disable-gpu-sandbox --use-angle=swiftshader \
+--disable-background-networking --disable-component-update --disable-sync --no-first-run --disable-quic \
+${MFOS_CHROMIUM_FLAGS:-}"
+export PLAYWRIGHT_CORE_DIR="$NODE_DIR/node_modules/playwright-core"
+echo "webgpu_test: chromium $(chromium --version 2>/dev/null | awk '{print $2}'), page http://127.0.0.1:$PORT/ (bound ${TIMEOUT}s)"
+start=$(date +%s)
+set +e
+timeout $((TIMEOUT + 60)) node scripts/webgpu/drive.mjs "http://127.0.0.1:$PORT/index.html" "$TIMEOUT" "$PROFILE"
+rc=$?
+set -e
+echo "webgpu_test: browser part took $(($(date +%s) - start)) s, exit $rc"
+rm -f "$SITE.http.log"
+exit $rc
