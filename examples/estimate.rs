@@ -152,15 +152,7 @@ struct RefSource {
 impl RefSource {
     fn from_refset(path: &Path) -> AnyResult<Self> {
         let set = RefSet::load(path)?;
-        let candidates = set
-            .views
-            .iter()
-            .map(|v| ReferenceCandidate {
-                k: v.k,
-                pose: v.pose,
-                bbox: v.bbox,
-            })
-            .collect();
+        let candidates = set.views.iter().map(ReferenceCandidate::from).collect();
         let paths = set.views.iter().map(|v| v.image.clone()).collect();
         Ok(RefSource {
             proxy: set.proxy,

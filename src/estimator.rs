@@ -281,6 +281,12 @@ pub struct ReferenceCandidate {
     pub bbox: Option<[f64; 4]>,
 }
 
+impl From<&crate::data::RefView> for ReferenceCandidate {
+    fn from(v: &crate::data::RefView) -> Self {
+        ReferenceCandidate { k: v.k, pose: v.pose, bbox: v.bbox }
+    }
+}
+
 /// One selected, cropped reference view.
 #[derive(Clone, Debug)]
 pub struct EncodedView {
@@ -523,15 +529,7 @@ impl Estimator {
 
     /// References from a reference-set file (SPEC 9); only the selected images are read.
     pub fn references_from_refset(&self, set: &RefSet) -> Result<EncodedReferences> {
-        let candidates: Vec<ReferenceCandidate> = set
-            .views
-            .iter()
-            .map(|v| ReferenceCandidate {
-                k: v.k,
-                pose: v.pose,
-                bbox: v.bbox,
-            })
-            .collect();
+        let candidates: Vec<ReferenceCandidate> = set.views.iter().map(ReferenceCandidate::from).collect();
         self.build_references_with(&candidates, set.proxy, set.kind, |i| {
             set.views[i].load_image().context(|| format!("reference view {i}"))
         })
