@@ -12,8 +12,6 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use mfos::data::synth::{generate, SynthConfig};
-use mfos::data::PlyFormat;
 use mfos::estimator::eval::{
     evaluate, merge_reports, BoxSource, EvalConfig, EvalReport, QueryRecord, Shard, SplitMode,
 };
@@ -22,20 +20,7 @@ use mfos::geometry::ProxyKind;
 use mfos::model::{Checkpoint, Mfos};
 
 fn dataset(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mfos_{name}_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let cfg = SynthConfig {
-        seed: 11,
-        objects: 3,
-        views: 11,
-        refs: 5,
-        width: 64,
-        height: 64,
-        focal: 72.0,
-        fill: (0.4, 0.7),
-        ply_format: PlyFormat::BinaryLittleEndian,
-    };
-    generate(&dir, &cfg, |_, _| {}).unwrap_or_else(|e| panic!("synth: {e}"));
+    let dir = common::synth_dataset(name, &common::small_synth(11, 3, 11, 5));
     mark_symmetric(&dir, 2);
     dir
 }

@@ -8,28 +8,13 @@ mod common;
 
 use std::path::PathBuf;
 
-use mfos::data::synth::{generate, SynthConfig};
-use mfos::data::{load_rgb, BopDataset, PlyFormat, RefSet};
+use mfos::data::{load_rgb, BopDataset, RefSet};
 use mfos::estimator::eval::object_views;
 use mfos::estimator::{Estimate, Estimator, EstimatorOptions, NoPose, Query};
 use mfos::model::{Checkpoint, Mfos};
 
 fn dataset() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mfos_e2e_network_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let cfg = SynthConfig {
-        seed: 5,
-        objects: 1,
-        views: 14,
-        refs: 6,
-        width: 64,
-        height: 64,
-        focal: 72.0,
-        fill: (0.4, 0.7),
-        ply_format: PlyFormat::BinaryLittleEndian,
-    };
-    generate(&dir, &cfg, |_, _| {}).unwrap_or_else(|e| panic!("synth: {e}"));
-    dir
+    common::synth_dataset("e2e_network", &common::small_synth(5, 1, 14, 6))
 }
 
 fn estimator(opts: EstimatorOptions) -> Estimator {

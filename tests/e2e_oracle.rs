@@ -4,20 +4,15 @@
 //! camera, normalized coordinates, pose direction, units) agree from the
 //! synthetic BOP files through the crop to the full-image pose.
 
-use std::path::PathBuf;
+mod common;
 
-use mfos::data::synth::{generate, SynthConfig};
+
+use mfos::data::synth::SynthConfig;
 use mfos::data::{load_rgb, BopDataset, PlyFormat};
 use mfos::estimator::eval::{object_views, query_metrics, ObjectModel};
 use mfos::estimator::{estimate_oracle, EstimatorOptions, Query};
 use mfos::geometry::{cm_deg, ProxyKind};
 
-fn dataset(name: &str, cfg: &SynthConfig) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mfos_{name}_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    generate(&dir, cfg, |_, _| {}).unwrap_or_else(|e| panic!("synth: {e}"));
-    dir
-}
 
 fn small_config() -> SynthConfig {
     SynthConfig {
@@ -66,7 +61,7 @@ fn oracle_accuracy(ds: &BopDataset, kind: ProxyKind, n: usize) -> (usize, f64, f
 
 #[test]
 fn oracle_pointmaps_recover_the_ground_truth_pose() {
-    let dir = dataset("e2e_oracle", &small_config());
+    let dir = common::synth_dataset("e2e_oracle", &small_config());
     let ds = BopDataset::open(&dir).unwrap_or_else(|e| panic!("{e}"));
     for (kind, n) in [
         (ProxyKind::Cuboid, 64),

@@ -59,7 +59,7 @@ pub fn linear(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, act: Act, 
         r.expect_dims(OP, &out_shape)?;
     }
     check_u32_range(OP, x)?;
-    let y = rec.gpu().alloc(&format!("{}·{}", x.name(), w.name()), &out_shape)?;
+    let y = rec.alloc(&format!("{}·{}", x.name(), w.name()), &out_shape)?;
     let flags = (act == Act::Gelu) as u32 | (residual.is_some() as u32) << 1;
     let params = [u(m), u(n), u(k), flags];
     let res = residual.unwrap_or(b);
@@ -84,7 +84,7 @@ pub fn layernorm(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, eps: f3
     let (rows, d) = rows_and_last(OP, x)?;
     w.expect_shape(OP, &[Some(d)])?;
     b.expect_shape(OP, &[Some(d)])?;
-    let y = rec.gpu().alloc(&format!("ln({})", x.name()), x.shape())?;
+    let y = rec.alloc(&format!("ln({})", x.name()), x.shape())?;
     let spec = KernelSpec::new("layernorm.wgsl", shaders::LAYERNORM, "main");
     let groups = split_groups(u(rows), rec.gpu().limits().max_compute_workgroups_per_dimension);
     rec.dispatch(OP, &spec, &[u(rows), u(d), eps.to_bits(), 0], &[x, w, b, &y], groups)?;
@@ -95,7 +95,7 @@ pub fn layernorm(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, eps: f3
 pub fn add(rec: &mut Recorder, a: &Tensor, b: &Tensor) -> Result<Tensor> {
     const OP: &str = "add";
     b.expect_dims(OP, a.shape())?;
-    let out = rec.gpu().alloc(&format!("{}+{}", a.name(), b.name()), a.shape())?;
+    let out = rec.alloc(&format!("{}+{}", a.name(), b.name()), a.shape())?;
     let spec = KernelSpec::new("elementwise.wgsl", shaders::ELEMENTWISE, "add");
     let groups = elementwise_groups(rec, a.numel());
     rec.dispatch(OP, &spec, &[u(a.numel())], &[a, b, &out], groups)?;
@@ -225,7 +225,7 @@ pub fn attention(
             return Err(GpuError::Unsupported { op: OP, detail: format!("{name} view offsets/strides must be multiples of 4") });
         }
     }
-    let out = rec.gpu().alloc(&format!("attn({})", q.t.name()), &[batch, q.tokens, dim])?;
+    let out = rec.alloc(&format!("attn({})", q.t.name()), &[batch, q.tokens, dim])?;
     let params = [
         u(q.tokens), u(k.tokens), (1.0 / (head_dim as f32).sqrt()).to_bits(), 0,
         u(q.offset / 4), u(q.row_stride / 4), u(q.batch_stride / 4), u(k.offset / 4),
@@ -264,7 +264,7 @@ pub fn patch_embed(rec: &mut Recorder, img: &Tensor, w: &Tensor, b: &Tensor) -> 
     }
     let g = n / p;
     let kdim = c * p * p;
-    let cols = rec.gpu().alloc("im2col", &[bsz, g * g, kdim])?;
+    let cols = rec.alloc("im2col", &[bsz, g * g, kdim])?;
     let spec = KernelSpec::new("patch.wgsl", shaders::PATCH, "im2col");
     let groups = elementwise_groups(rec, cols.numel());
     rec.dispatch(OP, &spec, &[u(bsz), u(c), u(n), u(p), 0], &[img, &cols], groups)?;
@@ -290,7 +290,7 @@ pub fn unpatchify(rec: &mut Recorder, tokens: &Tensor, patch: usize, channels: u
         return Err(GpuError::Shape { op: OP, tensor: tokens.name().into(), expected: "a square number of tokens".into(), got: tokens.shape().to_vec() });
     }
     let n = g * patch;
-    let out = rec.gpu().alloc("head_out", &[bsz, channels, n, n])?;
+    let out = rec.alloc("head_out", &[bsz, channels, n, n])?;
     let spec = KernelSpec::new("patch.wgsl", shaders::PATCH, "unpatchify");
     let groups = elementwise_groups(rec, out.numel());
     rec.dispatch(OP, &spec, &[u(bsz), u(channels), u(n), u(patch), mode as u32], &[tokens, &out], groups)?;
@@ -306,7 +306,7 @@ pub fn slice_batch(rec: &mut Recorder, t: &Tensor, start: usize, len: usize) -> 
     let per = t.numel() / s[0];
     let mut shape = s.to_vec();
     shape[0] = len;
-    let out = rec.gpu().alloc(&format!("{}[{start}..{}]", t.name(), start + len), &shape)?;
+    let out = rec.alloc(&format!("{}[{start}..{}]", t.name(), start + len), &shape)?;
     rec.copy(t, start * per, &out, 0, len * per)?;
     Ok(out)
 }
@@ -327,7 +327,7 @@ pub fn concat_batch(rec: &mut Recorder, parts: &[Tensor], name: &str) -> Result<
     }
     let mut shape = first.shape().to_vec();
     shape[0] = total;
-    let out = rec.gpu().alloc(name, &shape)?;
+    let out = rec.alloc(name, &shape)?;
     let mut off = 0;
     for p in parts {
         rec.copy(p, 0, &out, off, p.numel())?;

@@ -1,11 +1,16 @@
 //! A size-class buffer pool: temporaries of a forward pass reuse the buffers of
 //! earlier, dropped temporaries instead of allocating new ones.
 //!
-//! Reuse inside one command encoder is safe: wgpu orders dispatches that touch
-//! the same buffer. Uploads never come from the pool (see `Gpu::upload`), since
-//! `queue.write_buffer` would run before commands already recorded.
+//! Reuse must respect command order. Inside one recorder it is safe: wgpu orders
+//! dispatches of one encoder that touch the same buffer. Across recorders it is
+//! not (two threads may record at once and submit in either order), so a
+//! dropped buffer that an unsubmitted recorder still uses is *deferred*: only
+//! that recorder may take it back, and it becomes free for everyone when every
+//! recorder that used it has submitted. Uploads never come from the pool (see
+//! `Gpu::upload`), since `queue.write_buffer` would run before commands already
+//! recorded.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
@@ -13,11 +18,27 @@ pub(crate) const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
     .union(wgpu::BufferUsages::COPY_SRC)
     .union(wgpu::BufferUsages::COPY_DST);
 
+/// A dropped buffer still referenced by commands of unsubmitted recorders.
+struct Deferred {
+    class: u64,
+    buffer: wgpu::Buffer,
+    users: Vec<u64>,
+}
+
+#[derive(Default)]
+struct State {
+    free: HashMap<u64, Vec<wgpu::Buffer>>,
+    deferred: Vec<Deferred>,
+    /// Recorders with recorded but unsubmitted work.
+    active: HashSet<u64>,
+}
+
 #[derive(Default)]
 pub(crate) struct BufferPool {
-    free: Mutex<HashMap<u64, Vec<wgpu::Buffer>>>,
+    state: Mutex<State>,
     live: AtomicU64,
     peak: AtomicU64,
+    next_recorder: AtomicU64,
 }
 
 /// Round up to a size class: 1/8 steps between powers of two (<= 12.5% waste).
@@ -30,8 +51,16 @@ pub(crate) fn size_class(bytes: u64) -> u64 {
 }
 
 impl BufferPool {
-    pub fn take(&self, device: &wgpu::Device, class: u64) -> wgpu::Buffer {
-        let reused = self.free.lock().ok().and_then(|mut f| f.get_mut(&class).and_then(|v| v.pop()));
+    /// A buffer of `class` bytes; `recorder` may take back its own deferred buffers.
+    pub fn take(&self, device: &wgpu::Device, class: u64, recorder: Option<u64>) -> wgpu::Buffer {
+        let reused = self.state.lock().ok().and_then(|mut s| {
+            if let Some(id) = recorder {
+                if let Some(i) = s.deferred.iter().position(|d| d.class == class && d.users == [id]) {
+                    return Some(s.deferred.swap_remove(i).buffer);
+                }
+            }
+            s.free.get_mut(&class).and_then(|v| v.pop())
+        });
         self.add_live(class);
         reused.unwrap_or_else(|| {
             device.create_buffer(&wgpu::BufferDescriptor {
@@ -43,10 +72,44 @@ impl BufferPool {
         })
     }
 
-    pub fn give_back(&self, class: u64, buffer: wgpu::Buffer) {
+    /// Return a dropped buffer; `users` are the recorders that recorded commands with it.
+    pub fn give_back(&self, class: u64, buffer: wgpu::Buffer, mut users: Vec<u64>) {
         self.sub_live(class);
-        if let Ok(mut f) = self.free.lock() {
-            f.entry(class).or_default().push(buffer);
+        if let Ok(mut s) = self.state.lock() {
+            users.retain(|u| s.active.contains(u));
+            if users.is_empty() {
+                s.free.entry(class).or_default().push(buffer);
+            } else {
+                s.deferred.push(Deferred { class, buffer, users });
+            }
+        }
+    }
+
+    pub fn new_recorder_id(&self) -> u64 {
+        self.next_recorder.fetch_add(1, Ordering::Relaxed) + 1
+    }
+
+    pub fn recorder_started(&self, id: u64) {
+        if let Ok(mut s) = self.state.lock() {
+            s.active.insert(id);
+        }
+    }
+
+    /// After a submit: buffers no unsubmitted recorder uses become free.
+    pub fn recorder_submitted(&self, id: u64) {
+        if let Ok(mut s) = self.state.lock() {
+            s.active.remove(&id);
+            let State { free, deferred, active } = &mut *s;
+            let mut i = 0;
+            while i < deferred.len() {
+                deferred[i].users.retain(|u| active.contains(u));
+                if deferred[i].users.is_empty() {
+                    let d = deferred.swap_remove(i);
+                    free.entry(d.class).or_default().push(d.buffer);
+                } else {
+                    i += 1;
+                }
+            }
         }
     }
 
@@ -69,8 +132,8 @@ impl BufferPool {
 
     /// Release cached free buffers (e.g. after building a large reference set).
     pub fn trim(&self) {
-        if let Ok(mut f) = self.free.lock() {
-            f.clear();
+        if let Ok(mut s) = self.state.lock() {
+            s.free.clear();
         }
     }
 }

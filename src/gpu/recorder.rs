@@ -13,6 +13,8 @@ const DISPATCHES_PER_SUBMIT: usize = 256;
 
 pub struct Recorder {
     gpu: Gpu,
+    /// Identifies this recorder to the buffer pool (cross-recorder reuse rules).
+    id: u64,
     encoder: Option<wgpu::CommandEncoder>,
     pending: usize,
     /// Dispatches and submits recorded so far (for benchmarks and tests).
@@ -22,7 +24,23 @@ pub struct Recorder {
 
 impl Recorder {
     pub fn new(gpu: &Gpu) -> Self {
-        Recorder { gpu: gpu.clone(), encoder: None, pending: 0, dispatches: 0, submits: 0 }
+        let id = gpu.inner.pool.new_recorder_id();
+        Recorder { gpu: gpu.clone(), id, encoder: None, pending: 0, dispatches: 0, submits: 0 }
+    }
+
+    /// A new uninitialised tensor; may reuse buffers this recorder's own dropped temporaries held.
+    pub fn alloc(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        self.gpu.alloc_for(name, shape, Some(self.id))
+    }
+
+    /// The encoder, registering this recorder as holding unsubmitted work.
+    fn encoder(&mut self) -> &mut wgpu::CommandEncoder {
+        let inner = &self.gpu.inner;
+        if self.encoder.is_none() {
+            inner.pool.recorder_started(self.id);
+        }
+        self.encoder
+            .get_or_insert_with(|| inner.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("mfos") }))
     }
 
     pub fn gpu(&self) -> &Gpu {
@@ -86,9 +104,10 @@ impl Recorder {
             entries: &entries,
         });
 
-        let encoder = self
-            .encoder
-            .get_or_insert_with(|| inner.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("mfos") }));
+        for t in tensors {
+            t.mark_used(self.id);
+        }
+        let encoder = self.encoder();
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(op), timestamp_writes: None });
             pass.set_pipeline(&compiled.pipeline);
@@ -113,10 +132,9 @@ impl Recorder {
                 got: src.shape().to_vec(),
             });
         }
-        let inner = &self.gpu.inner;
-        let encoder = self
-            .encoder
-            .get_or_insert_with(|| inner.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("mfos") }));
+        src.mark_used(self.id);
+        dst.mark_used(self.id);
+        let encoder = self.encoder();
         encoder.copy_buffer_to_buffer(src.buffer(), src_off as u64 * 4, dst.buffer(), dst_off as u64 * 4, n as u64 * 4);
         Ok(())
     }
@@ -125,6 +143,7 @@ impl Recorder {
     pub fn submit(&mut self) -> Result<()> {
         if let Some(enc) = self.encoder.take() {
             self.gpu.inner.queue.submit([enc.finish()]);
+            self.gpu.inner.pool.recorder_submitted(self.id);
             self.submits += 1;
         }
         self.pending = 0;

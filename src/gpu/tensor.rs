@@ -6,6 +6,8 @@ use super::context::{Gpu, GpuInner};
 use super::error::{GpuError, Result};
 use super::pool::{size_class, USAGE};
 
+type MapReceiver = futures_channel::oneshot::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>;
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DType {
     F32,
@@ -14,6 +16,8 @@ pub enum DType {
 
 pub(crate) struct Storage {
     buffer: Option<wgpu::Buffer>,
+    /// Recorders that recorded commands with this buffer (see pool.rs).
+    users: std::sync::Mutex<Vec<u64>>,
     /// Bytes accounted for this buffer; `pooled` buffers go back to the pool on drop.
     bytes: u64,
     pooled: bool,
@@ -24,7 +28,8 @@ impl Drop for Storage {
     fn drop(&mut self) {
         if let Some(b) = self.buffer.take() {
             if self.pooled {
-                self.gpu.pool.give_back(self.bytes, b);
+                let users = self.users.lock().map(|mut u| std::mem::take(&mut *u)).unwrap_or_default();
+                self.gpu.pool.give_back(self.bytes, b, users);
             } else {
                 self.gpu.pool.sub_live(self.bytes);
             }
@@ -71,16 +76,18 @@ impl Gpu {
 
     /// A new uninitialised f32 tensor from the pool.
     pub fn alloc(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
-        self.alloc_typed(name, shape, DType::F32)
+        self.alloc_for(name, shape, None)
     }
 
-    pub(crate) fn alloc_typed(&self, name: &str, shape: &[usize], dtype: DType) -> Result<Tensor> {
+    /// As [`Gpu::alloc`], also reusing buffers that `recorder` itself dropped.
+    pub(crate) fn alloc_for(&self, name: &str, shape: &[usize], recorder: Option<u64>) -> Result<Tensor> {
+        let dtype = DType::F32;
         let n = numel_checked("alloc", name, shape)?;
         let bytes = n as u64 * 4;
         self.check_buffer_size("alloc", name, bytes)?;
         let class = size_class(bytes);
-        let buffer = self.inner.pool.take(&self.inner.device, class);
-        let storage = Storage { buffer: Some(buffer), bytes: class, pooled: true, gpu: self.inner.clone() };
+        let buffer = self.inner.pool.take(&self.inner.device, class, recorder);
+        let storage = Storage { buffer: Some(buffer), users: Default::default(), bytes: class, pooled: true, gpu: self.inner.clone() };
         Ok(Tensor { storage: Arc::new(storage), shape: shape.to_vec(), dtype, name: name.into() })
     }
 
@@ -110,7 +117,7 @@ impl Gpu {
             .copy_from_slice(data);
         buffer.unmap();
         self.inner.pool.add_live(bytes);
-        let storage = Storage { buffer: Some(buffer), bytes, pooled: false, gpu: self.inner.clone() };
+        let storage = Storage { buffer: Some(buffer), users: Default::default(), bytes, pooled: false, gpu: self.inner.clone() };
         Ok(Tensor { storage: Arc::new(storage), shape: shape.to_vec(), dtype, name: name.into() })
     }
 
@@ -150,6 +157,15 @@ impl Tensor {
     pub(crate) fn buffer(&self) -> &wgpu::Buffer {
         // A live Storage always holds its buffer; it is only taken in Drop.
         self.storage.buffer.as_ref().expect("tensor storage present while alive")
+    }
+
+    /// Note that recorder `id` recorded commands with this tensor's buffer.
+    pub(crate) fn mark_used(&self, id: u64) {
+        if let Ok(mut u) = self.storage.users.lock() {
+            if !u.contains(&id) {
+                u.push(id);
+            }
+        }
     }
 
     /// A binding of exactly this tensor's bytes (pooled buffers may be larger).
@@ -212,10 +228,9 @@ impl Tensor {
     async fn read_bytes(&self, gpu: &Gpu) -> Result<Vec<u8>> {
         let (staging, rx) = self.start_read(gpu)?;
         #[cfg(not(target_arch = "wasm32"))]
-        gpu.inner
-            .device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| GpuError::Readback { tensor: self.name.to_string(), message: e.to_string() })?;
+        let res = self.wait_mapped(gpu, rx)?;
+        // In the browser the callback fires from the event loop.
+        #[cfg(target_arch = "wasm32")]
         let res = rx.await.map_err(|_| GpuError::Readback {
             tensor: self.name.to_string(),
             message: "map callback dropped".into(),
@@ -223,33 +238,37 @@ impl Tensor {
         self.finish_read(gpu, staging, res)
     }
 
+    /// Native: wait for the device, then for the map callback. With several
+    /// threads polling one device, the callback may be run by another thread's
+    /// poll just after ours returned, so keep polling for it (bounded).
+    #[cfg(not(target_arch = "wasm32"))]
+    fn wait_mapped(&self, gpu: &Gpu, mut rx: MapReceiver) -> Result<std::result::Result<(), wgpu::BufferAsyncError>> {
+        let err = |message: String| GpuError::Readback { tensor: self.name.to_string(), message };
+        gpu.inner.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| err(e.to_string()))?;
+        let start = std::time::Instant::now();
+        loop {
+            match rx.try_recv() {
+                Ok(Some(r)) => return Ok(r),
+                Ok(None) if start.elapsed() < std::time::Duration::from_secs(60) => {
+                    let _ = gpu.inner.device.poll(wgpu::PollType::Poll);
+                    std::thread::yield_now();
+                }
+                Ok(None) => return Err(err("buffer not mapped 60 s after the device went idle".into())),
+                Err(_) => return Err(err("map callback dropped".into())),
+            }
+        }
+    }
+
     /// Blocking read for native code: polls the device until the copy is done.
     #[cfg(not(target_arch = "wasm32"))]
     pub fn read_blocking(&self, gpu: &Gpu) -> Result<Vec<f32>> {
-        let (staging, mut rx) = self.start_read(gpu)?;
-        gpu.inner
-            .device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| GpuError::Readback { tensor: self.name.to_string(), message: e.to_string() })?;
-        let res = match rx.try_recv() {
-            Ok(Some(r)) => r,
-            _ => {
-                return Err(GpuError::Readback {
-                    tensor: self.name.to_string(),
-                    message: "buffer not mapped after waiting for the device".into(),
-                })
-            }
-        };
+        let (staging, rx) = self.start_read(gpu)?;
+        let res = self.wait_mapped(gpu, rx)?;
         let bytes = self.finish_read(gpu, staging, res)?;
         Ok(bytemuck::cast_slice(&bytes).to_vec())
     }
 
-    #[allow(clippy::type_complexity)]
-    fn start_read(
-        &self,
-        gpu: &Gpu,
-    ) -> Result<(wgpu::Buffer, futures_channel::oneshot::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>)>
-    {
+    fn start_read(&self, gpu: &Gpu) -> Result<(wgpu::Buffer, MapReceiver)> {
         let size = self.bytes();
         let staging = gpu.inner.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("mfos-readback"),

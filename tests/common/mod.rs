@@ -130,3 +130,26 @@ pub fn report(label: &str, s: &ErrStats, atol: f32, rtol: f32) -> bool {
     );
     ok
 }
+
+/// Render a small synthetic BOP dataset into a fresh temp folder for a test.
+pub fn synth_dataset(name: &str, cfg: &mfos::data::synth::SynthConfig) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mfos_{name}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    mfos::data::synth::generate(&dir, cfg, |_, _| {}).unwrap_or_else(|e| panic!("synth: {e}"));
+    dir
+}
+
+/// The small-scene defaults shared by the end-to-end tests (64 px, binary PLY).
+pub fn small_synth(seed: u64, objects: u32, views: u32, refs: u32) -> mfos::data::synth::SynthConfig {
+    mfos::data::synth::SynthConfig {
+        seed,
+        objects,
+        views,
+        refs,
+        width: 64,
+        height: 64,
+        focal: 72.0,
+        fill: (0.4, 0.7),
+        ply_format: mfos::data::PlyFormat::BinaryLittleEndian,
+    }
+}
