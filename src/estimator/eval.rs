@@ -388,6 +388,33 @@ pub struct QueryRecord {
     pub total_ms: f64,
 }
 
+impl QueryRecord {
+    /// A record of the query's identity and ground truth, with no outcome yet.
+    fn empty(index: usize, view: &BopView, obj_id: u32, bbox: Option<[f64; 4]>) -> QueryRecord {
+        QueryRecord {
+            index,
+            obj_id,
+            split: view.split.clone(),
+            scene_id: view.scene_id,
+            im_id: view.im_id,
+            gt_id: view.gt_id,
+            bbox,
+            gt: (&view.pose).into(),
+            pose: None,
+            failure: None,
+            reason: None,
+            metrics: None,
+            inliers: None,
+            iterations: None,
+            mean_confidence: None,
+            crop_ms: 0.0,
+            network_ms: 0.0,
+            pnp_ms: 0.0,
+            total_ms: 0.0,
+        }
+    }
+}
+
 /// Turn an estimate into a record (metrics against the ground truth when it has a pose).
 pub fn record(
     index: usize,
@@ -399,25 +426,11 @@ pub fn record(
 ) -> Result<QueryRecord> {
     let t = &est.timings;
     let mut r = QueryRecord {
-        index,
-        obj_id,
-        split: view.split.clone(),
-        scene_id: view.scene_id,
-        im_id: view.im_id,
-        gt_id: view.gt_id,
-        bbox,
-        gt: (&view.pose).into(),
-        pose: None,
-        failure: None,
-        reason: None,
-        metrics: None,
-        inliers: None,
-        iterations: None,
-        mean_confidence: None,
         crop_ms: t.crop_ms,
         network_ms: t.network_ms,
         pnp_ms: t.pnp_ms,
         total_ms: t.total_ms,
+        ..QueryRecord::empty(index, view, obj_id, bbox)
     };
     match &est.result {
         Ok(p) => {
@@ -442,25 +455,9 @@ fn no_box_record(index: usize, view: &BopView, obj_id: u32, source: &BoxSource) 
         BoxSource::Detections(p) => format!("no detection in {}", p.display()),
     };
     QueryRecord {
-        index,
-        obj_id,
-        split: view.split.clone(),
-        scene_id: view.scene_id,
-        im_id: view.im_id,
-        gt_id: view.gt_id,
-        bbox: None,
-        gt: (&view.pose).into(),
-        pose: None,
         failure: Some("no_box".into()),
         reason: Some(reason),
-        metrics: None,
-        inliers: None,
-        iterations: None,
-        mean_confidence: None,
-        crop_ms: 0.0,
-        network_ms: 0.0,
-        pnp_ms: 0.0,
-        total_ms: 0.0,
+        ..QueryRecord::empty(index, view, obj_id, None)
     }
 }
 
