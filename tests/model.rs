@@ -283,3 +283,24 @@ fn f16_and_bf16_checkpoints_load_to_f32() {
         assert!(report(&format!("{label} weights: coords vs f32 torch"), &s, 5e-2, 0.0));
     }
 }
+
+#[test]
+fn chunked_batches_equal_one_batch() {
+    // Encoder, pose encoder and decoder split large batches to fit the binding
+    // limit; with a cap of 2 images per chunk the result must not change.
+    let gpu = gpu();
+    let cfg = MfosConfig::tiny();
+    let ckpt = Checkpoint::random(&cfg, 11).unwrap();
+    let n = cfg.img_size;
+    let (k, nq) = (5, 3);
+    let run = |cap: usize| {
+        let mut model = Mfos::load(gpu, &ckpt).unwrap();
+        model.batch_cap = cap;
+        let refs = model.reference_set(&random_inputs(n, k, 2), &random_inputs(n, k, 3), k).unwrap();
+        pollster::block_on(model.predict(&random_inputs(n, nq, 1), nq, &refs)).unwrap()
+    };
+    let (whole, chunked) = (run(usize::MAX), run(2));
+    let d = max_diff(&whole.coords, &chunked.coords).max(max_diff(&whole.conf, &chunked.conf));
+    eprintln!("|one batch - chunks of 2| = {d:.2e}");
+    assert!(d <= 1e-5, "chunked differs by {d}");
+}

@@ -68,6 +68,9 @@ pub struct Mfos {
     rope_dec: Tensor,
     /// Cap on one reference set's cache (bytes); see [`DEFAULT_MEMORY_BUDGET`].
     pub memory_budget: u64,
+    /// Most images per batch chunk (default: as many as the binding-size limit
+    /// allows); lower it to trade speed for peak memory.
+    pub batch_cap: usize,
 }
 
 fn grid_positions(g: usize) -> Vec<[i32; 2]> {
@@ -91,6 +94,7 @@ impl Mfos {
             rope_enc: ops::rope_table(gpu, &pos, c.enc_head_dim(), c.rope_freq as f32)?,
             rope_dec: ops::rope_table(gpu, &pos, c.dec_head_dim(), c.rope_freq as f32)?,
             memory_budget: DEFAULT_MEMORY_BUDGET,
+            batch_cap: usize::MAX,
         })
     }
 
@@ -134,22 +138,47 @@ impl Mfos {
             .max()
             .unwrap_or(1);
         let per_image = (c.tokens() * widest * 4) as u64;
-        (self.gpu.limits().max_storage_buffer_binding_size as u64 / per_image).max(1) as usize
+        let fits = (self.gpu.limits().max_storage_buffer_binding_size as u64 / per_image).max(1) as usize;
+        fits.min(self.batch_cap.max(1))
     }
 
-    /// Run `f` on batch chunks of `t` (large batches are split to fit device limits).
-    fn chunked(&self, rec: &mut Recorder, t: &Tensor, name: &str, mut f: impl FnMut(&mut Recorder, &Tensor) -> Result<Tensor>) -> Result<Tensor> {
-        let b = t.shape()[0];
+    /// Run `f` on matching batch chunks of `inputs` (large batches are split to
+    /// fit device limits) and concatenate each of its outputs, named `names`.
+    fn chunked_many<const I: usize, const O: usize>(
+        &self,
+        rec: &mut Recorder,
+        inputs: [&Tensor; I],
+        names: [&str; O],
+        mut f: impl FnMut(&mut Recorder, [Tensor; I]) -> Result<[Tensor; O]>,
+    ) -> Result<[Tensor; O]> {
+        let b = inputs[0].shape()[0];
         let step = self.max_batch();
         if b <= step {
-            return f(rec, t);
+            return f(rec, inputs.map(Tensor::clone));
         }
-        let mut parts = Vec::new();
+        let mut parts: [Vec<Tensor>; O] = std::array::from_fn(|_| Vec::new());
         for start in (0..b).step_by(step) {
-            let chunk = ops::slice_batch(rec, t, start, step.min(b - start))?;
-            parts.push(f(rec, &chunk)?);
+            let len = step.min(b - start);
+            let mut chunk = Vec::with_capacity(I);
+            for t in inputs {
+                chunk.push(ops::slice_batch(rec, t, start, len)?);
+            }
+            let Ok(chunk) = <[Tensor; I]>::try_from(chunk) else { unreachable!("one slice per input") };
+            for (acc, out) in parts.iter_mut().zip(f(rec, chunk)?) {
+                acc.push(out);
+            }
         }
-        Ok(ops::concat_batch(rec, &parts, name)?)
+        let mut outs = Vec::with_capacity(O);
+        for (p, name) in parts.iter().zip(names) {
+            outs.push(ops::concat_batch(rec, p, name)?);
+        }
+        let Ok(outs) = <[Tensor; O]>::try_from(outs) else { unreachable!("one concatenation per output") };
+        Ok(outs)
+    }
+
+    fn chunked(&self, rec: &mut Recorder, t: &Tensor, name: &str, mut f: impl FnMut(&mut Recorder, &Tensor) -> Result<Tensor>) -> Result<Tensor> {
+        let [out] = self.chunked_many(rec, [t], [name], |rec, [x]| Ok([f(rec, &x)?]))?;
+        Ok(out)
     }
 
     /// Image encoder: `[B, 3, N, N]` -> `F` `[B, S, enc]`.
@@ -160,21 +189,11 @@ impl Mfos {
     /// Pose encoder: (`P`, `F'`) for reference features and pointmaps.
     pub fn encode_pose(&self, rec: &mut Recorder, feats: &Tensor, pointmaps: &Tensor) -> Result<(Tensor, Tensor)> {
         let pe = self.pose_encoder()?;
-        let b = feats.shape()[0];
-        let step = self.max_batch();
-        let (mut ps, mut fs) = (Vec::new(), Vec::new());
-        for start in (0..b).step_by(step) {
-            let len = step.min(b - start);
-            let (f, p) = if len == b {
-                (feats.clone(), pointmaps.clone())
-            } else {
-                (ops::slice_batch(rec, feats, start, len)?, ops::slice_batch(rec, pointmaps, start, len)?)
-            };
-            let (p, f) = pe.forward(rec, &f, &p, &self.rope_enc)?;
-            ps.push(p);
-            fs.push(f);
-        }
-        Ok((ops::concat_batch(rec, &ps, "pose_tokens")?, ops::concat_batch(rec, &fs, "ref_augmented")?))
+        let [p, f_aug] = self.chunked_many(rec, [feats, pointmaps], ["pose_tokens", "ref_augmented"], |rec, [f, pm]| {
+            let (p, f) = pe.forward(rec, &f, &pm, &self.rope_enc)?;
+            Ok([p, f])
+        })?;
+        Ok((p, f_aug))
     }
 
     /// Bytes a reference set of `k` views takes (keys + values of every decoder block).
