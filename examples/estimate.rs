@@ -16,7 +16,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use image::RgbImage;
-use mfos::data::synth::{generate, SynthConfig};
+use mfos::data::synth::{generate, SynthConfig, SynthStyle};
 use mfos::data::{load_rgb, save_rgb, BopDataset, PlyFormat, RefSet};
 use mfos::estimator::eval::{candidates, query_metrics, scene_views, ObjectModel, PoseJson};
 use mfos::estimator::{
@@ -513,44 +513,28 @@ fn run_demo() -> AnyResult<()> {
     Ok(())
 }
 
-/// The demo dataset: one synthetic object, 24 reference views (train) and 2
-/// queries (test), 256x256, images stored as JPEG to keep the repository small.
+/// The demo dataset: one synthetic object in the training style (rich,
+/// seed 7: not among the training objects, which use seed 100), 64 reference
+/// views (train) and 2 queries (test), 128x128 PNG like the training images.
 fn write_demo(root: &Path) -> AnyResult<()> {
     let cfg = SynthConfig {
         seed: 7,
         objects: 1,
-        views: 26,
-        refs: 24,
-        width: 256,
-        height: 256,
-        focal: 280.0,
-        fill: (0.45, 0.7),
+        views: 66,
+        refs: 64,
+        width: 128,
+        height: 128,
+        focal: 140.8,
+        fill: (0.45, 0.85),
         ply_format: PlyFormat::BinaryLittleEndian,
+        style: SynthStyle::Rich,
     };
     for sub in ["train", "test", "models", "refsets"] {
         let _ = std::fs::remove_dir_all(root.join(sub));
     }
     let summary = generate(root, &cfg, |_, _| {})?;
-    // PNG -> JPEG (quality 90); the BOP reader falls back to .jpg.
-    for split in ["train", "test"] {
-        let dir = root.join(split).join("000001").join("rgb");
-        for entry in std::fs::read_dir(&dir)? {
-            let png = entry?.path();
-            if png.extension().is_some_and(|e| e == "png") {
-                let img = load_rgb(&png)?;
-                let file = std::fs::File::create(png.with_extension("jpg"))?;
-                image::codecs::jpeg::JpegEncoder::new_with_quality(file, 90).encode_image(&img)?;
-                std::fs::remove_file(&png)?;
-            }
-        }
-    }
-    for path in &summary.refsets {
-        let mut set = RefSet::load(path)?;
-        for v in &mut set.views {
-            v.image = v.image.with_extension("jpg");
-        }
-        set.save(path)?;
-    }
+    // PNG, as the training images: a JPEG decoder differs between libraries
+    // (cv2 vs the image crate: up to 2 grey levels), PNG is exact everywhere.
     eprintln!("demo data written to {} ({} images)", root.display(), summary.images);
     Ok(())
 }

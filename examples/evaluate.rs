@@ -5,6 +5,8 @@
 //! cargo run --release --example synth -- --out /tmp/synth --objects 3 --views 40 --refs 24
 //! cargo run --release --example evaluate -- /tmp/synth --oracle --md out/eval.md --json out/eval.json
 //! cargo run --release --example evaluate -- /tmp/synth --weights mfos.safetensors --k 16
+//! cargo run --release --example evaluate -- /tmp/synth --baseline nearest-ref --k 16
+//! cargo run --release --example evaluate -- /tmp/synth --weights mfos.safetensors --compare --md out/compare.md
 //! cargo run --release --example evaluate -- data/lm --split test --every 10 --weights mfos.safetensors
 //! cargo run --release --example evaluate -- /tmp/synth --oracle --shard 0/2 --json s0.json   # and 1/2
 //! cargo run --release --example evaluate -- --merge s0.json s1.json --md out/eval.md
@@ -15,7 +17,9 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use mfos::estimator::eval::{evaluate, markdown, merge_reports, BoxSource, EvalConfig, EvalReport, Shard, SplitMode};
+use mfos::estimator::eval::{
+    evaluate_with, markdown, merge_reports, BoxSource, EvalConfig, EvalReport, Method, Row, Shard, SplitMode,
+};
 use mfos::estimator::{Estimator, EstimatorOptions, DEFAULT_TAU_MIN};
 use mfos::geometry::{ProxyKind, DEFAULT_CROP_SCALE};
 
@@ -52,8 +56,16 @@ struct Args {
     #[arg(long, conflicts_with = "oracle")]
     weights: Option<PathBuf>,
     /// Ground-truth proxy pointmaps of the queries instead of the network.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "baseline")]
     oracle: bool,
+    /// A retrieval baseline instead of the network: `nearest-ref` = the closest
+    /// FPS-selected reference by viewing direction, best in-plane roll, GT translation.
+    #[arg(long, value_enum)]
+    baseline: Option<Baseline>,
+    /// With --weights: evaluate the network, the nearest-ref baseline and the
+    /// oracle on the same queries and print one table of their mean rows.
+    #[arg(long, requires = "weights")]
+    compare: bool,
     #[arg(long, default_value_t = DEFAULT_TAU_MIN)]
     tau_min: f32,
     #[arg(long, default_value_t = 0)]
@@ -78,6 +90,11 @@ struct Args {
     /// Write the Markdown table (it is also printed).
     #[arg(long)]
     md: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Baseline {
+    NearestRef,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -158,7 +175,11 @@ fn config(a: &Args, dataset: &Path, img_size: usize) -> EvalConfig {
             (None, GtBox::Obj) => BoxSource::Obj,
             (None, GtBox::Visib) => BoxSource::Visib,
         },
-        method: a.weights.as_ref().map_or("oracle".into(), |w| w.display().to_string()),
+        method: match (&a.weights, a.baseline) {
+            (Some(w), _) => w.display().to_string(),
+            (None, Some(Baseline::NearestRef)) => "nearest-ref".into(),
+            (None, None) => "oracle".into(),
+        },
         num_refs: a.k,
         tau_min: a.tau_min,
         crop_scale: DEFAULT_CROP_SCALE,
@@ -178,7 +199,7 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
         return Err("--every must be at least 1".into());
     }
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
-    let estimator = match (&a.weights, a.oracle) {
+    let estimator = match (&a.weights, a.oracle || a.baseline.is_some()) {
         (Some(w), _) => {
             eprintln!("starting the GPU...");
             let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
@@ -192,17 +213,39 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
             Some(Estimator::from_checkpoint(&gpu, w, opts)?)
         }
         (None, true) => None,
-        (None, false) => return Err("give --weights FILE or --oracle".into()),
+        (None, false) => return Err("give --weights FILE, --oracle or --baseline nearest-ref".into()),
     };
     let img_size = estimator.as_ref().map_or(a.img_size, |e| e.img_size());
     let cfg = config(a, dataset, img_size);
+    let method = match (&estimator, a.baseline) {
+        (Some(e), _) => Method::Network(e),
+        (None, Some(Baseline::NearestRef)) => Method::NearestRef,
+        (None, None) => Method::Oracle,
+    };
+    let report = run_method(&cfg, method, shard)?;
+    if a.compare {
+        let mut rows = vec![("network".to_string(), report.summary.mean.clone())];
+        for (name, m) in [("nearest-ref baseline", Method::NearestRef), ("oracle", Method::Oracle)] {
+            let c = EvalConfig { method: m.name().unwrap_or_default().into(), ..cfg.clone() };
+            rows.push((name.to_string(), run_method(&c, m, shard)?.summary.mean));
+        }
+        let table = compare_table(&rows);
+        println!("{table}");
+        if let Some(p) = &a.md {
+            write_text(&p.with_extension("compare.md"), &table)?;
+        }
+    }
+    Ok(report)
+}
+
+fn run_method(cfg: &EvalConfig, method: Method<'_>, shard: Option<Shard>) -> AnyResult<EvalReport> {
     let bar = ProgressBar::new(0);
     if let Ok(style) =
         ProgressStyle::with_template("{bar:40} {pos}/{len} queries {elapsed_precise} eta {eta} {per_sec}")
     {
         bar.set_style(style);
     }
-    let report = pollster::block_on(evaluate(&cfg, estimator.as_ref(), shard, |done, total| {
+    let report = pollster::block_on(evaluate_with(cfg, method, shard, |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     }))?;
@@ -210,8 +253,33 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
     let shard_note = shard.map_or(String::new(), |s| {
         format!(" (shard {}/{} of {})", s.index, s.count, report.total_queries)
     });
-    eprintln!("{} queries evaluated{shard_note}", report.records.len());
+    eprintln!("{}: {} queries evaluated{shard_note}", method.name().unwrap_or("network"), report.records.len());
     Ok(report)
+}
+
+/// One Markdown table: a row per method (the mean over objects).
+fn compare_table(rows: &[(String, Row)]) -> String {
+    let mut out = String::from(
+        "| method | queries | no pose | ADD(S)-0.1d | Proj2D@5px | 10deg-10cm | 5cm-5deg | 3cm-3deg | 1cm-1deg | med. rot (deg) | med. trans (cm) |\n\
+         |---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    let opt = |v: Option<f64>| v.map_or("inf".to_string(), |x| format!("{x:.2}"));
+    for (name, r) in rows {
+        out.push_str(&format!(
+            "| {name} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} |\n",
+            r.queries,
+            r.failures,
+            r.add_01d,
+            r.proj2d_5px,
+            r.cm_deg_10,
+            r.cm_deg_5,
+            r.cm_deg_3,
+            r.cm_deg_1,
+            opt(r.median_rotation_deg),
+            opt(r.median_translation_cm),
+        ));
+    }
+    out
 }
 
 fn write_text(p: &Path, text: &str) -> AnyResult<()> {

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use mfos::data::synth::{generate, SynthConfig};
+use mfos::data::synth::{generate, SynthConfig, SynthStyle};
 use mfos::data::PlyFormat;
 
 #[derive(Parser, Debug)]
@@ -41,6 +41,19 @@ struct Args {
     /// Write models as ASCII PLY instead of binary.
     #[arg(long)]
     ascii_ply: bool,
+    /// classic: single primitives, checker/stripe/noise textures; rich: also
+    /// compositions, coloured-noise textures, distractors (training data).
+    #[arg(long, value_enum, default_value_t = Style::Classic)]
+    style: Style,
+    /// Print only the summary line, not one line per object.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Style {
+    Classic,
+    Rich,
 }
 
 fn main() {
@@ -55,6 +68,10 @@ fn main() {
         focal: a.focal.unwrap_or(1.1 * a.size as f64),
         fill: (a.min_fill, a.max_fill),
         ply_format: if a.ascii_ply { PlyFormat::Ascii } else { PlyFormat::BinaryLittleEndian },
+        style: match a.style {
+            Style::Classic => SynthStyle::Classic,
+            Style::Rich => SynthStyle::Rich,
+        },
     };
     let bar = ProgressBar::new((cfg.objects * cfg.views) as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} images {elapsed_precise} eta {eta}") {
@@ -66,7 +83,7 @@ fn main() {
     match result {
         Ok(s) => {
             println!("{} images in {:.2} s -> {}", s.images, start.elapsed().as_secs_f64(), a.out.display());
-            for ((id, shape), refset) in s.objects.iter().zip(&s.refsets) {
+            for ((id, shape), refset) in s.objects.iter().zip(&s.refsets).filter(|_| !a.quiet) {
                 println!("  object {id}: {shape:?}, references {}", refset.display());
             }
         }

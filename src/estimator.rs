@@ -64,6 +64,7 @@
 //! assert!((pose.t - gt.t).length() < 1e-6);
 //! ```
 
+pub mod baseline;
 pub mod eval;
 
 use std::path::Path;
@@ -680,6 +681,13 @@ pub fn prepare_query(query: &Query<'_>, scale: f64, n: usize) -> std::result::Re
         k: crop.intrinsics(&query.k, n),
         size: n,
     })
+}
+
+/// The query's crop and its normalized network input `[3, n, n]`: exactly
+/// what [`Estimator::estimate`] feeds the network (the training pipeline's
+/// inputs are tested against it).
+pub fn query_input(query: &Query<'_>, scale: f64, n: usize) -> std::result::Result<(QueryCrop, Vec<f32>), NoPose> {
+    crop_query(0, query, prepare_query(query, scale, n)?)
 }
 
 /// The normalized network input of a query crop.

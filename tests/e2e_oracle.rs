@@ -25,6 +25,7 @@ fn small_config() -> SynthConfig {
         focal: 110.0,
         fill: (0.4, 0.7),
         ply_format: PlyFormat::BinaryLittleEndian,
+        style: Default::default(),
     }
 }
 

@@ -46,6 +46,21 @@ pub struct SynthConfig {
     /// Range of the object's projected size as a fraction of the image side.
     pub fill: (f64, f64),
     pub ply_format: PlyFormat,
+    /// What objects, textures and backgrounds look like.
+    pub style: SynthStyle,
+}
+
+/// The look of a synthetic dataset.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SynthStyle {
+    /// Single primitives with checker, stripe or noise textures (the tests' scenes).
+    #[default]
+    Classic,
+    /// Training-grade data: primitives and compositions of 2-3 primitives with
+    /// free aspect ratios, multi-scale coloured noise textures (no period, so a
+    /// patch's colours say where on the object it is), coloured-noise
+    /// backgrounds with distractor shapes, and varied light strength and tint.
+    Rich,
 }
 
 impl Default for SynthConfig {
@@ -60,6 +75,7 @@ impl Default for SynthConfig {
             focal: 280.0,
             fill: (0.35, 0.7),
             ply_format: PlyFormat::BinaryLittleEndian,
+            style: SynthStyle::Classic,
         }
     }
 }
@@ -99,6 +115,9 @@ pub enum Shape {
     Cylinder,
     Ellipsoid,
     LShape,
+    /// A box with one or two more primitives (box, cylinder, ellipsoid)
+    /// attached at random offsets and orientations ([`SynthStyle::Rich`] only).
+    Composite,
 }
 
 const SHAPES: [Shape; 4] = [Shape::Cuboid, Shape::Cylinder, Shape::Ellipsoid, Shape::LShape];
@@ -122,6 +141,9 @@ pub enum Pattern {
     Checker,
     Stripes,
     Noise,
+    /// Three independent multi-scale value-noise fields, one per colour
+    /// channel, contrast-stretched: smooth, colourful and never periodic.
+    ColorNoise,
 }
 
 impl Texture {
@@ -137,6 +159,18 @@ impl Texture {
             })
             .collect();
         Texture { pattern, colors, scale, dir, noise_seed: rng.random(), spots }
+    }
+
+    /// A [`SynthStyle::Rich`] texture: coloured noise (mostly) with a few spots.
+    fn random_rich(rng: &mut ChaCha8Rng, centre: DVec3, extent: f64) -> Self {
+        let mut t = Self::random(rng, centre, extent);
+        if rng.random_bool(0.85) {
+            t.pattern = Pattern::ColorNoise;
+            // Coarsest feature: a third to a whole object side.
+            t.scale = extent * rng.random_range(0.25..0.7);
+        }
+        t.spots.truncate(rng.random_range(0..4));
+        t
     }
 
     /// Albedo in `[0, 1]` at object point `x`.
@@ -173,6 +207,18 @@ impl Texture {
                 let n = 0.6 * value_noise3(p, self.noise_seed) + 0.4 * value_noise3(p * 2.7, self.noise_seed ^ 0x9e37);
                 mix3(a, b, c, n)
             }
+            Pattern::ColorNoise => {
+                let p = x / self.scale;
+                [0u32, 1, 2].map(|ch| {
+                    let seed = self.noise_seed ^ ch.wrapping_mul(0x632b_e5ab);
+                    // Octaves at 1, 1/2.3, 1/5.1 of the scale, weights 1, 0.55, 0.3.
+                    let n = value_noise3(p, seed)
+                        + 0.55 * value_noise3(p * 2.3 + DVec3::splat(17.0), seed ^ 0x51ed)
+                        + 0.3 * value_noise3(p * 5.1 + DVec3::splat(41.0), seed ^ 0xa3c9);
+                    let n = n / 1.85;
+                    (0.5 + (n - 0.5) * 2.6).clamp(0.03, 1.0)
+                })
+            }
         }
     }
 }
@@ -189,6 +235,69 @@ pub struct SynthObject {
 }
 
 impl SynthObject {
+    /// A random object of the given style.
+    pub fn random_styled(obj_id: u32, rng: &mut ChaCha8Rng, style: SynthStyle) -> Self {
+        match style {
+            SynthStyle::Classic => Self::random(obj_id, rng),
+            SynthStyle::Rich => Self::random_rich(obj_id, rng),
+        }
+    }
+
+    /// A [`SynthStyle::Rich`] object: a primitive (40 %) or a composition.
+    pub fn random_rich(obj_id: u32, rng: &mut ChaCha8Rng) -> Self {
+        let mut b = MeshBuilder::default();
+        let dim = |rng: &mut ChaCha8Rng| rng.random_range(0.03..0.15);
+        let shape = if rng.random_bool(0.4) {
+            let shape = SHAPES[rng.random_range(0..SHAPES.len())];
+            match shape {
+                Shape::Cuboid => {
+                    let s = DVec3::new(dim(rng), dim(rng), dim(rng));
+                    b.add_box(-s / 2.0, s / 2.0);
+                }
+                Shape::Cylinder => {
+                    let (r, h) = (dim(rng) / 2.0, dim(rng));
+                    b.add_cylinder(r, h, 40);
+                }
+                Shape::Ellipsoid => {
+                    let axes = DVec3::new(dim(rng), dim(rng), dim(rng)) / 2.0;
+                    b.add_ellipsoid(axes, 16, 32);
+                }
+                _ => {
+                    let (w, h, d) = (dim(rng) + 0.03, dim(rng) + 0.03, dim(rng) * 0.6 + 0.01);
+                    b.add_l_shape(w, h, d, 0.35 * w.min(h));
+                }
+            }
+            shape
+        } else {
+            let base = DVec3::new(dim(rng), dim(rng), dim(rng));
+            b.add_box(-base / 2.0, base / 2.0);
+            for _ in 0..rng.random_range(1..=2) {
+                let start = b.vertices.len();
+                let part = base * DVec3::new(rng.random_range(0.3..0.8), rng.random_range(0.3..0.8), rng.random_range(0.3..0.8));
+                match rng.random_range(0..3) {
+                    0 => b.add_box(-part / 2.0, part / 2.0),
+                    1 => b.add_cylinder(part.x.min(part.y) / 2.0, part.z, 32),
+                    _ => b.add_ellipsoid(part / 2.0, 12, 24),
+                }
+                // Centre the part on the base's surface along a random axis.
+                let axis = rng.random_range(0..3);
+                let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                let mut offset = DVec3::new(
+                    rng.random_range(-0.3..0.3) * base.x,
+                    rng.random_range(-0.3..0.3) * base.y,
+                    rng.random_range(-0.3..0.3) * base.z,
+                );
+                offset[axis] = sign * base[axis] * 0.5;
+                let rot = DMat3::from_axis_angle(random_unit(rng), rng.random_range(0.0..PI));
+                b.transform_from(start, rot, offset);
+            }
+            Shape::Composite
+        };
+        let (min, max) = b.bounds();
+        let texture = Texture::random_rich(rng, (min + max) / 2.0, (max - min).max_element());
+        SynthObject { obj_id, shape, vertices: b.vertices, normals: b.normals, triangles: b.triangles, texture }
+    }
+
     /// A random shape, size and texture.
     pub fn random(obj_id: u32, rng: &mut ChaCha8Rng) -> Self {
         let shape = SHAPES[rng.random_range(0..SHAPES.len())];
@@ -207,7 +316,7 @@ impl SynthObject {
                 let axes = DVec3::new(dim(), dim(), dim()) / 2.0;
                 b.add_ellipsoid(axes, 20, 40);
             }
-            Shape::LShape => {
+            Shape::LShape | Shape::Composite => {
                 let (w, h, d) = (dim() + 0.03, dim() + 0.03, dim() * 0.6);
                 b.add_l_shape(w, h, d, 0.35 * w.min(h));
             }
@@ -285,12 +394,43 @@ pub fn render_view(
     h: u32,
     rng: &mut ChaCha8Rng,
 ) -> Result<RenderedView> {
+    render_view_styled(obj, k, pose, w, h, rng, SynthStyle::Classic)
+}
+
+/// [`render_view`] with the background and light of `style`.
+pub fn render_view_styled(
+    obj: &SynthObject,
+    k: &Intrinsics,
+    pose: &Pose,
+    w: u32,
+    h: u32,
+    rng: &mut ChaCha8Rng,
+    style: SynthStyle,
+) -> Result<RenderedView> {
     let mesh = obj.raster_mesh()?;
     let geo = |source| DataError::Geometry { what: format!("rendering object {}", obj.obj_id), source };
     let out = rasterize(&mesh, k, pose, w as usize, h as usize, &RasterOptions::default()).map_err(geo)?;
-    let mut rgb = background(rng, w, h);
-    let light = DVec3::new(rng.random_range(-0.8..0.8), rng.random_range(-0.8..0.8), -1.0).normalize();
-    let ambient = rng.random_range(0.25..0.45);
+    let (mut rgb, light, ambient, tint) = match style {
+        SynthStyle::Classic => {
+            let rgb = background(rng, w, h);
+            let light = DVec3::new(rng.random_range(-0.8..0.8), rng.random_range(-0.8..0.8), -1.0).normalize();
+            (rgb, light, rng.random_range(0.25..0.45), [1.0; 3])
+        }
+        SynthStyle::Rich => {
+            // A static object under static light, as in a multi-view capture:
+            // the light is fixed in the object frame (drawn from the object's
+            // texture seed), so a surface point has the same shade in every
+            // view; each view adds only a small exposure and white-balance change.
+            let mut obj_rng = ChaCha8Rng::seed_from_u64(obj.texture.noise_seed as u64 ^ 0x11_9e37);
+            let light_obj = random_unit(&mut obj_rng);
+            let ambient = obj_rng.random_range(0.45..0.7);
+            let tint = [0; 3].map(|_| obj_rng.random_range(0.9..1.1));
+            let rgb = rich_background(rng, w, h);
+            let exposure = rng.random_range(0.9..1.1);
+            let tint = tint.map(|t| t * exposure * rng.random_range(0.97..1.03));
+            (rgb, pose.r * light_obj, ambient, tint)
+        }
+    };
     let mut mask = GrayImage::new(w, h);
     let npix = (w * h) as usize;
     let at = |c: usize, p: usize| out.attributes[c * npix + p] as f64;
@@ -300,7 +440,8 @@ pub fn render_view(
         let shade = ambient + (1.0 - ambient) * n.dot(light).max(0.0);
         let albedo = obj.texture.albedo(x);
         let (u, v) = ((p % w as usize) as u32, (p / w as usize) as u32);
-        rgb.put_pixel(u, v, Rgb(albedo.map(|a| to_u8(a * shade))));
+        let c = [0, 1, 2].map(|i| to_u8(albedo[i] * shade * tint[i]));
+        rgb.put_pixel(u, v, Rgb(c));
         mask.put_pixel(u, v, Luma([255]));
     }
     let mut annotation = ObjectAnnotation::new(obj.obj_id, *pose);
@@ -404,7 +545,7 @@ pub fn generate(out: &Path, cfg: &SynthConfig, mut progress: impl FnMut(usize, u
     for obj_id in 1..=cfg.objects {
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         rng.set_stream(obj_id as u64);
-        let obj = SynthObject::random(obj_id, &mut rng);
+        let obj = SynthObject::random_styled(obj_id, &mut rng, cfg.style);
         writer.write_model(obj_id, &obj.ply_mesh(), cfg.ply_format)?;
         infos.push(obj.model_info());
         let mut train = writer.scene("train", obj_id);
@@ -412,7 +553,7 @@ pub fn generate(out: &Path, cfg: &SynthConfig, mut progress: impl FnMut(usize, u
         let mut views = Vec::new();
         for view in 0..cfg.views {
             let pose = sample_pose(&mut rng, &obj, cfg);
-            let r = render_view(&obj, &k, &pose, cfg.width, cfg.height, &mut rng)?;
+            let r = render_view_styled(&obj, &k, &pose, cfg.width, cfg.height, &mut rng, cfg.style)?;
             let (scene, im_id) = if view < cfg.refs { (&mut train, view) } else { (&mut test, view - cfg.refs) };
             save_mask(&r.mask, &scene.mask_visib_path(im_id, 0))?;
             scene.add_image(im_id, SceneCamera { k, depth_scale: None }, Some(&r.rgb), vec![r.annotation])?;
@@ -561,6 +702,16 @@ impl MeshBuilder {
     fn bounds(&self) -> (DVec3, DVec3) {
         bounds(&self.vertices)
     }
+
+    /// Rotate then translate the vertices (and rotate the normals) from `start` on.
+    fn transform_from(&mut self, start: usize, rot: DMat3, offset: DVec3) {
+        for v in &mut self.vertices[start..] {
+            *v = rot * *v + offset;
+        }
+        for n in &mut self.normals[start..] {
+            *n = (rot * *n).normalize();
+        }
+    }
 }
 
 // ---------------------------------------------------------------- textures
@@ -636,6 +787,48 @@ fn background(rng: &mut ChaCha8Rng, w: u32, h: u32) -> RgbImage {
         for y in y0..(y0 + bh).min(h) {
             for x in x0..(x0 + bw).min(w) {
                 img.put_pixel(x, y, color);
+            }
+        }
+    }
+    img
+}
+
+/// A [`SynthStyle::Rich`] background: coloured noise at a random scale with
+/// distractors (rectangles and discs filled with their own coloured noise), so
+/// the object's colours are not the only structured thing in the image.
+fn rich_background(rng: &mut ChaCha8Rng, w: u32, h: u32) -> RgbImage {
+    let noise = |rng: &mut ChaCha8Rng| {
+        let tex = Texture {
+            pattern: Pattern::ColorNoise,
+            colors: [[0.0; 3]; 3],
+            scale: rng.random_range(12.0..60.0),
+            dir: DVec3::Z,
+            noise_seed: rng.random(),
+            spots: Vec::new(),
+        };
+        let dim = rng.random_range(0.3..0.9);
+        (tex, dim)
+    };
+    // Half-desaturated: clutter with colour, but less than the objects have.
+    let muted = |c: [f64; 3], dim: f64| {
+        let g = (c[0] + c[1] + c[2]) / 3.0;
+        c.map(|x| to_u8((0.5 * x + 0.5 * g) * dim))
+    };
+    let (bg, dim) = noise(rng);
+    let mut img = RgbImage::from_fn(w, h, |x, y| Rgb(muted(bg.albedo(DVec3::new(x as f64, y as f64, 0.5)), dim)));
+    for _ in 0..rng.random_range(2..8) {
+        let (tex, dim) = noise(rng);
+        let (cx, cy) = (rng.random_range(0.0..w as f64), rng.random_range(0.0..h as f64));
+        let (rx, ry) = (rng.random_range(3.0..(w as f64 / 4.0).max(4.0)), rng.random_range(3.0..(h as f64 / 4.0).max(4.0)));
+        let disc = rng.random_bool(0.5);
+        let (x0, x1) = ((cx - rx).max(0.0) as u32, ((cx + rx) as u32).min(w));
+        let (y0, y1) = ((cy - ry).max(0.0) as u32, ((cy + ry) as u32).min(h));
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let (dx, dy) = ((x as f64 + 0.5 - cx) / rx, (y as f64 + 0.5 - cy) / ry);
+                if !disc || dx * dx + dy * dy <= 1.0 {
+                    img.put_pixel(x, y, Rgb(muted(tex.albedo(DVec3::new(x as f64, y as f64, 3.5)), dim)));
+                }
             }
         }
     }

@@ -478,6 +478,9 @@ pub struct Row {
     pub cm_deg_1: f64,
     pub cm_deg_3: f64,
     pub cm_deg_5: f64,
+    /// Rotation error < 10 deg and translation error < 10 cm (the training issue's bar).
+    #[serde(default)]
+    pub cm_deg_10: f64,
     /// `None` = infinite (over half of the queries failed).
     pub median_rotation_deg: Option<f64>,
     pub median_translation_cm: Option<f64>,
@@ -540,6 +543,7 @@ fn row(obj_id: Option<u32>, metric: String, recs: &[&QueryRecord]) -> Row {
         cm_deg_1: pct(recs, |m| m.cm_deg[0]),
         cm_deg_3: pct(recs, |m| m.cm_deg[1]),
         cm_deg_5: pct(recs, |m| m.cm_deg[2]),
+        cm_deg_10: pct(recs, |m| m.rotation_error_deg < 10.0 && m.translation_error_cm < 10.0),
         median_rotation_deg: median(recs, |m| m.rotation_error_deg),
         median_translation_cm: median(recs, |m| m.translation_error_cm),
         mean_time_ms: mean_of(recs, |r| r.total_ms),
@@ -583,6 +587,7 @@ pub fn summarize(records: &[QueryRecord], symmetric: &BTreeMap<u32, bool>) -> Su
         mean.cm_deg_1 = avg(|r| r.cm_deg_1);
         mean.cm_deg_3 = avg(|r| r.cm_deg_3);
         mean.cm_deg_5 = avg(|r| r.cm_deg_5);
+        mean.cm_deg_10 = avg(|r| r.cm_deg_10);
     }
     Summary { objects, mean }
 }
@@ -729,6 +734,22 @@ pub fn merge_reports(parts: Vec<EvalReport>) -> Result<EvalReport> {
 
 // ---------------------------------------------------------------- running
 
+/// The baseline's answer as an [`Estimate`] (no crop, no maps, zero PnP diagnostics).
+fn nearest_ref_estimate(refs: &[Pose], proxy: &crate::geometry::ProxyBox, gt: &Pose) -> Estimate {
+    let centre = glam::DVec3::from_array(proxy.centre);
+    let result = super::baseline::nearest_ref_pose(refs, centre, gt)
+        .map(|pose| super::PoseEstimate {
+            pose,
+            inliers: 0,
+            iterations: 0,
+            kept_pixels: 0,
+            sampled_points: 0,
+            mean_confidence: 0.0,
+        })
+        .ok_or_else(|| super::NoPose::InvalidQuery("no reference views".into()));
+    Estimate { crop: None, maps: None, result, timings: Default::default() }
+}
+
 /// The box of a query for a box source (`None` when it has none).
 fn query_box(
     view: &BopView,
@@ -764,6 +785,29 @@ fn check_matches(cfg: &EvalConfig, e: &super::Estimator) -> Result<()> {
     })
 }
 
+/// What produces the poses of an evaluation.
+#[derive(Clone, Copy)]
+pub enum Method<'a> {
+    /// The network (references encoded once per object).
+    Network(&'a super::Estimator),
+    /// Ground-truth proxy pointmaps of the queries through the PnP stage (no GPU).
+    Oracle,
+    /// The `nearest-ref` retrieval baseline ([`super::baseline`]): the
+    /// closest of the same FPS-selected references, best in-plane roll, GT translation.
+    NearestRef,
+}
+
+impl Method<'_> {
+    /// The `method` string of an [`EvalConfig`] for the non-network methods.
+    pub fn name(&self) -> Option<&'static str> {
+        match self {
+            Method::Network(_) => None,
+            Method::Oracle => Some("oracle"),
+            Method::NearestRef => Some("nearest-ref"),
+        }
+    }
+}
+
 /// Run an evaluation. `estimator = None` is the oracle (ground-truth proxy
 /// pointmaps of the queries, no GPU); otherwise the network. `progress(done,
 /// total)` is called after every query of this shard.
@@ -771,8 +815,23 @@ pub async fn evaluate(
     cfg: &EvalConfig,
     estimator: Option<&super::Estimator>,
     shard: Option<Shard>,
+    progress: impl FnMut(usize, usize),
+) -> Result<EvalReport> {
+    let method = estimator.map_or(Method::Oracle, Method::Network);
+    evaluate_with(cfg, method, shard, progress).await
+}
+
+/// [`evaluate`] for any [`Method`].
+pub async fn evaluate_with(
+    cfg: &EvalConfig,
+    method: Method<'_>,
+    shard: Option<Shard>,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<EvalReport> {
+    let estimator = match method {
+        Method::Network(e) => Some(e),
+        _ => None,
+    };
     let ds = BopDataset::open(&cfg.dataset).context(|| format!("dataset {}", cfg.dataset.display()))?;
     let opts = EstimatorOptions {
         num_refs: cfg.num_refs,
@@ -814,6 +873,18 @@ pub async fn evaluate(
             }
             None => None,
         };
+        // The baseline picks among the same references the network would get.
+        let baseline_refs: Vec<Pose> = match method {
+            Method::NearestRef => {
+                let cands = candidates(&p.references);
+                let poses: Vec<Pose> = cands.iter().map(|c| c.pose).collect();
+                super::select_reference_views(&poses, &proxy, opts.num_refs, opts.seed)?
+                    .into_iter()
+                    .map(|i| poses[i])
+                    .collect()
+            }
+            _ => Vec::new(),
+        };
         for chunk in p.queries.chunks(opts.query_batch) {
             let mut images = Vec::with_capacity(chunk.len());
             for (j, v) in chunk {
@@ -834,6 +905,10 @@ pub async fn evaluate(
                 .collect();
             let estimates: Vec<Estimate> = match (&refs, estimator) {
                 (Some(r), Some(e)) => e.estimate(r, &queries).await?,
+                _ if matches!(method, Method::NearestRef) => with_box
+                    .iter()
+                    .map(|&i| nearest_ref_estimate(&baseline_refs, &proxy, &chunk[i].1.pose))
+                    .collect(),
                 _ => with_box
                     .iter()
                     .zip(&queries)

@@ -151,5 +151,6 @@ pub fn small_synth(seed: u64, objects: u32, views: u32, refs: u32) -> mfos::data
         focal: 72.0,
         fill: (0.4, 0.7),
         ply_format: mfos::data::PlyFormat::BinaryLittleEndian,
+        style: mfos::data::synth::SynthStyle::Classic,
     }
 }

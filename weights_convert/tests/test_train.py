@@ -1,0 +1,131 @@
+"""Training pipeline: inputs, batched forward == reference forward, smoke training."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import mfos_ref as ref
+import train
+import train_data as td
+
+ROOT = Path(__file__).resolve().parents[2]
+DEMO = ROOT / "demo"
+FIXTURE = ROOT / "tests" / "fixtures" / "train_inputs.safetensors"
+
+
+def test_fixture_is_what_train_data_writes(tmp_path):
+    """tests/train_inputs.rs compares this fixture with the Rust estimator's
+    inputs; this checks the Python pipeline still writes exactly it."""
+    out = tmp_path / "fx.safetensors"
+    td.write_fixture(DEMO, out, n=64, views=((1, 0), (1, 17)))
+    assert out.read_bytes() == FIXTURE.read_bytes(), "regenerate with train_data.write_fixture (see tests/train_inputs.rs)"
+
+
+def test_crop_matches_cv2_warp_affine():
+    """The numpy crop equals OpenCV's warpAffine up to interpolation rounding (SPEC 3)."""
+    import cv2
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (50, 70, 3), dtype=np.uint8)
+    for x0, y0, side, n in [(5.3, -4.2, 40.7, 32), (-10, 20, 60, 16), (0, 0, 70, 64)]:
+        c = td.CropBox(x0, y0, side)
+        s = n / side
+        m = np.array([[s, 0, (0.5 - x0) * s - 0.5], [0, s, (0.5 - y0) * s - 0.5]])
+        want = cv2.warpAffine(img, m, (n, n), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        got = td.crop_image(img, c, n)
+        # Interior pixels (OpenCV blends the border band with the black fill differently).
+        inner = (slice(2, -2), slice(2, -2))
+        diff = np.abs(got.astype(int) - want.astype(int))[inner]
+        assert diff.mean() < 0.05 and diff.max() <= 2, (x0, y0, side, n, diff.max())
+
+
+def test_cuboid_pointmap_hits_the_box_surface():
+    centre, size = np.array([0.01, -0.02, 0.03]), np.array([0.08, 0.05, 0.12])
+    R = torch.linalg.matrix_exp(torch.tensor([[0, -0.3, 0.5], [0.3, 0, -0.2], [-0.5, 0.2, 0]],
+                                             dtype=torch.float64)).numpy()
+    t = np.array([0.0, 0.0, 0.4])
+    k = (120.0, 120.0, 31.5, 31.5)
+    pm, mask = td.cuboid_pointmap(k, R, t, centre, size, 64)
+    assert 100 < mask.sum() < 64 * 64
+    n = pm[:, mask].T.astype(np.float64)
+    # On the surface: some coordinate is +-1, all within [-1, 1].
+    assert np.all(np.abs(n) <= 1 + 1e-6)
+    assert np.allclose(np.abs(n).max(axis=1), 1.0, atol=1e-5)
+    # Reprojects onto its pixel.
+    x = centre + n * size / 2
+    pc = x @ R.T + t
+    v, u = np.nonzero(mask)
+    assert np.allclose(k[0] * pc[:, 0] / pc[:, 2] + k[2], u, atol=1e-4)
+    assert np.allclose(k[1] * pc[:, 1] / pc[:, 2] + k[3], v, atol=1e-4)
+    assert np.all(pm[:, ~mask] == 0)
+
+
+def test_batched_training_forward_equals_reference_forward():
+    """forward_train (B objects at once, queries packed) == MFOS.forward per object."""
+    model = ref.init_random_(ref.MFOS(ref.tiny()), seed=5).double().eval().requires_grad_(False)
+    g = torch.Generator().manual_seed(1)
+    n = model.cfg.img_size
+    b, q, k = 3, 2, 4
+    qi = torch.randn(b, q, 3, n, n, generator=g, dtype=torch.float64)
+    ri = torch.randn(b, k, 3, n, n, generator=g, dtype=torch.float64)
+    rp = torch.rand(b, k, 3, n, n, generator=g, dtype=torch.float64) * 2 - 1
+    raw, maps, _ = train.forward_train(model, qi, ri, rp, want_attn=True)
+    worst = 0.0
+    for i in range(b):
+        out = model(qi[i], ri[i], rp[i])
+        want = model.head.raw(out["decoder_out"])
+        worst = max(worst, float((raw[i * q:(i + 1) * q] - want).abs().max()))
+    print(f"max abs diff batched vs per-object forward: {worst:.3e}")
+    assert worst < 1e-10
+    s = model.cfg.num_tokens
+    assert len(maps) == model.cfg.dec_depth and maps[0].shape == (b, q * s, k * s)
+    assert torch.allclose(maps[0].sum(-1), torch.ones(b, q * s, dtype=torch.float64))
+
+
+def test_sampler_batches_are_inference_inputs():
+    objs = td.load_bop(DEMO, splits=("train",))
+    sm = train.Sampler(objs, 32, seed=0)
+    bt = sm.batch(2, 3, 2, p_copy=1.0, p_near=0.0)
+    assert bt["q_img"].shape == (2, 2, 3, 32, 32) and bt["r_pm"].shape == (2, 3, 3, 32, 32)
+    assert bt["q_mask"].dtype == bool and bt["q_mask"].any()
+    # A reference of the batch is exactly the estimator-style reference input of some view.
+    ov = objs[0]
+    refs = {td.reference_input(ov, v, 32)[0].tobytes() for v in range(len(ov.images))}
+    assert bt["r_img"][0, 0].tobytes() in refs
+
+
+def test_nearest_ref_rotation_undoes_a_roll():
+    base = np.linalg.qr(np.random.default_rng(2).normal(size=(3, 3)))[0]
+    base *= np.sign(np.linalg.det(base))
+    a = math.radians(40)
+    rz = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+    assert train.rot_err_deg(train.nearest_ref_rotation(base, rz @ base), rz @ base) < 1e-6
+
+
+def test_smoke_training_loss_decreases(tmp_path):
+    """A few dozen steps of the tiny config on the demo object: the loss falls,
+    and the run resumes from its state and exports weights convert.py accepts."""
+    run = tmp_path / "run"
+    args = ["--data", str(DEMO), "--run", str(run), "--model", "tiny", "--steps", "60", "--warmup", "5",
+            "--lr", "2e-3", "--batch", "2", "--log-every", "10", "--save-every", "30", "--val-every", "1000",
+            "--stages", "[[0, 2, 2, 1.0, 0.0]]", "--no-progress", "--threads", "2", "--seed", "1"]
+    assert train.main(args) == 0
+    rows = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+    losses = [r["loss"] for r in rows if "loss" in r]
+    print("smoke losses:", [round(x, 3) for x in losses])
+    assert len(losses) == 6
+    assert np.mean(losses[-2:]) < losses[0] - 0.1, losses
+    st = torch.load(run / "last.pt", weights_only=False)
+    assert st["step"] == 60
+    # Resume for 10 more steps.
+    assert train.main([a if a != "60" else "70" for a in args] + ["--resume"]) == 0
+    assert torch.load(run / "last.pt", weights_only=False)["step"] == 70
+    model = ref.MFOS(ref.MfosConfig.from_dict(st["config"]))
+    model.load_state_dict(st["model"])
+    train.export_f16(model, tmp_path / "w.safetensors")
+    from safetensors.numpy import load_file
+    w = load_file(tmp_path / "w.safetensors")
+    assert w["head.weight"].dtype == np.float16
