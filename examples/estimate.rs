@@ -357,6 +357,35 @@ fn cpu_reference_crops(opts: &EstimatorOptions, refs: &RefSource, n: usize) -> A
 
 // ---------------------------------------------------------------- output
 
+/// Rotation / translation error of the demo estimate is "close" within these.
+const CLOSE_DEG: f64 = 15.0;
+const CLOSE_CM: f64 = 3.0;
+
+/// One line for a person: the error against the ground truth and whether it is close.
+fn verdict(e: &Estimate, q: &QuerySource, trained: bool) -> String {
+    let what = if trained { "network" } else { "network (untrained tiny test weights)" };
+    match (e.pose(), &q.gt) {
+        (Some(est), Some(gt)) => {
+            let deg = mfos::geometry::rotation_error_deg(gt, est);
+            let cm = mfos::geometry::translation_error(gt, est) * 100.0;
+            let close = deg < CLOSE_DEG && cm < CLOSE_CM;
+            format!(
+                "{what}: rotation error {deg:.1} deg, translation error {cm:.2} cm -> {}",
+                if close {
+                    format!("close to the ground truth (within {CLOSE_DEG} deg / {CLOSE_CM} cm)")
+                } else {
+                    format!("NOT close to the ground truth (more than {CLOSE_DEG} deg or {CLOSE_CM} cm off)")
+                }
+            )
+        }
+        (None, _) => format!(
+            "{what}: no pose ({})",
+            e.result.as_ref().err().map_or(String::new(), |w| w.to_string())
+        ),
+        (Some(_), None) => format!("{what}: pose found (no ground truth to compare)"),
+    }
+}
+
 fn describe(e: &Estimate, q: &QuerySource, mode: &str) -> AnyResult<Value> {
     let t = &e.timings;
     let mut v = json!({
@@ -474,6 +503,7 @@ fn run_demo() -> AnyResult<()> {
     let net_ok = match &net {
         Ok((e, views)) => {
             report["network"] = describe(e, &query, "network")?;
+            eprintln!("{}", verdict(e, &query, trained));
             panels.push(figure(e, &query, &refs, views, &opts)?);
             true
         }
@@ -528,6 +558,7 @@ fn write_demo(root: &Path) -> AnyResult<()> {
         fill: (0.45, 0.85),
         ply_format: PlyFormat::BinaryLittleEndian,
         style: SynthStyle::Rich,
+        npy: Default::default(),
     };
     for sub in ["train", "test", "models", "refsets"] {
         let _ = std::fs::remove_dir_all(root.join(sub));

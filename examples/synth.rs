@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use mfos::data::synth::{generate, SynthConfig, SynthStyle};
+use mfos::data::synth::{generate, NpyImages, SynthConfig, SynthStyle};
 use mfos::data::PlyFormat;
 
 #[derive(Parser, Debug)]
@@ -45,6 +45,10 @@ struct Args {
     /// compositions, coloured-noise textures, distractors (training data).
     #[arg(long, value_enum, default_value_t = Style::Classic)]
     style: Style,
+    /// Write each scene's images as one rgb.npy array instead of PNGs and masks
+    /// (training data for machines without an image decoder; not a BOP set).
+    #[arg(long)]
+    npy: bool,
     /// Print only the summary line, not one line per object.
     #[arg(long)]
     quiet: bool,
@@ -72,6 +76,7 @@ fn main() {
             Style::Classic => SynthStyle::Classic,
             Style::Rich => SynthStyle::Rich,
         },
+        npy: if a.npy { NpyImages::Only } else { NpyImages::No },
     };
     let bar = ProgressBar::new((cfg.objects * cfg.views) as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} images {elapsed_precise} eta {eta}") {

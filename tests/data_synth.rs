@@ -196,3 +196,29 @@ fn bad_configs_are_refused() {
         assert!(e.starts_with("invalid synth config"), "{e}");
     }
 }
+
+#[test]
+fn npy_images_are_the_png_images() {
+    use mfos::data::synth::{NpyImages, SynthStyle};
+    let cfg = SynthConfig { style: SynthStyle::Rich, ..small(11) };
+    let (png, npy) = (tmp_dir("npy_png"), tmp_dir("npy_npy"));
+    generate(&png, &cfg, |_, _| {}).unwrap();
+    generate(&npy, &SynthConfig { npy: NpyImages::Only, ..cfg.clone() }, |_, _| {}).unwrap();
+    for (split, count) in [("train", cfg.refs), ("test", cfg.views - cfg.refs)] {
+        let bytes = std::fs::read(npy.join(split).join("000001").join("rgb.npy")).unwrap();
+        assert_eq!(&bytes[..6], b"\x93NUMPY");
+        let hlen = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+        let header = std::str::from_utf8(&bytes[10..10 + hlen]).unwrap();
+        let shape = format!("({count}, {}, {}, 3)", cfg.height, cfg.width);
+        assert!(header.contains(&shape) && header.contains("'|u1'"), "{header}");
+        assert_eq!((10 + hlen) % 64, 0);
+        let data = &bytes[10 + hlen..];
+        let plane = (cfg.width * cfg.height * 3) as usize;
+        assert_eq!(data.len(), count as usize * plane);
+        for im in 0..count as usize {
+            let img = load_rgb(png.join(split).join("000001/rgb").join(format!("{im:06}.png"))).unwrap();
+            assert!(img.as_raw()[..] == data[im * plane..(im + 1) * plane], "{split} image {im}");
+        }
+        assert!(!npy.join(split).join("000001/rgb").exists(), "npy mode writes no PNGs");
+    }
+}

@@ -26,6 +26,7 @@ fn small_config() -> SynthConfig {
         fill: (0.4, 0.7),
         ply_format: PlyFormat::BinaryLittleEndian,
         style: Default::default(),
+        npy: Default::default(),
     }
 }
 

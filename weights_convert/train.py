@@ -106,6 +106,8 @@ class Sampler:
 
     def batch(self, b: int, k: int, q: int, p_copy: float, p_near: float) -> Dict[str, np.ndarray]:
         r, n = self.rng, self.n
+        # Every object must supply q queries + k references: cap k by the smallest object.
+        k = max(1, min(k, min(len(d) for d in self.dirs) - q))
         oi = r.choice(len(self.objs), size=b, replace=len(self.objs) < b)
         out = {name: [] for name in ("q_img", "q_pm", "q_mask", "r_img", "r_pm", "r_mask")}
         for o in oi:
@@ -249,6 +251,22 @@ def losses(model, batch, match_radius: float, attn_weight: float, aux=None, aux_
     return total, stats
 
 
+class BatchStream(torch.utils.data.IterableDataset):
+    """Endless batches of one curriculum stage, built in DataLoader workers
+    (each worker its own RNG stream)."""
+
+    def __init__(self, sampler: "Sampler", b: int, stage, seed: int):
+        self.sampler, self.b, self.stage, self.seed = sampler, b, stage, seed
+
+    def __iter__(self):
+        info = torch.utils.data.get_worker_info()
+        wid = info.id if info else 0
+        self.sampler.rng = np.random.default_rng([self.seed, wid])
+        _, k, q, p_copy, p_near = self.stage
+        while True:
+            yield {key: torch.from_numpy(v) for key, v in self.sampler.batch(self.b, k, q, p_copy, p_near).items()}
+
+
 def to_torch(batch, device):
     return {key: torch.from_numpy(v).to(device) for key, v in batch.items()}
 
@@ -269,6 +287,14 @@ def nearest_ref_rotation(r_ref: np.ndarray, r_gt: np.ndarray) -> np.ndarray:
     c, s = math.cos(th), math.sin(th)
     rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
     return rz @ r_ref
+
+
+def have_cv2() -> bool:
+    try:
+        import cv2  # noqa: F401
+        return True
+    except ImportError:
+        return False
 
 
 def pnp(coords, conf, kc, centre, size, tau_min=1.5, seed=0):
@@ -297,6 +323,7 @@ def pnp(coords, conf, kc, centre, size, tau_min=1.5, seed=0):
 def validate(model, val_objs, k: int, device, max_queries: int = 4, tau_min: float = 1.5):
     model.eval()
     n = model.cfg.img_size
+    use_pnp = have_cv2()   # a GPU machine may lack OpenCV: coordinate error only there
     rot, trans, base, cerr, acc, bacc = [], [], [], [], [], []
     for ov in val_objs:
         refs_all = [i for i, s in enumerate(ov.split_of) if s == "train"]
@@ -314,7 +341,7 @@ def validate(model, val_objs, k: int, device, max_queries: int = 4, tau_min: flo
             _, tgt, mask, kc = qs[j]
             if mask.any():
                 cerr.append(float(np.median(np.linalg.norm(coords - tgt, axis=0)[mask])))
-            res = pnp(coords, conf, kc, ov.centre, ov.size, tau_min)
+            res = pnp(coords, conf, kc, ov.centre, ov.size, tau_min) if use_pnp else None
             if res is None:
                 re, te = 180.0, 1.0
             else:
@@ -411,7 +438,7 @@ def init_weights(model: torch.nn.Module, seed: int):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", required=True, help="training BOP folder (synth --style rich)")
+    ap.add_argument("--data", required=True, nargs="+", help="training folders (synth --style rich [--npy])")
     ap.add_argument("--val", help="validation BOP folder (train split = references, test = queries)")
     ap.add_argument("--run", required=True, help="run folder (state, logs, weights); outside the clone")
     ap.add_argument("--model", default="demo", choices=sorted(PRESETS))
@@ -441,6 +468,10 @@ def main(argv=None) -> int:
     ap.add_argument("--val-objects", type=int, default=12)
     ap.add_argument("--max-objects", type=int, default=0, help="use only the first N training objects")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--workers", type=int, default=0,
+                    help="batch-building processes (GPU runs; 0 = in the training process, exactly resumable)")
+    ap.add_argument("--schedule-by-time", action="store_true",
+                    help="curriculum and LR follow elapsed/--max-minutes instead of step/--steps")
     args = ap.parse_args(argv)
 
     t_start = time.time()
@@ -485,12 +516,12 @@ def main(argv=None) -> int:
         opt.load_state_dict(state["opt"])
 
     t0 = time.time()
-    objs = td.load_bop(args.data, splits=("train", "test"))
+    objs = [o for d in args.data for o in td.load_bop(d, splits=("train", "test"))]
     if args.max_objects:
         objs = objs[: args.max_objects]
     val_objs = td.load_bop(args.val)[: args.val_objects] if args.val else []
     print(f"train: {len(objs)} objects x {len(objs[0].images)} views from {args.data}; "
-          f"val: {len(val_objs)} objects; loaded in {time.time() - t0:.1f} s", flush=True)
+          f"val: {len(val_objs)} objects{'' if have_cv2() else ' (no OpenCV: no PnP in validation)'}; loaded in {time.time() - t0:.1f} s", flush=True)
     print(f"model: {nparam / 1e6:.2f}M parameters, config {cfg.to_json()}", flush=True)
 
     sampler = Sampler(objs, cfg.img_size, args.seed)
@@ -502,10 +533,17 @@ def main(argv=None) -> int:
         print(f"resumed from {last} at step {step} (best val {best})", flush=True)
     log = open(run / "log.jsonl", "a")
 
+    def progress_frac(i):
+        f = i / args.steps
+        if args.schedule_by_time and args.max_minutes:
+            f = max(f, (time.time() - t_start) / (60 * args.max_minutes))
+        return min(1.0, f)
+
     def lr_at(i):
         if i < args.warmup:
             return args.lr * (i + 1) / args.warmup
-        f = min(1.0, (i - args.warmup) / max(1, args.steps - args.warmup))
+        w = args.warmup / args.steps
+        f = min(1.0, max(0.0, (progress_frac(i) - w) / max(1e-9, 1 - w)))
         return args.min_lr + 0.5 * (args.lr - args.min_lr) * (1 + math.cos(math.pi * f))
 
     def do_val(i):
@@ -530,10 +568,20 @@ def main(argv=None) -> int:
         bar = tqdm(total=args.steps, initial=step, dynamic_ncols=True, smoothing=0.05)
     data_s, data_n, acc = 0.0, 0, {}
     stopped_early = False
+    loader, loader_stage = None, None
     while step < args.steps:
-        _, k, q, p_copy, p_near = stage_at(step / args.steps)
+        stage = stage_at(progress_frac(step))
+        _, k, q, p_copy, p_near = stage
         td0 = time.time()
-        batch = to_torch(sampler.batch(args.batch, k, q, p_copy, p_near), device)
+        if args.workers > 0:
+            if stage != loader_stage:
+                loader = iter(torch.utils.data.DataLoader(
+                    BatchStream(sampler, args.batch, stage, args.seed + step), batch_size=None,
+                    num_workers=args.workers, persistent_workers=False, prefetch_factor=4))
+                loader_stage = stage
+            batch = {key: v.to(device, non_blocking=True) for key, v in next(loader).items()}
+        else:
+            batch = to_torch(sampler.batch(args.batch, k, q, p_copy, p_near), device)
         data_s += time.time() - td0
         data_n += args.batch * (k + q)
         for g in opt.param_groups:

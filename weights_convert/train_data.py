@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
-import cv2
 import numpy as np
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
@@ -180,6 +179,7 @@ class ObjectViews:
 
 
 def _read_image(path: Path) -> np.ndarray:
+    import cv2  # only for PNG/JPEG folders; `synth --npy` folders need no decoder
     for p in (path, path.with_suffix(".jpg"), path.with_suffix(".png")):
         if p.exists():
             img = cv2.imread(str(p), cv2.IMREAD_COLOR)
@@ -208,10 +208,11 @@ def load_bop(root, splits: Sequence[str] = ("train", "test"),
         gts = json.loads((sd / "scene_gt.json").read_text())
         infos_gt = json.loads((sd / "scene_gt_info.json").read_text())
         acc = per_obj.setdefault(obj, {"img": [], "K": [], "R": [], "t": [], "bbox": [], "split": []})
-        for im in sorted(gts, key=int):
+        packed = np.load(sd / "rgb.npy") if (sd / "rgb.npy").exists() else None
+        for j, im in enumerate(sorted(gts, key=int)):
             g = gts[im][0]
             kk = cams[im]["cam_K"]
-            acc["img"].append(_read_image(sd / "rgb" / f"{int(im):06d}.png"))
+            acc["img"].append(packed[j] if packed is not None else _read_image(sd / "rgb" / f"{int(im):06d}.png"))
             acc["K"].append([kk[0], kk[4], kk[2], kk[5]])
             acc["R"].append(np.array(g["cam_R_m2c"], np.float64).reshape(3, 3))
             acc["t"].append(np.array(g["cam_t_m2c"], np.float64) / 1000.0)

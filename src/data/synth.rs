@@ -48,6 +48,20 @@ pub struct SynthConfig {
     pub ply_format: PlyFormat,
     /// What objects, textures and backgrounds look like.
     pub style: SynthStyle,
+    /// Also (or only) write each scene's images as one `rgb.npy` array
+    /// `[views, H, W, 3]` uint8, for training machines without an image decoder.
+    pub npy: NpyImages,
+}
+
+/// Where a scene's RGB images go.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum NpyImages {
+    /// `rgb/{im_id:06}.png` only (BOP).
+    #[default]
+    No,
+    /// `rgb.npy` and no PNGs nor masks (fast; a training-only folder that
+    /// the BOP reader cannot evaluate on).
+    Only,
 }
 
 /// The look of a synthetic dataset.
@@ -76,6 +90,7 @@ impl Default for SynthConfig {
             fill: (0.35, 0.7),
             ply_format: PlyFormat::BinaryLittleEndian,
             style: SynthStyle::Classic,
+            npy: NpyImages::No,
         }
     }
 }
@@ -551,12 +566,20 @@ pub fn generate(out: &Path, cfg: &SynthConfig, mut progress: impl FnMut(usize, u
         let mut train = writer.scene("train", obj_id);
         let mut test = writer.scene("test", obj_id);
         let mut views = Vec::new();
+        let (mut train_rgb, mut test_rgb) = (Vec::new(), Vec::new());
+        let npy = cfg.npy == NpyImages::Only;
         for view in 0..cfg.views {
             let pose = sample_pose(&mut rng, &obj, cfg);
             let r = render_view_styled(&obj, &k, &pose, cfg.width, cfg.height, &mut rng, cfg.style)?;
             let (scene, im_id) = if view < cfg.refs { (&mut train, view) } else { (&mut test, view - cfg.refs) };
-            save_mask(&r.mask, &scene.mask_visib_path(im_id, 0))?;
-            scene.add_image(im_id, SceneCamera { k, depth_scale: None }, Some(&r.rgb), vec![r.annotation])?;
+            if npy {
+                let buf = if view < cfg.refs { &mut train_rgb } else { &mut test_rgb };
+                buf.extend_from_slice(r.rgb.as_raw());
+                scene.add_image(im_id, SceneCamera { k, depth_scale: None }, None, vec![r.annotation])?;
+            } else {
+                save_mask(&r.mask, &scene.mask_visib_path(im_id, 0))?;
+                scene.add_image(im_id, SceneCamera { k, depth_scale: None }, Some(&r.rgb), vec![r.annotation])?;
+            }
             if view < cfg.refs {
                 views.push(RefView { image: scene.rgb_path(im_id), k, pose, bbox: None });
             }
@@ -565,6 +588,15 @@ pub fn generate(out: &Path, cfg: &SynthConfig, mut progress: impl FnMut(usize, u
         }
         train.finish()?;
         test.finish()?;
+        if npy {
+            let (w, h) = (cfg.width as usize, cfg.height as usize);
+            for (split, buf, count) in [("train", &train_rgb, cfg.refs), ("test", &test_rgb, cfg.views - cfg.refs)] {
+                if count > 0 {
+                    let path = out.join(split).join(format!("{obj_id:06}")).join("rgb.npy");
+                    write_npy_u8(&path, &[count as usize, h, w, 3], buf)?;
+                }
+            }
+        }
         let refset = RefSet { proxy: obj.model_info().proxy_box(), kind: ProxyKind::Cuboid, views };
         let path = out.join("refsets").join(format!("obj_{obj_id:06}.json"));
         refset.save(&path)?;
@@ -573,6 +605,27 @@ pub fn generate(out: &Path, cfg: &SynthConfig, mut progress: impl FnMut(usize, u
     }
     writer.write_models_info(&infos)?;
     Ok(summary)
+}
+
+/// A NumPy `.npy` (format 1.0) file of uint8 data in C order.
+fn write_npy_u8(path: &Path, shape: &[usize], data: &[u8]) -> Result<()> {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let tuple = if dims.len() == 1 { format!("({},)", dims[0]) } else { format!("({})", dims.join(", ")) };
+    let mut header = format!("{{'descr': '|u1', 'fortran_order': False, 'shape': {tuple}, }}");
+    // Magic (6) + version (2) + length (2) + header + '\n' is a multiple of 64.
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = Vec::with_capacity(10 + header.len() + data.len());
+    bytes.extend_from_slice(b"\x93NUMPY\x01\x00");
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend_from_slice(data);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
+    }
+    std::fs::write(path, bytes).map_err(|e| DataError::io(path, e))
 }
 
 fn save_mask(mask: &GrayImage, path: &Path) -> Result<()> {

@@ -152,5 +152,6 @@ pub fn small_synth(seed: u64, objects: u32, views: u32, refs: u32) -> mfos::data
         fill: (0.4, 0.7),
         ply_format: mfos::data::PlyFormat::BinaryLittleEndian,
         style: mfos::data::synth::SynthStyle::Classic,
+        npy: Default::default(),
     }
 }
