@@ -29,7 +29,7 @@ fi
 bash scripts/webgpu_test.sh --install-only
 
 VENV=${MFOS_VENV:-$HOME/.cache/mfos/venv}
-if ! "$VENV/bin/python" -c "import torch, numpy, safetensors, cv2, pytest" >/dev/null 2>&1; then
+if ! "$VENV/bin/python" -c "import torch, numpy, safetensors, cv2, pytest, tqdm, matplotlib" >/dev/null 2>&1; then
     echo "setup: creating the Python venv in $VENV (torch is large: this takes a while once)"
     python3 -m venv "$VENV"
     "$VENV/bin/pip" install -q --upgrade pip

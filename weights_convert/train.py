@@ -67,10 +67,10 @@ PRESETS = {
 # Curriculum: (fraction of the run where the stage starts, K references,
 # queries per object, P(query view itself among the refs), P(nearest view among the refs)).
 STAGES = [
-    (0.00, 2, 2, 0.7, 0.3),
-    (0.08, 4, 2, 0.3, 0.5),
-    (0.20, 8, 4, 0.1, 0.4),
-    (0.45, 12, 4, 0.0, 0.3),
+    (0.00, 2, 2, 0.6, 0.4),
+    (0.06, 4, 2, 0.2, 0.6),
+    (0.18, 8, 4, 0.05, 0.5),
+    (0.40, 12, 4, 0.0, 0.3),
     (0.70, 12, 4, 0.0, 0.1),
 ]
 

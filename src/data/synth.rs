@@ -531,8 +531,16 @@ pub fn sample_pose(rng: &mut ChaCha8Rng, obj: &SynthObject, cfg: &SynthConfig) -
     let eye = centre + random_unit(rng) * distance;
     let aim = centre + random_unit(rng) * radius * rng.random_range(0.0..0.25);
     let z = (aim - eye).normalize();
-    let x0 = z.any_orthonormal_vector();
-    let roll = rng.random_range(0.0..TAU);
+    let (x0, roll) = match cfg.style {
+        SynthStyle::Classic => (z.any_orthonormal_vector(), rng.random_range(0.0..TAU)),
+        SynthStyle::Rich => {
+            // An upright capture, as people photograph references: image up
+            // (-y) follows the object's +z axis, within +-25 degrees of roll.
+            let up = DVec3::Z - z * z.z;
+            let y0 = if up.length() > 1e-3 { -up.normalize() } else { z.any_orthonormal_vector() };
+            (y0.cross(z), rng.random_range(-25f64..25.0).to_radians())
+        }
+    };
     let x = x0 * roll.cos() + z.cross(x0) * roll.sin();
     let y = z.cross(x);
     // Columns are the camera axes in the object frame; transpose for m2c.
