@@ -68,6 +68,9 @@ struct Args {
     compare: bool,
     #[arg(long, default_value_t = DEFAULT_TAU_MIN)]
     tau_min: f32,
+    /// RANSAC inlier threshold in crop pixels.
+    #[arg(long, default_value_t = 5.0)]
+    ransac_px: f64,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Crop side of the oracle (the network uses its own).
@@ -182,6 +185,7 @@ fn config(a: &Args, dataset: &Path, img_size: usize) -> EvalConfig {
         },
         num_refs: a.k,
         tau_min: a.tau_min,
+        ransac_px: a.ransac_px,
         crop_scale: DEFAULT_CROP_SCALE,
         seed: a.seed,
         img_size,
@@ -208,6 +212,7 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
                 num_refs: a.k,
                 tau_min: a.tau_min,
                 seed: a.seed,
+                ransac: mfos::geometry::RansacOptions { threshold_px: a.ransac_px, ..Default::default() },
                 ..Default::default()
             };
             Some(Estimator::from_checkpoint(&gpu, w, opts)?)

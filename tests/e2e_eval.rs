@@ -46,6 +46,7 @@ fn config(root: &Path, method: &str) -> EvalConfig {
         method: method.into(),
         num_refs: 4,
         tau_min: mfos::estimator::DEFAULT_TAU_MIN,
+        ransac_px: 5.0,
         crop_scale: mfos::geometry::DEFAULT_CROP_SCALE,
         seed: 0,
         img_size: 48,

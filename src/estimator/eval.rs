@@ -67,12 +67,19 @@ pub struct EvalConfig {
     pub method: String,
     pub num_refs: usize,
     pub tau_min: f32,
+    /// RANSAC inlier threshold in crop pixels (reports before it existed: 5).
+    #[serde(default = "default_ransac_px")]
+    pub ransac_px: f64,
     pub crop_scale: f64,
     pub seed: u64,
     pub img_size: usize,
     pub proxy_kind: ProxyKind,
     /// Stop after this many queries (before sharding); `None` = all.
     pub max_queries: Option<usize>,
+}
+
+fn default_ransac_px() -> f64 {
+    5.0
 }
 
 /// `index / count`: this process takes the queries whose global index `j`
@@ -769,6 +776,7 @@ fn check_matches(cfg: &EvalConfig, e: &super::Estimator) -> Result<()> {
     let o = e.options();
     let same = o.num_refs == cfg.num_refs
         && o.tau_min == cfg.tau_min
+        && o.ransac.threshold_px == cfg.ransac_px
         && o.crop_scale == cfg.crop_scale
         && o.seed == cfg.seed
         && e.img_size() == cfg.img_size;
@@ -778,8 +786,8 @@ fn check_matches(cfg: &EvalConfig, e: &super::Estimator) -> Result<()> {
     Err(EstimatorError::Input {
         what: "evaluation config".into(),
         message: format!(
-            "differs from the estimator: num_refs {} vs {}, tau_min {} vs {}, crop_scale {} vs {}, seed {} vs {}, img_size {} vs {}",
-            cfg.num_refs, o.num_refs, cfg.tau_min, o.tau_min, cfg.crop_scale, o.crop_scale, cfg.seed, o.seed,
+            "differs from the estimator: num_refs {} vs {}, tau_min {} vs {}, ransac_px {} vs {}, crop_scale {} vs {}, seed {} vs {}, img_size {} vs {}",
+            cfg.num_refs, o.num_refs, cfg.tau_min, o.tau_min, cfg.ransac_px, o.ransac.threshold_px, cfg.crop_scale, o.crop_scale, cfg.seed, o.seed,
             cfg.img_size, e.img_size()
         ),
     })
@@ -838,6 +846,10 @@ pub async fn evaluate_with(
         tau_min: cfg.tau_min,
         crop_scale: cfg.crop_scale,
         seed: cfg.seed,
+        ransac: crate::geometry::RansacOptions {
+            threshold_px: cfg.ransac_px,
+            ..estimator.map_or_else(EstimatorOptions::default, |e| e.options().clone()).ransac
+        },
         ..estimator.map_or_else(EstimatorOptions::default, |e| e.options().clone())
     };
     opts.validate()?;
