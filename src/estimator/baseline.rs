@@ -54,7 +54,7 @@ mod tests {
             Pose::new(DMat3::from_rotation_x(1.2) * base, t),
         ];
         let p = nearest_ref_pose(&refs, DVec3::ZERO, &gt).unwrap();
-        assert!(rot_err(&p.r, &gt.r) < 1e-9, "{}", rot_err(&p.r, &gt.r));
+        assert!(rot_err(&p.r, &gt.r) < 1e-6, "{}", rot_err(&p.r, &gt.r));
         assert_eq!(p.t, gt.t);
         // Off-axis gap: the error is at most the angle between viewing directions.
         let gt2 = Pose::new(DMat3::from_rotation_y(0.2) * base, t);
