@@ -297,7 +297,7 @@ def have_cv2() -> bool:
         return False
 
 
-def pnp(coords, conf, kc, centre, size, tau_min=1.5, seed=0):
+def pnp(coords, conf, kc, centre, size, tau_min=1.5, seed=0, px=5.0):
     import cv2
     keep = conf > tau_min
     if keep.sum() < 6:
@@ -312,7 +312,7 @@ def pnp(coords, conf, kc, centre, size, tau_min=1.5, seed=0):
     img = np.stack([u, v], 1).astype(np.float64)
     fx, fy, cx, cy = kc
     km = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], np.float64)
-    ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, km, None, iterationsCount=1000, reprojectionError=5.0,
+    ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, km, None, iterationsCount=1000, reprojectionError=px,
                                              confidence=0.999, flags=cv2.SOLVEPNP_SQPNP)
     if not ok or inl is None or len(inl) < 4:
         return None
@@ -369,10 +369,13 @@ def export_f16(model, path: Path):
     tmp.unlink()
 
 
+T_START = time.time()  # wall-clock origin of the run (moved back on --resume)
+
+
 def save_state(path: Path, model, opt, step, sampler, best, extra):
     tmp = path.with_suffix(".tmp")
     torch.save({"model": model.state_dict(), "config": model.cfg.to_dict(), "opt": opt.state_dict(),
-                "step": step, "np_rng": sampler.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                "step": step, "elapsed_s": time.time() - T_START, "np_rng": sampler.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
                 "best": best, **extra}, tmp)
     os.replace(tmp, path)
 
@@ -474,7 +477,8 @@ def main(argv=None) -> int:
                     help="curriculum and LR follow elapsed/--max-minutes instead of step/--steps")
     args = ap.parse_args(argv)
 
-    t_start = time.time()
+    global T_START
+    t_start = T_START = time.time()
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     if args.device == "cuda":
@@ -528,6 +532,8 @@ def main(argv=None) -> int:
     step, best = 0, None
     if state:
         step, best = state["step"], state["best"]
+        # A time-scheduled run continues its schedule where it stopped.
+        t_start = T_START = t_start - state.get("elapsed_s", 0.0)
         sampler.rng.bit_generator.state = state["np_rng"]
         torch.set_rng_state(state["torch_rng"])
         print(f"resumed from {last} at step {step} (best val {best})", flush=True)
