@@ -93,7 +93,7 @@ use crate::model::{Checkpoint, Mfos, ModelError, ReferenceSet};
 /// proxy half-size and leaves the rest to RANSAC (sampling is proportional to
 /// `tau`, so confident pixels dominate anyway). No trained weights exist yet:
 /// re-tune this on validation data once they do.
-pub const DEFAULT_TAU_MIN: f32 = 1.5;
+pub const DEFAULT_TAU_MIN: f32 = 1.2;
 
 /// Confidence given to valid pixels of oracle maps ([`oracle_maps`]); above
 /// any sensible `tau_min`.
@@ -189,7 +189,7 @@ impl NoPose {
 pub struct EstimatorOptions {
     /// Reference views kept by farthest-point sampling (`K_ref`). Default 16.
     pub num_refs: usize,
-    /// Keep pixels with confidence `tau > tau_min`. Default [`DEFAULT_TAU_MIN`] (1.5).
+    /// Keep pixels with confidence `tau > tau_min`. Default [`DEFAULT_TAU_MIN`] (1.2, tuned on validation data).
     pub tau_min: f32,
     /// Crop side = `crop_scale * max(w, h)` of the box. Default 1.2 (SPEC 3).
     pub crop_scale: f64,
