@@ -87,12 +87,11 @@ use crate::model::{Checkpoint, Mfos, ModelError, ReferenceSet};
 ///
 /// Training (SPEC 10) minimizes `tau |y^ - y| - log tau` per pixel, whose
 /// optimum is `tau = 1 / E|y^ - y|`, with the error replaced by `E = 1` off the
-/// proxy shape: background pixels are trained towards `tau = 1` (and in
-/// `"1+exp"` mode `tau > 1` always). `1.5` sits just above that background
-/// level: it keeps pixels whose expected coordinate error is below 2/3 of the
-/// proxy half-size and leaves the rest to RANSAC (sampling is proportional to
-/// `tau`, so confident pixels dominate anyway). No trained weights exist yet:
-/// re-tune this on validation data once they do.
+/// proxy shape: background pixels are trained towards `tau = 1`. A threshold a
+/// little above 1 keeps the pixels the network expects to be better than the
+/// background level. 1.2 is the value tuned for the shipped model on the
+/// validation set (weights_convert/tune_pnp.py: 10 deg / 10 cm accuracy 41.7 %
+/// at 1.2 vs 39.6 at 1.0 and 37.5 at 1.5 and 2.0, RANSAC 5 crop px; demo/MODEL.md).
 pub const DEFAULT_TAU_MIN: f32 = 1.2;
 
 /// Confidence given to valid pixels of oracle maps ([`oracle_maps`]); above
