@@ -320,22 +320,31 @@ def pnp(coords, conf, kc, centre, size, tau_min=1.5, seed=0, px=5.0):
 
 
 @torch.no_grad()
+def object_maps(model, ov, k: int, max_queries: int, device="cpu"):
+    """The network on one validation object as at inference: K FPS references
+    from the `train` split, the first `max_queries` `test` views cropped around
+    bbox_obj. -> (FPS-selected reference views, query views, query inputs, raw
+    head output [Q, 4, N, N] as numpy)."""
+    n = model.cfg.img_size
+    refs_all = [i for i, s in enumerate(ov.split_of) if s == "train"]
+    queries = [i for i, s in enumerate(ov.split_of) if s == "test"][:max_queries]
+    sel = [refs_all[i] for i in td.fps(ov.view_dirs()[refs_all], k, 0)]
+    ri, rp = zip(*[td.reference_input(ov, v, n)[:2] for v in sel])
+    qs = [td.query_input(ov, v, n) for v in queries]
+    qi = torch.from_numpy(np.stack([x[0] for x in qs]))[None].to(device)
+    raw, _, _ = forward_train(model, qi, torch.from_numpy(np.stack(ri))[None].to(device),
+                              torch.from_numpy(np.stack(rp))[None].to(device))
+    return sel, queries, qs, raw.cpu().numpy()
+
+
+@torch.no_grad()
 def validate(model, val_objs, k: int, device, max_queries: int = 4, tau_min: float = 1.5):
     model.eval()
-    n = model.cfg.img_size
     use_pnp = have_cv2()   # a GPU machine may lack OpenCV: coordinate error only there
     rot, trans, base, cerr, acc, bacc = [], [], [], [], [], []
     for ov in val_objs:
-        refs_all = [i for i, s in enumerate(ov.split_of) if s == "train"]
-        queries = [i for i, s in enumerate(ov.split_of) if s == "test"][:max_queries]
+        sel, queries, qs, raw = object_maps(model, ov, k, max_queries, device)
         dirs = ov.view_dirs()
-        sel = [refs_all[i] for i in td.fps(dirs[refs_all], k, 0)]
-        ri, rp = zip(*[td.reference_input(ov, v, n)[:2] for v in sel])
-        qs = [td.query_input(ov, v, n) for v in queries]
-        qi = torch.from_numpy(np.stack([x[0] for x in qs]))[None].to(device)
-        raw, _, _ = forward_train(model, qi, torch.from_numpy(np.stack(ri))[None].to(device),
-                               torch.from_numpy(np.stack(rp))[None].to(device))
-        raw = raw.cpu().numpy()
         for j, v in enumerate(queries):
             coords, conf = raw[j, :3], np.exp(np.clip(raw[j, 3], -30, 30))
             _, tgt, mask, kc = qs[j]

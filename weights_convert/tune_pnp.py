@@ -44,21 +44,11 @@ def load_model(path: str) -> ref.MFOS:
     return model.eval()
 
 
-@torch.no_grad()
 def network_maps(model, objs, k: int, max_queries: int):
     """-> list of (coords [3,N,N], conf [N,N], crop K, ObjectViews, view index)."""
-    n = model.cfg.img_size
     out = []
     for ov in objs:
-        refs_all = [i for i, s in enumerate(ov.split_of) if s == "train"]
-        queries = [i for i, s in enumerate(ov.split_of) if s == "test"][:max_queries]
-        dirs = ov.view_dirs()
-        sel = [refs_all[i] for i in td.fps(dirs[refs_all], k, 0)]
-        ri, rp = zip(*[td.reference_input(ov, v, n)[:2] for v in sel])
-        qs = [td.query_input(ov, v, n) for v in queries]
-        raw, _, _ = train.forward_train(model, torch.from_numpy(np.stack([q[0] for q in qs]))[None],
-                                        torch.from_numpy(np.stack(ri))[None], torch.from_numpy(np.stack(rp))[None])
-        raw = raw.numpy()
+        _, queries, qs, raw = train.object_maps(model, ov, k, max_queries)
         for j, v in enumerate(queries):
             out.append((raw[j, :3], np.exp(np.clip(raw[j, 3], -30, 30)), qs[j][3], ov, v))
     return out
