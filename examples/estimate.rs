@@ -305,7 +305,7 @@ fn run(a: &Args) -> AnyResult<()> {
         )
     } else {
         let weights = a.weights.clone().ok_or("--weights FILE is required (or --oracle)")?;
-        let (e, views) = network_estimate(&weights, &opts, &refs, &query)?;
+        let (e, views, _) = network_estimate(&weights, &opts, &refs, &query)?;
         (
             describe(&e, &query, "network")?,
             figure(&e, &query, &refs, &views, &opts)?,
@@ -330,7 +330,7 @@ fn network_estimate(
     opts: &EstimatorOptions,
     refs: &RefSource,
     query: &QuerySource,
-) -> AnyResult<(Estimate, Vec<EncodedView>)> {
+) -> AnyResult<(Estimate, Vec<EncodedView>, f64)> {
     eprintln!("starting the GPU...");
     let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
     eprintln!("device: {}", gpu.describe());
@@ -346,7 +346,7 @@ fn network_estimate(
     eprintln!("estimating {}...", query.label);
     let mut out = pollster::block_on(est.estimate(&encoded, &[query_of(query)]))?;
     let e = out.pop().ok_or("no estimate returned")?;
-    Ok((e, encoded.views))
+    Ok((e, encoded.views, encoded.encode_ms))
 }
 
 /// Reference crops for the figure without the GPU.
@@ -452,13 +452,7 @@ fn figure(
             width: m.size,
             height: m.size,
         });
-        let hi = m
-            .conf
-            .iter()
-            .copied()
-            .filter(|c| c.is_finite())
-            .fold(opts.tau_min + 1.0, f32::max);
-        parts.conf_range = (0.0, hi);
+        parts.conf_range = viz::confidence_range(&m.conf, opts.tau_min);
     }
     parts.conf_threshold = opts.tau_min;
     parts.refs = views
@@ -501,8 +495,9 @@ fn run_demo() -> AnyResult<()> {
     let mut report = json!({"weights": weights, "trained_weights": trained});
     let mut panels = Vec::new();
     let net_ok = match &net {
-        Ok((e, views)) => {
+        Ok((e, views, encode_ms)) => {
             report["network"] = describe(e, &query, "network")?;
+            report["network"]["encode_ms"] = json!(encode_ms);
             eprintln!("{}", verdict(e, &query, trained));
             panels.push(figure(e, &query, &refs, views, &opts)?);
             true

@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
-# End-to-end WebGPU test in headless Chromium: builds examples/webgpu_smoke.rs
-# for wasm32 (release), runs wasm-bindgen --target web, serves it with the tiny
-# goldens on 127.0.0.1, and drives Debian's Chromium (SwiftShader WebGPU)
-# through playwright-core until the page reports its JSON result. Prints that
-# line; exits non-zero when `ok` is not true or nothing comes within the bound.
+# End-to-end WebGPU tests in headless Chromium (Debian's Chromium, SwiftShader
+# WebGPU, driven through playwright-core), on 127.0.0.1:
+#  1. examples/webgpu_smoke.rs for wasm32: kernels and the tiny network against
+#     the goldens (prints its JSON result; fails unless `ok` is true);
+#  2. the web app web/ (scripts/web_build.sh): the demo pose against the native
+#     `estimate` example, the box overlay on the canvas (screenshot in
+#     out/web_app.png), and the error texts for a malformed reference set and a
+#     corrupt weights file (scripts/webgpu/app_drive.mjs).
 #
 # Usage: bash scripts/webgpu_test.sh [--install-only]
 # Env: WEBGPU_TEST_TIMEOUT (seconds the page may take, default 120),
@@ -91,4 +94,29 @@ rc=$?
 set -e
 echo "webgpu_test: browser part took $(($(date +%s) - start)) s, exit $rc"
 rm -f "$SITE.http.log"
+[ "$rc" = 0 ] || exit $rc
+
+# --- the web app (web/) against the native estimate ------------------------------
+# The JS API crate (web/) built into web/pkg, the repository root served (the app
+# fetches ../demo/), the native `estimate` demo for the pose to compare with.
+echo "webgpu_test: web app"
+bash scripts/web_build.sh
+mkdir -p out
+cargo run -q --release --example estimate >out/estimate_demo.json 2>out/estimate_demo.log ||
+    { cat out/estimate_demo.log; echo "webgpu_test: native estimate failed"; exit 1; }
+kill "$SERVER_PID" 2>/dev/null || true
+python3 -m http.server "$PORT" --bind 127.0.0.1 --directory . >/dev/null 2>&1 &
+SERVER_PID=$!
+for _ in $(seq 50); do
+    python3 -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:$PORT/web/index.html')" 2>/dev/null && break
+    sleep 0.1
+done
+rm -rf "$PROFILE" && mkdir -p "$PROFILE"
+start=$(date +%s)
+set +e
+timeout $((TIMEOUT + 120)) node scripts/webgpu/app_drive.mjs "http://127.0.0.1:$PORT/web/index.html" "$TIMEOUT" \
+    "$PROFILE" out/estimate_demo.json out/web_app.png
+rc=$?
+set -e
+echo "webgpu_test: web app part took $(($(date +%s) - start)) s, exit $rc"
 exit $rc

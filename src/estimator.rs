@@ -832,23 +832,23 @@ pub fn estimate_oracle(
 
 // ---------------------------------------------------------------- timing
 
-/// Wall clock that reads 0 on wasm32 (no `Instant` there).
+/// Wall clock; on wasm32 `std::time::Instant` panics, so it reads the page's
+/// `performance.now()` through `web-time`.
 #[derive(Clone, Copy)]
-struct Clock(#[cfg(not(target_arch = "wasm32"))] std::time::Instant);
+struct Clock(Instant);
+
+#[cfg(not(target_arch = "wasm32"))]
+use std::time::Instant;
+#[cfg(target_arch = "wasm32")]
+use web_time::Instant;
 
 impl Clock {
     fn start() -> Self {
-        Clock(
-            #[cfg(not(target_arch = "wasm32"))]
-            std::time::Instant::now(),
-        )
+        Clock(Instant::now())
     }
 
     fn ms(&self) -> f64 {
-        #[cfg(not(target_arch = "wasm32"))]
-        return self.0.elapsed().as_secs_f64() * 1e3;
-        #[cfg(target_arch = "wasm32")]
-        0.0
+        self.0.elapsed().as_secs_f64() * 1e3
     }
 }
 

@@ -178,6 +178,13 @@ pub fn confidence_mask(conf: &[f32], threshold: f32) -> Vec<bool> {
     conf.iter().map(|&c| c >= threshold).collect()
 }
 
+/// Colour range of a confidence panel: 0 up to the largest finite value, at
+/// least `tau_min + 1` so a flat map does not look confident.
+pub fn confidence_range(conf: &[f32], tau_min: f32) -> (f32, f32) {
+    let hi = conf.iter().copied().filter(|c| c.is_finite()).fold(tau_min + 1.0, f32::max);
+    (0.0, hi)
+}
+
 /// Heat map of an `[H, W]` map with viridis, `lo` -> dark, `hi` -> bright;
 /// non-finite values are black.
 pub fn confidence_to_rgb(conf: &[f32], width: usize, height: usize, lo: f32, hi: f32) -> Result<RgbImage, DataError> {

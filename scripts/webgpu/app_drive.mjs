@@ -1,0 +1,162 @@
+// Drives the web app (web/index.html) in headless Chromium through
+// playwright-core and checks it against the native `estimate` example:
+//   (a) the browser's demo pose equals the native pose within 0.5 deg / 0.5 cm,
+//   (b) the canvas is saved as a screenshot and the estimate's box overlay is
+//       really drawn (overlay-coloured pixels along the projected box edges),
+//   (c) a malformed reference-set JSON and a corrupt weights file each show
+//       the documented error text in the page (no hang).
+// Prints the browser's per-stage timings next to the native ones.
+// Usage: node app_drive.mjs URL TIMEOUT_S USER_DATA_DIR NATIVE_JSON SCREENSHOT_PNG
+import { readFileSync } from "node:fs";
+import { createRequire } from "node:module";
+const require = createRequire(process.env.PLAYWRIGHT_CORE_DIR + "/");
+const { chromium } = require("playwright-core");
+
+const [url, timeoutS, userDataDir, nativePath, shotPath] = process.argv.slice(2);
+const native = JSON.parse(readFileSync(nativePath, "utf8")).network;
+const args = (process.env.CHROMIUM_FLAGS || "").split(/\s+/).filter(Boolean);
+const TOL_DEG = 0.5, TOL_CM = 0.5;
+const OVERLAY = [0, 230, 64];   // web/app.js GREEN = mfos::viz::GREEN
+
+const failures = [];
+const check = (ok, what) => { console.log(`${ok ? "ok  " : "FAIL"} ${what}`); if (!ok) failures.push(what); };
+
+function rotationDiffDeg(a, b) {
+  let tr = 0;
+  for (let i = 0; i < 9; i++) tr += a[i] * b[i];
+  return (Math.acos(Math.min(1, Math.max(-1, (tr - 1) / 2))) * 180) / Math.PI;
+}
+
+const ctx = await chromium.launchPersistentContext(userDataDir, {
+  executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
+  headless: true, args, timeout: 60_000, viewport: { width: 1200, height: 1000 },
+});
+try {
+  const page = await ctx.newPage();
+  page.on("console", (m) => { if (m.type() === "error") console.error(`console.error: ${m.text()}`); });
+  page.on("pageerror", (e) => console.error(`pageerror: ${e.message}`));
+  const settled = () => page.waitForFunction(
+    () => ["done", "error", "no-webgpu", "idle"].includes(window.mfosApp?.state), null,
+    { timeout: Number(timeoutS) * 1000, polling: 250 });
+
+  await page.goto(url);
+  await settled();
+  const state = await page.evaluate(() => window.mfosApp.state);
+  const error = await page.evaluate(() => window.mfosApp.error);
+  check(state === "done", `demo run finished (state ${state}${error ? `: ${error}` : ""})`);
+  if (state !== "done") throw new Error("demo run did not finish");
+  const r = await page.evaluate(() => {
+    const { coordsImage: c, confidenceImage: f, ...rest } = window.mfosApp.last;
+    const differ = c && f && c.data.some((v, i) => v !== f.data[i]);
+    return { ...rest, mapSizes: [c?.width, f?.width], mapsDiffer: differ };
+  });
+  console.log(`browser adapter: ${r.adapter}`);
+
+  // (a) same pose as native
+  check(r.ok && !!native.pose, `both sides found a pose (browser ok=${r.ok}, native ${native.pose ? "pose" : native.no_pose})`);
+  if (r.ok && native.pose) {
+    const dr = rotationDiffDeg(r.R, native.pose.R);
+    const dt = Math.hypot(...r.t.map((x, i) => x - native.pose.t[i])) * 100;
+    check(dr <= TOL_DEG && dt <= TOL_CM,
+      `browser pose = native pose: ${dr.toFixed(4)} deg, ${dt.toFixed(4)} cm (tolerance ${TOL_DEG} deg, ${TOL_CM} cm); ` +
+      `inliers ${r.inliers} vs ${native.inliers}`);
+    if (r.errors) console.log(`browser error vs ground truth: ${r.errors.rotationDeg.toFixed(2)} deg, ${r.errors.translationCm.toFixed(2)} cm`);
+  }
+  check(r.mapSizes[0] > 0 && r.mapSizes[1] > 0 && r.mapsDiffer,
+    `coordinate and confidence maps returned (${r.mapSizes.join(", ")} px, distinct: ${r.mapsDiffer})`);
+
+  // (b) screenshot + the overlay is on the canvas along the projected edges
+  await page.locator("#figure").screenshot({ path: shotPath });
+  console.log(`screenshot: ${shotPath}`);
+  const overlay = await page.evaluate(([corners, scale, col]) => {
+    const c = document.getElementById("query");
+    const px = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+    const edges = window.mfosBoxEdges;
+    const near = (x, y) => {   // an overlay pixel within 1 px of (x, y)
+      for (let dy = -1; dy <= 1; dy++) for (let dx = -1; dx <= 1; dx++) {
+        const X = Math.round(x) + dx, Y = Math.round(y) + dy;
+        if (X < 0 || Y < 0 || X >= c.width || Y >= c.height) continue;
+        const i = 4 * (Y * c.width + X);
+        if (Math.abs(px[i] - col[0]) + Math.abs(px[i + 1] - col[1]) + Math.abs(px[i + 2] - col[2]) < 60) return true;
+      }
+      return false;
+    };
+    let hit = 0, total = 0, inside = 0;
+    for (let e = 0; e < edges.length; e += 2) {
+      const a = corners[edges[e]], b = corners[edges[e + 1]];
+      for (let s = 0.1; s < 0.95; s += 0.1) {
+        const x = (a[0] + s * (b[0] - a[0])) * scale, y = (a[1] + s * (b[1] - a[1])) * scale;
+        if (x < 0 || y < 0 || x >= c.width || y >= c.height) continue;
+        total++;
+        if (near(x, y)) hit++;
+      }
+    }
+    // Control: overlay-coloured pixels anywhere (the check must be able to fail).
+    for (let i = 0; i < px.length; i += 4) {
+      if (Math.abs(px[i] - col[0]) + Math.abs(px[i + 1] - col[1]) + Math.abs(px[i + 2] - col[2]) < 60) inside++;
+    }
+    return { hit, total, coloured: inside, pixels: px.length / 4 };
+  }, [r.boxCorners, r.canvasScale, OVERLAY]);
+  check(overlay.total >= 40 && overlay.hit >= 0.9 * overlay.total,
+    `box overlay drawn: ${overlay.hit}/${overlay.total} points along the projected edges have overlay pixels ` +
+    `(${overlay.coloured} of ${overlay.pixels} canvas pixels are overlay-coloured)`);
+
+  // A second run on the loaded estimator: warm timings (the first run includes
+  // WebGPU pipeline compilation).
+  const w = await page.evaluate(async () => {
+    await window.mfosApp.runDemo();
+    const { coordsImage, confidenceImage, ...rest } = window.mfosApp.last;
+    return rest;
+  });
+  check(w.ok && rotationDiffDeg(w.R, r.R) < 1e-3 && w.t.every((x, i) => Math.abs(x - r.t[i]) < 1e-9),
+    "second (warm) run gives the same pose");
+
+  // (c) documented errors, shown in the page, no hang
+  const errorCase = async (what, mutate, expect) => {
+    await page.evaluate(async (m) => {
+      const d = await window.mfosApp.demoInputs();
+      new Function("d", m)(d);
+      await window.mfosApp.run(d);
+    }, mutate);
+    const shown = await page.textContent("#error");
+    const st = await page.evaluate(() => window.mfosApp.state);
+    check(st === "error" && expect.every((e) => shown.includes(e)), `${what}: page shows "${shown}"`);
+  };
+  await errorCase("malformed refset JSON", 'd.refset.text = d.refset.text.slice(0, 120);',
+    ["demo/refsets/obj_000001.json:", "invalid JSON"]);
+  await errorCase("refset with a bad field", 'd.refset.text = d.refset.text.replace(\'"kind": "cuboid"\', \'"kind": "sphere"\');',
+    ["demo/refsets/obj_000001.json:", "kind"]);
+  await errorCase("corrupt weights", 'd.weights = d.weights.slice(0, 4000); d.weightsKey = "truncated";',
+    ["checkpoint weights: not a valid safetensors file"]);
+
+  // The README example runs as written (web/example.html holds it verbatim).
+  const readme = readFileSync("README.md", "utf8").match(/```js\n([\s\S]*?)```/);
+  const example = readFileSync("web/example.html", "utf8");
+  check(!!readme && example.includes(readme[1]), "web/example.html holds the README's JS example verbatim");
+  await page.goto(new URL("example.html", url).href);
+  const pre = await page.waitForSelector("pre", { timeout: Number(timeoutS) * 1000 }).then((e) => e.textContent());
+  const t3 = JSON.parse(pre);
+  check(Array.isArray(t3) && t3.length === 3 && Math.hypot(...t3.map((x, i) => x - r.t[i])) < 1e-9,
+    `the README example prints the app's translation (${pre})`);
+
+  // timings, browser next to native (native: one cold run of the estimate example)
+  const t = r.timingsMs, tw = w.timingsMs, n = native.timings_ms;
+  console.log("per-stage timings (ms)       browser cold  browser warm  native cold");
+  const f = (x) => (x ?? NaN).toFixed(1).padStart(14);
+  const row = (k, a, b, c) => console.log(`  ${k.padEnd(27)}${f(a)}${f(b)}${f(c)}`);
+  row(`references (${r.numRefs} views)`, r.refsWallMs, w.refsWallMs, native.encode_ms);
+  row("query decode (CPU)", t.decodeMs, tw.decodeMs, NaN);
+  row("query crop (CPU)", t.cropMs, tw.cropMs, n.crop);
+  row("query network (GPU)", t.networkMs, tw.networkMs, n.network);
+  row("query PnP (CPU)", t.pnpMs, tw.pnpMs, n.pnp);
+  row("query total", r.estimateWallMs, w.estimateWallMs, n.total);
+  console.log(`app_timings: ${JSON.stringify({ cold: { ...t, references: r.refsWallMs, load: r.loadMs, queryWall: r.estimateWallMs },
+    warm: { ...tw, references: w.refsWallMs, queryWall: w.estimateWallMs }, native: { ...n, references: native.encode_ms } })}`);
+} catch (e) {
+  failures.push(e.message.split("\n")[0]);
+  console.error(`web_app_test: ${e.message.split("\n")[0]}`);
+} finally {
+  await ctx.close();
+}
+console.log(failures.length ? `web_app_test: FAILED (${failures.length}): ${failures.join("; ")}` : "web_app_test: all checks passed");
+process.exit(failures.length ? 1 : 0);
