@@ -22,8 +22,8 @@ echo "== Rust tests (release profile, shared with the examples so nothing compil
 # --show-output: every conformance test prints the max error it measured.
 cargo test --release -- --test-threads=2 --show-output
 
-echo "== wasm32 library build (release: the WebGPU test below reuses it)"
-cargo build --release --lib --target wasm32-unknown-unknown
+echo "== wasm32 build of the library and its JavaScript API crate web/ (release: the WebGPU test below reuses it)"
+cargo build --release -p mfos-web --target wasm32-unknown-unknown
 
 echo "== WebGPU in headless Chromium"
 # examples/webgpu_smoke.rs as wasm in Chromium's SwiftShader WebGPU: kernels vs a

@@ -246,14 +246,25 @@ app.runDemo = async (options) => app.run({ ...(await demoInputs()), options });
 
 const user = { files: new Map(), refsetPath: null };
 
-function setFiles(entries) {
+/** Remember the dropped files; the reference set is the first JSON file (in
+ *  path order) with "proxy" and "views" at its top level. */
+async function setFiles(entries) {
   user.files = new Map(entries.map(([p, f]) => [normalizePath(p), f]));
-  const jsons = [...user.files.keys()].filter((p) => p.toLowerCase().endsWith(".json"));
-  user.refsetPath = jsons[0] ?? null;
+  user.refsetPath = null;
+  const jsons = [...user.files.keys()].filter((p) => p.toLowerCase().endsWith(".json")).sort();
+  const sets = [];
+  for (const p of jsons) {
+    try {
+      const v = JSON.parse(await user.files.get(p).text());
+      if (v && typeof v === "object" && "proxy" in v && "views" in v) sets.push(p);
+    } catch { /* not a reference set; a broken one is reported when it is the only JSON */ }
+  }
+  user.refsetPath = sets[0] ?? (jsons.length === 1 ? jsons[0] : null);
   $("refinfo").textContent = user.refsetPath
     ? `reference set ${user.refsetPath} (${user.files.size} files)` +
-      (jsons.length > 1 ? `; ${jsons.length} JSON files, using the first` : "")
-    : `no .json among ${user.files.size} dropped files: the demo set is used`;
+      (sets.length > 1 ? `; ${sets.length} reference sets, using the first` : "")
+    : `no reference-set JSON (with "proxy" and "views") among ${user.files.size} files: the demo set is used`;
+  user.ready = true;
 }
 
 async function walk(entry, out) {
@@ -306,6 +317,7 @@ async function runUser() {
 }
 
 $("refdir").addEventListener("change", (ev) => {
+  user.ready = false;
   setFiles([...ev.target.files].map((f) => [f.webkitRelativePath || f.name, f]));
 });
 const drop = $("drop");
@@ -319,9 +331,10 @@ drop.addEventListener("drop", async (ev) => {
     const entry = item.webkitGetAsEntry && item.webkitGetAsEntry();
     if (entry) await walk(entry, out);
   }
-  setFiles(out);
+  await setFiles(out);
 });
 $("run").addEventListener("click", runUser);
+app.user = user;
 
 // ---------------------------------------------------------------- start
 

@@ -111,6 +111,22 @@ try {
   check(w.ok && rotationDiffDeg(w.R, r.R) < 1e-3 && w.t.every((x, i) => Math.abs(x - r.t[i]) < 1e-9),
     "second (warm) run gives the same pose");
 
+  // A user's own data through the form: the demo folder as a dropped folder,
+  // query 0 as a picked file with K and box typed in: the same pose as the demo run.
+  await page.setInputFiles("#refdir", "demo");
+  await page.waitForFunction(() => window.mfosApp.user.ready === true, null, { timeout: 30_000 });
+  await page.setInputFiles("#qimage", "demo/test/000001/rgb/000000.png");
+  await page.fill("#qk", "140.8, 140.8, 63.5, 63.5");
+  await page.fill("#qbox", "27 33 73 57");
+  await page.evaluate(() => { window.mfosApp.last = null; window.mfosApp.state = "submitted"; });
+  await page.click("#run");
+  await settled();
+  const u = await page.evaluate(() => ({ state: window.mfosApp.state, error: window.mfosApp.error,
+    refset: window.mfosApp.user.refsetPath, R: window.mfosApp.last?.R, t: window.mfosApp.last?.t }));
+  check(u.state === "done" && u.refset === "demo/refsets/obj_000001.json" && rotationDiffDeg(u.R, r.R) < 1e-3 &&
+    u.t.every((x, i) => Math.abs(x - r.t[i]) < 1e-9),
+    `own data via the form (folder demo/, refset ${u.refset}) gives the demo pose (state ${u.state}${u.error ? `: ${u.error}` : ""})`);
+
   // (c) documented errors, shown in the page, no hang
   const errorCase = async (what, mutate, expect) => {
     await page.evaluate(async (m) => {
