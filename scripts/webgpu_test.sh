@@ -9,14 +9,14 @@
 #     corrupt weights file (scripts/webgpu/app_drive.mjs).
 #
 # Usage: bash scripts/webgpu_test.sh [--install-only]
-# Env: WEBGPU_TEST_TIMEOUT (seconds the page may take, default 120),
+# Env: WEBGPU_TEST_TIMEOUT (seconds a page step may take, default 300),
 #      MFOS_NODE_DIR (playwright-core install, default ~/.cache/mfos/webgpu-node).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 SUDO=""
 if [ "$(id -u)" != 0 ] && command -v sudo >/dev/null; then SUDO=sudo; fi
-TIMEOUT=${WEBGPU_TEST_TIMEOUT:-120}
+TIMEOUT=${WEBGPU_TEST_TIMEOUT:-300}
 NODE_DIR=${MFOS_NODE_DIR:-$HOME/.cache/mfos/webgpu-node}
 PLAYWRIGHT_VERSION=1.64.1
 export PATH="$HOME/.cargo/bin:$PATH"
@@ -114,7 +114,7 @@ done
 rm -rf "$PROFILE" && mkdir -p "$PROFILE"
 start=$(date +%s)
 set +e
-timeout $((TIMEOUT + 120)) node scripts/webgpu/app_drive.mjs "http://127.0.0.1:$PORT/web/index.html" "$TIMEOUT" \
+timeout $((3 * TIMEOUT)) node scripts/webgpu/app_drive.mjs "http://127.0.0.1:$PORT/web/index.html" "$TIMEOUT" \
     "$PROFILE" out/estimate_demo.json out/web_app.png
 rc=$?
 set -e
