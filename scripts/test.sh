@@ -27,5 +27,6 @@ cargo build --release -p mfos-web --target wasm32-unknown-unknown
 
 echo "== WebGPU in headless Chromium"
 # examples/webgpu_smoke.rs as wasm in Chromium's SwiftShader WebGPU: kernels vs a
-# CPU reference and the tiny network vs the goldens (about 2 min cold, 10 s warm).
+# CPU reference and the tiny network vs the goldens (about 2 min cold, 10 s warm);
+# then the web app (web/) against the native estimate (about 4 min).
 bash scripts/webgpu_test.sh
