@@ -24,6 +24,7 @@ use mfos::estimator::{
     Query, ReferenceCandidate,
 };
 use mfos::geometry::{Intrinsics, Pose, ProxyBox, ProxyKind};
+use mfos::error_chain;
 use mfos::viz::{self, EstimateParts, MapView, RefThumb};
 use serde_json::{json, Value};
 
@@ -118,26 +119,13 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", chain(&*e));
+            eprintln!("error: {}", error_chain(&*e));
             ExitCode::FAILURE
         }
     }
 }
 
 type AnyResult<T> = Result<T, Box<dyn std::error::Error>>;
-
-fn chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        let m = c.to_string();
-        if !s.contains(&m) {
-            s.push_str(&format!(": {m}"));
-        }
-        cur = c.source();
-    }
-    s
-}
 
 // ---------------------------------------------------------------- inputs
 
@@ -503,8 +491,8 @@ fn run_demo() -> AnyResult<()> {
             true
         }
         Err(err) => {
-            eprintln!("error: network path failed: {}", chain(&**err));
-            report["network"] = json!({"error": chain(&**err)});
+            eprintln!("error: network path failed: {}", error_chain(&**err));
+            report["network"] = json!({"error": error_chain(&**err)});
             false
         }
     };

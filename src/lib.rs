@@ -8,3 +8,19 @@ pub mod geometry;
 pub mod gpu;
 pub mod model;
 pub mod viz;
+
+/// An error and its sources as one line, skipping a source whose text the
+/// message already contains (the layers' errors often embed their source).
+/// What the command-line tools print and what the JavaScript API rejects with.
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let m = c.to_string();
+        if !s.contains(&m) {
+            s.push_str(&format!(": {m}"));
+        }
+        cur = c.source();
+    }
+    s
+}

@@ -20,6 +20,7 @@ use std::path::Path;
 use image::RgbImage;
 use js_sys::{ArrayBuffer, Float64Array, Function, Object, Promise, Reflect, Uint8Array};
 use mfos::data::RefSet;
+use mfos::error_chain;
 use mfos::estimator::{self as est, EncodedReferences, EstimatorOptions, Query};
 use mfos::geometry::{Intrinsics, Pose};
 use mfos::gpu::Gpu;
@@ -67,20 +68,6 @@ export interface EstimateResult {
 /// The error every API call rejects with: the Rust error's whole message.
 fn js_err(e: impl std::fmt::Display) -> JsError {
     JsError::new(&e.to_string())
-}
-
-/// A Rust error and its sources as one line (sources not already in the text).
-fn chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        let m = c.to_string();
-        if !s.contains(&m) {
-            s.push_str(&format!(": {m}"));
-        }
-        cur = c.source();
-    }
-    s
 }
 
 fn now_ms() -> f64 {
@@ -416,10 +403,10 @@ impl Estimator {
     ) -> Result<Estimator, JsError> {
         let options = parse_options(&options.unwrap_or(JsValue::UNDEFINED))?;
         let bytes = weights.to_vec();
-        let ckpt = Checkpoint::from_bytes(&bytes, "weights").map_err(|e| js_err(chain(&e)))?;
-        let gpu = Gpu::new().await.map_err(|e| js_err(format!("WebGPU: {}", chain(&e))))?;
-        let model = Mfos::load(&gpu, &ckpt).map_err(|e| js_err(format!("weights: {}", chain(&e))))?;
-        let inner = est::Estimator::new(model, options).map_err(|e| js_err(chain(&e)))?;
+        let ckpt = Checkpoint::from_bytes(&bytes, "weights").map_err(|e| js_err(error_chain(&e)))?;
+        let gpu = Gpu::new().await.map_err(|e| js_err(format!("WebGPU: {}", error_chain(&e))))?;
+        let model = Mfos::load(&gpu, &ckpt).map_err(|e| js_err(format!("weights: {}", error_chain(&e))))?;
+        let inner = est::Estimator::new(model, options).map_err(|e| js_err(error_chain(&e)))?;
         Ok(Estimator { inner, adapter: gpu.describe() })
     }
 
@@ -466,29 +453,20 @@ impl Estimator {
     ) -> Result<References, JsError> {
         let t0 = now_ms();
         let name = name.unwrap_or_else(|| "refset.json".into());
-        // An empty base keeps each image path exactly as written in the JSON.
-        let set = RefSet::from_json(&refset_json, Path::new(&name))
-            .map_err(|e| js_err(chain(&e)))?;
-        let set = RefSet {
-            views: set
-                .views
-                .into_iter()
-                .map(|mut v| {
-                    v.image = v.image.strip_prefix(Path::new(&name).parent().unwrap_or(Path::new(""))).map(Path::to_path_buf).unwrap_or(v.image);
-                    v
-                })
-                .collect(),
-            ..set
-        };
+        let set = RefSet::from_json(&refset_json, Path::new(&name)).map_err(|e| js_err(error_chain(&e)))?;
+        // The reader joins image paths to the folder of `name`; `images` is
+        // keyed by the path as written in the JSON, so take that folder off again.
+        let base = Path::new(&name).parent().unwrap_or(Path::new(""));
+        let key = |p: &Path| p.strip_prefix(base).unwrap_or(p).to_string_lossy().into_owned();
         let poses: Vec<Pose> = set.views.iter().map(|v| v.pose).collect();
         let picked = self
             .inner
             .select_references(&poses, &set.proxy)
-            .map_err(|e| js_err(chain(&e)))?;
+            .map_err(|e| js_err(error_chain(&e)))?;
         let mut loaded: Vec<Option<RgbImage>> = vec![None; set.views.len()];
         let mut paths = Vec::new();
         for &i in &picked {
-            let path = set.views[i].image.to_string_lossy().into_owned();
+            let path = key(&set.views[i].image);
             let img = provided_image(&images, &path, &format!("reference view {i}"))
                 .await
                 .map_err(js_err)?;
@@ -507,7 +485,7 @@ impl Estimator {
                     }
                 })
             })
-            .map_err(|e| js_err(chain(&e)))?;
+            .map_err(|e| js_err(error_chain(&e)))?;
         Ok(References { inner, paths, prepare_ms })
     }
 
@@ -543,7 +521,7 @@ impl Estimator {
             .inner
             .estimate(&refs.inner, &[q])
             .await
-            .map_err(|e| js_err(chain(&e)))?;
+            .map_err(|e| js_err(error_chain(&e)))?;
         let e = out.pop().ok_or_else(|| js_err("internal: no estimate returned"))?;
         let t = e.timings;
         let mut v = json!({
@@ -573,9 +551,9 @@ impl Estimator {
         let js = to_js(&v)?;
         if let (true, Some(m)) = (want_maps, &e.maps) {
             let n = m.size;
-            let valid = viz::confidence_mask(&m.conf, self.inner.options().tau_min);
-            let coords = viz::coords_to_rgb(&m.coords, n, n, Some(&valid)).map_err(js_err)?;
             let tau_min = self.inner.options().tau_min;
+            let valid = viz::confidence_mask(&m.conf, tau_min);
+            let coords = viz::coords_to_rgb(&m.coords, n, n, Some(&valid)).map_err(js_err)?;
             let (lo, hi) = viz::confidence_range(&m.conf, tau_min);
             let conf = viz::confidence_to_rgb(&m.conf, n, n, lo, hi).map_err(js_err)?;
             Reflect::set(&js, &"coordsImage".into(), &image_data(&coords)?.into()).map_err(|_| js_err("internal: set"))?;
