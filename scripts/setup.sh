@@ -4,7 +4,7 @@
 #   - the wasm32 Rust target (the library must build for WebGPU),
 #   - for the tests only: Chromium, wasm-bindgen-cli (the version in Cargo.lock)
 #     and playwright-core, for scripts/webgpu_test.sh,
-#   - a Python venv with torch, numpy, safetensors, OpenCV, pytest, kept outside
+#   - a Python venv with torch, numpy, safetensors, OpenCV, pytest, maturin, kept outside
 #     the clone (torch is ~5 GB) in $MFOS_VENV (default ~/.cache/mfos/venv).
 # Usage: bash scripts/setup.sh [--no-python]
 set -euo pipefail
@@ -29,10 +29,14 @@ fi
 bash scripts/webgpu_test.sh --install-only
 
 VENV=${MFOS_VENV:-$HOME/.cache/mfos/venv}
-if ! "$VENV/bin/python" -c "import torch, numpy, safetensors, cv2, pytest, tqdm, matplotlib" >/dev/null 2>&1; then
-    echo "setup: creating the Python venv in $VENV (torch is large: this takes a while once)"
-    python3 -m venv "$VENV"
-    "$VENV/bin/pip" install -q --upgrade pip
+if ! "$VENV/bin/python" -c "import torch, numpy, safetensors, cv2, pytest, tqdm, matplotlib, maturin" >/dev/null 2>&1; then
+    if [ -x "$VENV/bin/python" ]; then
+        echo "setup: completing the Python venv in $VENV"
+    else
+        echo "setup: creating the Python venv in $VENV (torch is large: this takes a while once)"
+        python3 -m venv "$VENV"
+        "$VENV/bin/pip" install -q --upgrade pip
+    fi
     "$VENV/bin/pip" install -q -r weights_convert/requirements.txt
 fi
 echo "setup: ok (venv $VENV)"

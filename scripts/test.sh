@@ -22,6 +22,22 @@ echo "== Rust tests (release profile, shared with the examples so nothing compil
 # --show-output: every conformance test prints the max error it measured.
 cargo test --release -- --test-threads=2 --show-output
 
+echo "== Python package python/ (maturin into the venv, reusing the release build above) and its tests"
+# PYO3_PYTHON: the interpreter pyo3's build script configures for (abi3 wheel).
+export PYO3_PYTHON="$MFOS_PYTHON"
+mkdir -p out
+"$MFOS_PYTHON" -m pip install --no-build-isolation --force-reinstall --no-deps -v ./python >out/python_build.log 2>&1 ||
+    { tail -40 out/python_build.log; echo "test.sh: building the Python package failed"; exit 1; }
+grep -E "Compiling|Finished|Built wheel" out/python_build.log || true
+# The root Cargo.toml aligns the shared crates' features with python/'s graph
+# so this build compiles only pyo3, numpy and the binding.
+if grep -qE "Compiling (wgpu|wgpu-core|naga|mfos) v" out/python_build.log; then
+    echo "test.sh: maturin recompiled wgpu or mfos: python/Cargo.toml and the root's feature-alignment block drifted (compare cargo tree -e features)"
+    exit 1
+fi
+"$MFOS_PYTHON" -m pytest -q python/tests -s
+"$MFOS_PYTHON" python/examples/estimate.py --out out/python_estimate.png
+
 echo "== wasm32 build of the library and its JavaScript API crate web/ (release: the WebGPU test below reuses it)"
 cargo build --release -p mfos-web --target wasm32-unknown-unknown
 

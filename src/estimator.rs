@@ -675,6 +675,16 @@ pub fn prepare_query(query: &Query<'_>, scale: f64, n: usize) -> std::result::Re
         return Err(NoPose::InvalidQuery("empty image".into()));
     }
     let crop = CropBox::from_bbox(query.bbox, scale).map_err(|e| NoPose::InvalidQuery(e.to_string()))?;
+    // A box that misses the image would crop only padding: the network would
+    // still answer, with a pose of nothing.
+    let [x, y, w, h] = query.bbox;
+    let (iw, ih) = (query.image.width() as f64, query.image.height() as f64);
+    if x >= iw || y >= ih || x + w <= 0.0 || y + h <= 0.0 {
+        return Err(NoPose::InvalidQuery(format!(
+            "box {:?} does not overlap the {iw}x{ih} image",
+            query.bbox
+        )));
+    }
     Ok(QueryCrop {
         crop,
         k: crop.intrinsics(&query.k, n),

@@ -501,6 +501,7 @@ def main(argv=None) -> int:
     cfg = ref.MfosConfig.from_dict(state["config"]) if state else build_config(args)
     model = ref.MFOS(cfg)
     init_weights(model, args.seed)
+    init_aux = None
     if state:
         model.load_state_dict(state["model"])
     elif args.init:
@@ -508,7 +509,11 @@ def main(argv=None) -> int:
             from safetensors.torch import load_file
             sd = {k: v.float() for k, v in load_file(args.init).items()}
         else:
-            sd = torch.load(args.init, map_location="cpu", weights_only=False)["model"]
+            init_state = torch.load(args.init, map_location="cpu", weights_only=False)
+            sd = init_state["model"]
+            # A run's .pt also holds the auxiliary head: keep it, so its loss
+            # does not restart from random and push on the encoder.
+            init_aux = init_state.get("aux")
         model.load_state_dict(sd)
     model.to(device).train()
     nparam = sum(p.numel() for p in model.parameters())
@@ -519,6 +524,8 @@ def main(argv=None) -> int:
     torch.nn.init.trunc_normal_(aux.weight, std=0.02), torch.nn.init.zeros_(aux.bias)
     if state and "aux" in state:
         aux.load_state_dict(state["aux"])
+    elif init_aux is not None:
+        aux.load_state_dict(init_aux)
     aux.to(device)
     params = list(model.named_parameters()) + [("aux." + k, v) for k, v in aux.named_parameters()]
     decay = [p for nm, p in params if p.dim() >= 2]

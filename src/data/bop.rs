@@ -22,7 +22,7 @@ use serde_json::{json, Value as Json};
 use super::error::{read_text, write_bytes, DataError, Result};
 use super::json::{self, keyed_object, Node};
 use super::ply::{self, PlyFormat, PlyMesh};
-use super::refset::{check_intrinsics, check_rotation};
+use crate::geometry::checks::{check_intrinsics_matrix, check_rotation};
 use crate::geometry::{Intrinsics, Pose, ProxyBox};
 
 const MM: f64 = 1e-3;
@@ -413,7 +413,7 @@ fn read_scene_camera(path: &Path) -> Result<BTreeMap<u32, SceneCamera>> {
         for_each_id(r, "image", |im, n| {
             let k = n.get("cam_K", |k| {
                 let m = k.nums::<9>()?;
-                check_intrinsics(&m).map_or(Ok(Intrinsics::from_row_major(&m)), |e| Err(k.err(e)))
+                check_intrinsics_matrix(&m).map_or(Ok(Intrinsics::from_row_major(&m)), |e| Err(k.err(e)))
             });
             let depth_scale = n.opt("depth_scale", |d| d.f64());
             let cam = SceneCamera { k: k.map_err(|e| with_ids(e, im, None))?, depth_scale: depth_scale? };

@@ -18,11 +18,11 @@
 
 use std::path::{Component, Path, PathBuf};
 
-use glam::DMat3;
 use image::RgbImage;
 
 use super::error::{read_text, write_bytes, DataError, Result};
 use super::json::{self, Node};
+use crate::geometry::checks::{check_box, check_intrinsics_matrix, check_rotation, check_size};
 pub use crate::geometry::ProxyKind;
 use crate::geometry::{Intrinsics, Pose, ProxyBox};
 
@@ -135,7 +135,7 @@ impl RefSet {
         }
         for (i, v) in self.views.iter().enumerate() {
             let checks = [
-                ("K", check_intrinsics(&v.k.to_row_major())),
+                ("K", check_intrinsics_matrix(&v.k.to_row_major())),
                 ("R", check_rotation(&v.pose.r_row_major(), ROTATION_TOLERANCE)),
                 ("t", (!v.pose.t.is_finite()).then(|| "not finite".to_string())),
                 ("box", v.bbox.as_ref().and_then(check_box)),
@@ -175,7 +175,7 @@ fn parse_view(v: Node<'_>, base: &Path) -> Result<RefView> {
     })?;
     let k = v.get("K", |k| {
         let m = k.nums::<9>()?;
-        check_intrinsics(&m).map_or(Ok(Intrinsics::from_row_major(&m)), |e| Err(k.err(e)))
+        check_intrinsics_matrix(&m).map_or(Ok(Intrinsics::from_row_major(&m)), |e| Err(k.err(e)))
     })?;
     let r = v.get("R", |r| {
         let m = r.nums::<9>()?;
@@ -207,52 +207,6 @@ fn view_json(v: &RefView, i: usize, base: &Path) -> Result<String> {
     Ok(s)
 }
 
-/// All three sizes positive (and finite).
-pub(crate) fn check_size(s: &[f64; 3]) -> Option<String> {
-    (!s.iter().all(|&x| x.is_finite() && x > 0.0)).then(|| format!("sizes must be positive, got {s:?}"))
-}
-
-/// A pinhole matrix `[fx, 0, cx, 0, fy, cy, 0, 0, 1]` that can be inverted.
-pub(crate) fn check_intrinsics(k: &[f64; 9]) -> Option<String> {
-    if k.iter().any(|x| !x.is_finite()) {
-        return Some("not finite".into());
-    }
-    let bottom_ok = k[6].abs() < 1e-9 && k[7].abs() < 1e-9 && (k[8] - 1.0).abs() < 1e-9;
-    if !bottom_ok || k[3].abs() > 1e-9 {
-        return Some(format!("not a pinhole matrix [fx, 0, cx, 0, fy, cy, 0, 0, 1]: {k:?}"));
-    }
-    if k[1].abs() > 1e-9 * k[0].abs().max(1.0) {
-        return Some(format!("non-zero skew {} is not supported", k[1]));
-    }
-    if !Intrinsics::from_row_major(k).is_valid() {
-        return Some(format!("not invertible (fx = {}, fy = {})", k[0], k[4]));
-    }
-    None
-}
-
-/// Orthonormal within `tolerance` and a proper rotation (det +1).
-pub(crate) fn check_rotation(r: &[f64; 9], tolerance: f64) -> Option<String> {
-    if r.iter().any(|x| !x.is_finite()) {
-        return Some("not finite".into());
-    }
-    let m = DMat3::from_cols_array(r).transpose();
-    let e = m.transpose() * m - DMat3::IDENTITY;
-    let err = e.to_cols_array().iter().fold(0.0f64, |a, x| a.max(x.abs()));
-    if err > tolerance {
-        return Some(format!("not a rotation: max |R^T R - I| = {err:.3e} (tolerance {tolerance:e})"));
-    }
-    if m.determinant() < 0.0 {
-        return Some("not a rotation: determinant is -1 (a reflection)".into());
-    }
-    None
-}
-
-pub(crate) fn check_box(b: &[f64; 4]) -> Option<String> {
-    if b.iter().any(|x| !x.is_finite()) {
-        return Some("not finite".into());
-    }
-    (b[2] <= 0.0 || b[3] <= 0.0).then(|| format!("width and height must be positive, got {b:?}"))
-}
 
 /// How to write `image` in a file whose folder is `base`: relative when both
 /// are relative or both absolute, else as given.

@@ -2,6 +2,7 @@
 //! Nothing here knows about the GPU or the network.
 //!
 //! * [`camera`]: [`Intrinsics`], [`Pose`] (object-to-camera), [`ProxyBox`] (SPEC 2, 4).
+//! * [`checks`]: raw K, R, box and size arrays checked before use (files, bindings).
 //! * [`crop`]: square crops, the crop camera, `normalize_chw` (SPEC 2, 3).
 //! * [`raster`]: a general triangle rasterizer (depth test, perspective-correct
 //!   per-vertex attributes) (SPEC 4).
@@ -15,6 +16,7 @@
 // `!(x > 0.0)` is used on purpose throughout: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 pub mod camera;
+pub mod checks;
 pub mod crop;
 pub mod error;
 pub mod metrics;

@@ -1,0 +1,313 @@
+"""mfos: model-free, one-shot 6D object pose estimation (MFOS) from Python.
+
+The estimator is the Rust crate's (network on a wgpu GPU: Vulkan, Metal,
+DX12 or GL, or on the CPU through Mesa lavapipe; crops, proxy pointmaps and
+SQPnP/RANSAC on the CPU); this package gives it NumPy and OpenCV conventions:
+
+* images are ``uint8`` arrays of shape ``(H, W, 3)``, RGB; pass ``bgr=True``
+  for frames straight from ``cv2.imread`` / ``cv2.VideoCapture``;
+* ``K`` is a 3x3 matrix (or its 9 numbers row-major, or ``fx, fy, cx, cy``);
+* poses are object-to-camera ``R`` (3x3) and ``t`` (3,), metres, as
+  ``cv2.solvePnP`` gives after ``cv2.Rodrigues``;
+* boxes are ``(x, y, w, h)`` in pixels.
+
+Errors: ``ValueError`` for bad input (the Rust error's message names it),
+``FileNotFoundError`` for a missing file, ``RuntimeError`` for GPU failures.
+The GIL is released while the GPU and PnP work.
+
+    import cv2, mfos
+    est = mfos.Estimator("demo/mfos_demo.safetensors")
+    refs = est.encode_references("demo/refsets/obj_000001.json")
+    r = est.estimate(refs, cv2.imread("query.png"), K, box, bgr=True)
+    print(r.R, r.t) if r.ok else print(r.no_pose, r.reason)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Union
+
+import numpy as np
+
+from . import _native
+from . import bop, metrics
+from ._convert import as_box, as_image, as_k, as_pose, as_vec3
+
+__all__ = ["Estimator", "References", "EstimateResult", "Adapter", "estimate_oracle", "load_rgb", "metrics", "bop",
+           "BOX_EDGES", "DEFAULTS", "__version__"]
+__version__ = _native.__version__
+
+#: The Rust ``EstimatorOptions`` defaults (num_refs, tau_min, ransac_px, ...).
+DEFAULTS: Dict[str, Any] = dict(_native.default_options())
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+class Adapter(NamedTuple):
+    """The GPU adapter the estimator runs on."""
+    name: str
+    #: "vulkan", "metal", "dx12", "gl" or "browserwebgpu"
+    backend: str
+    #: "fast" (subgroups, register blocking) or "portable"
+    kernels: str
+
+
+@dataclass
+class EstimateResult:
+    """The outcome of one query. ``ok`` False means no pose: see ``no_pose`` and ``reason``."""
+    ok: bool
+    #: object-to-camera rotation (3x3 float64) and translation (3,), metres
+    R: Optional[np.ndarray] = None
+    t: Optional[np.ndarray] = None
+    inliers: int = 0
+    iterations: int = 0
+    kept_pixels: int = 0
+    sampled_points: int = 0
+    mean_confidence: float = float("nan")
+    #: "invalid_query", "too_few_pixels" or "pnp_failed" when there is no pose
+    no_pose: Optional[str] = None
+    reason: Optional[str] = None
+    #: the query crop: x0, y0, side (query pixels) and size (the network's crop side)
+    crop: Optional[Dict[str, float]] = None
+    #: crop, network, pnp, total (the Rust side's wall times) and binding (this call's
+    #: wall time minus the Rust total: conversions and the Python/Rust crossing)
+    timings_ms: Dict[str, float] = field(default_factory=dict)
+    #: normalized proxy coordinates (3 x N x N float32) and confidence (N x N), with maps=True
+    coords: Optional[np.ndarray] = None
+    conf: Optional[np.ndarray] = None
+
+    @classmethod
+    def _from_native(cls, d: Mapping[str, Any]) -> "EstimateResult":
+        return cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d})
+
+    @property
+    def rvec(self) -> Optional[np.ndarray]:
+        """The rotation as a Rodrigues vector (what cv2.projectPoints takes)."""
+        if self.R is None:
+            return None
+        return _rodrigues(self.R)
+
+
+class References:
+    """A reference set encoded once on the GPU; reuse it for every query of the object."""
+
+    def __init__(self, native: "_native.References"):
+        self._native = native
+
+    @property
+    def count(self) -> int:
+        """Number of encoded (selected) views."""
+        return self._native.count
+
+    @property
+    def source_indices(self) -> List[int]:
+        """Indices of the selected views in the file or list given, in selection order."""
+        return list(self._native.source_indices)
+
+    @property
+    def encode_ms(self) -> float:
+        return self._native.encode_ms
+
+    @property
+    def proxy(self) -> Dict[str, Any]:
+        """The proxy box: centre, size (metres, object frame) and kind."""
+        return {"centre": list(self._native.proxy_centre), "size": list(self._native.proxy_size),
+                "kind": self._native.kind}
+
+    def corners(self) -> np.ndarray:
+        """The 8 proxy-box corners in the object frame (8 x 3, metres), in the order of ``BOX_EDGES``."""
+        return self._native.corners()
+
+    def __repr__(self) -> str:
+        return f"References(count={self.count}, kind={self._native.kind!r}, encode_ms={self.encode_ms:.1f})"
+
+
+#: The 12 edges of the proxy box as index pairs into ``References.corners()``.
+BOX_EDGES: List[tuple] = [tuple(e) for e in _native.BOX_EDGES]
+
+
+class Estimator:
+    """The MFOS network on a GPU (or lavapipe) plus the geometric stages.
+
+    Args:
+        weights_path: safetensors checkpoint (SPEC 5.4), e.g. ``demo/mfos_demo.safetensors``.
+        num_refs: reference views kept by farthest-point sampling of viewing directions.
+        tau_min: keep pixels whose confidence exceeds this.
+        ransac_px: RANSAC inlier threshold in crop pixels.
+        seed: seed of view selection, pixel sampling and RANSAC (same seed, same pose).
+        kernels: "auto", "fast" (needs subgroups) or "portable".
+        refine_lm, max_points, crop_scale, ransac_iterations: see the Rust ``EstimatorOptions``.
+    """
+
+    def __init__(self, weights_path: PathLike, num_refs: int = DEFAULTS["num_refs"],
+                 tau_min: float = DEFAULTS["tau_min"], ransac_px: float = DEFAULTS["ransac_px"],
+                 seed: int = DEFAULTS["seed"], kernels: str = "auto", *,
+                 refine_lm: bool = DEFAULTS["refine_lm"], max_points: int = DEFAULTS["max_points"],
+                 crop_scale: float = DEFAULTS["crop_scale"],
+                 ransac_iterations: int = DEFAULTS["ransac_iterations"]):
+        path = os.fspath(weights_path)
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"weights {path}: no such file")
+        self._native = _native.Estimator(path, _count(num_refs, "num_refs"), float(tau_min), float(ransac_px),
+                                         _count(ransac_iterations, "ransac_iterations"), _count(seed, "seed"),
+                                         bool(refine_lm), _count(max_points, "max_points"), float(crop_scale),
+                                         str(kernels))
+
+    @property
+    def adapter(self) -> Adapter:
+        """The adapter: (name, backend, kernels)."""
+        return Adapter(*self._native.adapter)
+
+    @property
+    def img_size(self) -> int:
+        """The network's crop side N in pixels."""
+        return self._native.img_size
+
+    @property
+    def config(self) -> Dict[str, Any]:
+        """The checkpoint's network config."""
+        return json.loads(self._native.config_json)
+
+    def __repr__(self) -> str:
+        return f"Estimator(img_size={self.img_size}, adapter={self._native.describe!r})"
+
+    def encode_references(self, refset: Union[PathLike, Sequence[Mapping[str, Any]]],
+                          proxy: Optional[Mapping[str, Any]] = None, *, bgr: bool = False) -> References:
+        """Select ``num_refs`` views and encode them on the GPU.
+
+        ``refset`` is a reference-set JSON path (SPEC 9: proxy box and posed
+        views; only the selected images are read), or a list of views, each a
+        mapping with ``image`` (H x W x 3 uint8; BGR when ``bgr=True``), ``K``,
+        ``R``, ``t`` and optionally ``box``; a list needs ``proxy``:
+        ``{"centre": (3,), "size": (3,), "kind": "cuboid" | "ellipsoid"}`` (metres, object frame).
+        """
+        if isinstance(refset, (str, os.PathLike)):
+            if proxy is not None:
+                raise ValueError("proxy: a reference-set file names its own proxy box; pass it only with a list of views")
+            path = os.fspath(refset)
+            if not os.path.isfile(path):
+                raise FileNotFoundError(f"reference set {path}: no such file")
+            return References(self._native.encode_refset(path))
+        if proxy is None:
+            raise ValueError("proxy: a list of views needs the proxy box {'centre': ..., 'size': ...}")
+        centre, size, kind = _proxy(proxy)
+        images, ks, rs, ts, boxes = [], [], [], [], []
+        try:
+            views = list(refset)
+        except TypeError:
+            raise ValueError(f"refset: expected a reference-set path or a list of views, got {type(refset).__name__}") from None
+        for i, v in enumerate(views):
+            what = f"views[{i}]"
+            if not isinstance(v, Mapping):
+                raise ValueError(f"{what}: expected a mapping with image, K, R, t (and box), got {type(v).__name__}")
+            missing = [k for k in ("image", "K", "R", "t") if k not in v]
+            if missing:
+                raise ValueError(f"{what}: missing {', '.join(missing)}")
+            images.append(as_image(v["image"], f"{what}.image", bgr))
+            ks.append(as_k(v["K"], f"{what}.K"))
+            r, t = as_pose(v["R"], v["t"], what)
+            rs.append(r)
+            ts.append(t)
+            boxes.append(None if v.get("box") is None else as_box(v["box"], f"{what}.box"))
+        return References(self._native.encode_views(images, ks, rs, ts, boxes, centre, size, kind))
+
+    def estimate(self, refs: References, image: np.ndarray, K: Any, box: Sequence[float], *,
+                 bgr: bool = False, maps: bool = False) -> EstimateResult:
+        """Estimate the object's pose in one query image.
+
+        ``K``: the query's intrinsics; ``box``: the object's 2D box (x, y, w, h).
+        No pose is a result (``ok`` False), not an exception.
+        """
+        return self.estimate_batch(refs, [image], [K], [box], bgr=bgr, maps=maps)[0]
+
+    def estimate_batch(self, refs: References, images: Sequence[np.ndarray], Ks: Sequence[Any],
+                       boxes: Sequence[Sequence[float]], *, bgr: bool = False,
+                       maps: bool = False) -> List[EstimateResult]:
+        """Estimate several queries of the same object (decoded together, faster per query)."""
+        import time
+        t0 = time.perf_counter()
+        if not isinstance(refs, References):
+            raise ValueError(f"refs: expected the References from encode_references, got {type(refs).__name__}")
+        images, Ks, boxes = list(images), list(Ks), list(boxes)
+        if not (len(images) == len(Ks) == len(boxes)):
+            raise ValueError(f"queries: {len(images)} images, {len(Ks)} K and {len(boxes)} boxes")
+        one = len(images) == 1
+        name = (lambda i: "query") if one else (lambda i: f"queries[{i}]")
+        imgs = [as_image(im, f"{name(i)} image", bgr) for i, im in enumerate(images)]
+        ks = [as_k(k, f"{name(i)} K") for i, k in enumerate(Ks)]
+        bxs = [as_box(b, f"{name(i)} box") for i, b in enumerate(boxes)]
+        out = [EstimateResult._from_native(d) for d in self._native.estimate(refs._native, imgs, ks, bxs, bool(maps))]
+        wall = (time.perf_counter() - t0) * 1e3
+        rust = sum(r.timings_ms.get("total", 0.0) for r in out)
+        for r in out:
+            r.timings_ms["binding"] = max(wall - rust, 0.0) / len(out)
+        return out
+
+
+def estimate_oracle(proxy: Union[References, PathLike, Mapping[str, Any]], image: np.ndarray, K: Any,
+                    box: Sequence[float], R_gt: Any, t_gt: Any, *, img_size: int = 224, bgr: bool = False,
+                    tau_min: float = DEFAULTS["tau_min"], ransac_px: float = DEFAULTS["ransac_px"],
+                    seed: int = DEFAULTS["seed"], refine_lm: bool = DEFAULTS["refine_lm"],
+                    max_points: int = DEFAULTS["max_points"], crop_scale: float = DEFAULTS["crop_scale"],
+                    ransac_iterations: int = DEFAULTS["ransac_iterations"]) -> EstimateResult:
+    """The PnP stage fed with the ground-truth proxy pointmap of the query instead of
+    the network (no GPU): what a perfect network would give. ``proxy``: a
+    ``References``, a reference-set JSON path, or ``{"centre", "size", "kind"}``.
+    The result carries the oracle maps (``coords``, ``conf``)."""
+    if isinstance(proxy, References):
+        proxy = proxy.proxy
+    elif isinstance(proxy, (str, os.PathLike)):
+        path = os.fspath(proxy)
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"reference set {path}: no such file")
+        with open(path) as f:
+            try:
+                proxy = json.load(f)["proxy"]
+            except (ValueError, KeyError) as e:
+                raise ValueError(f"{path}: no proxy box ({e})") from None
+    centre, size, kind = _proxy(proxy)
+    r, t = as_pose(R_gt, t_gt, "ground truth")
+    d = _native.estimate_oracle(centre, size, kind, as_image(image, "query image", bgr), as_k(K, "K"),
+                                as_box(box, "box"), r, t, _count(img_size, "img_size"), float(tau_min),
+                                float(ransac_px), _count(ransac_iterations, "ransac_iterations"),
+                                _count(seed, "seed"), bool(refine_lm), _count(max_points, "max_points"),
+                                float(crop_scale))
+    return EstimateResult._from_native(d)
+
+
+def load_rgb(path: PathLike) -> np.ndarray:
+    """Decode an image file (PNG/JPEG) with the Rust tools' decoder: H x W x 3 uint8 RGB."""
+    return _native.load_rgb(os.fspath(path))
+
+
+# ---------------------------------------------------------------- helpers
+
+def _count(x: Any, what: str) -> int:
+    if isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < 0:
+        raise ValueError(f"{what}: expected a whole number >= 0, got {x!r}")
+    return int(x)
+
+
+def _proxy(p: Mapping[str, Any]):
+    if not isinstance(p, Mapping) or "centre" not in p or "size" not in p:
+        raise ValueError(f"proxy: expected a mapping with centre and size (and kind), got {p!r}")
+    return as_vec3(p["centre"], "proxy centre"), as_vec3(p["size"], "proxy size"), str(p.get("kind", "cuboid"))
+
+
+def _rodrigues(R: np.ndarray) -> np.ndarray:
+    """Rotation matrix -> axis * angle (no OpenCV needed)."""
+    R = np.asarray(R, dtype=np.float64)
+    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = float(np.arccos(c))
+    if angle < 1e-12:
+        return np.zeros(3)
+    if np.pi - angle < 1e-6:
+        # Near 180 deg: axis from the largest column of (R + I) / 2.
+        m = (R + np.eye(3)) / 2.0
+        i = int(np.argmax(np.diag(m)))
+        axis = m[:, i] / np.sqrt(max(m[i, i], 1e-300))
+        return axis / np.linalg.norm(axis) * angle
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (2.0 * np.sin(angle))
+    return w * angle

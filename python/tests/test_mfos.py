@@ -1,0 +1,309 @@
+"""The Python package against the Rust tools, on lavapipe or any GPU.
+
+* the demo query through Python equals the Rust `estimate` example's JSON;
+* references given as arrays equal the reference-set file; a batch equals single calls;
+* the oracle path reaches e2e_oracle's accuracy on e2e_oracle's synthetic data,
+  and equals the Rust `estimate --oracle` pose;
+* bad inputs raise the documented exceptions with the input named;
+* the metrics agree with the project's independent checker (eval_check.py);
+* the README's Python example runs as written.
+
+The Rust examples come from `cargo test --release` / `cargo build --release
+--examples` (scripts/test.sh runs it first); without them these tests fail when
+CI is set and skip otherwise.
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import mfos
+
+ROOT = Path(__file__).resolve().parents[2]
+DEMO = ROOT / "demo"
+WEIGHTS = DEMO / "mfos_demo.safetensors"
+REFSET = DEMO / "refsets" / "obj_000001.json"
+EXAMPLES = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "release" / "examples"
+
+sys.path.insert(0, str(ROOT / "weights_convert"))
+import eval_check  # noqa: E402  (the project's independent metric checker)
+
+
+def example(name):
+    exe = EXAMPLES / name
+    if not exe.is_file():
+        msg = f"{exe} missing: build it with cargo build --release --example {name}"
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+    return exe
+
+
+def run_json(args):
+    out = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+@pytest.fixture(scope="module")
+def est():
+    return mfos.Estimator(WEIGHTS)
+
+
+@pytest.fixture(scope="module")
+def refs(est):
+    return est.encode_references(REFSET)
+
+
+@pytest.fixture(scope="module")
+def demo_queries():
+    ds = mfos.bop.load(DEMO)
+    return [(cv2.imread(v["rgb_path"]), v) for v in ds.views("test", 1)]
+
+
+def max_pose_diff(r, t, pose):
+    return max(float(np.abs(r.reshape(9) - np.array(pose["R"])).max()),
+               float(np.abs(t - np.array(pose["t"])).max()))
+
+
+# ---------------------------------------------------------------- Python vs Rust
+
+def test_demo_query_equals_the_rust_estimate_example(est, refs, demo_queries):
+    rust = run_json([str(example("estimate"))])
+    net = rust["network"]
+    assert "pose" in net, net
+    image, v = demo_queries[0]
+    assert v["im_id"] == 0
+    assert list(v["bbox_obj"]) == net["box"]
+    r = est.estimate(refs, image, v["K"], v["bbox_obj"], bgr=True)
+    assert r.ok, r.reason
+    diff = max_pose_diff(r.R, r.t, net["pose"])
+    print(f"\nPython vs Rust estimate (demo query 0, {est.adapter.kernels} kernels): max |pose diff| = {diff:.3e}; "
+          f"inliers {r.inliers} vs {net['inliers']}; per-query binding overhead {r.timings_ms['binding']:.2f} ms "
+          f"of {r.timings_ms['total'] + r.timings_ms['binding']:.1f} ms")
+    assert diff <= 1e-9
+    assert (r.inliers, r.kept_pixels, r.sampled_points) == (net["inliers"], net["kept_pixels"], net["sampled_points"])
+    assert r.mean_confidence == pytest.approx(net["mean_confidence"], rel=1e-12)
+    re, te = mfos.metrics.re_te(v["R"], v["t"], r.R, r.t)
+    assert re == pytest.approx(net["errors"]["rotation_deg"], abs=1e-9)
+    assert te * 100 == pytest.approx(net["errors"]["translation_cm"], abs=1e-9)
+
+
+def test_views_given_as_arrays_equal_the_reference_set_file(est, refs, demo_queries):
+    spec = json.loads(REFSET.read_text())
+    views = []
+    for v in spec["views"]:
+        views.append({"image": cv2.imread(str(REFSET.parent / v["image"])), "K": np.array(v["K"]).reshape(3, 3),
+                      "R": np.array(v["R"]).reshape(3, 3), "t": np.array(v["t"]), "box": v.get("box")})
+    mem = est.encode_references(views, proxy=spec["proxy"], bgr=True)
+    assert mem.source_indices == refs.source_indices and mem.count == refs.count == 16
+    assert np.array_equal(mem.corners(), refs.corners())
+    image, v = demo_queries[1]
+    a = est.estimate(refs, image, v["K"], v["bbox_obj"], bgr=True)
+    b = est.estimate(mem, image, v["K"], v["bbox_obj"], bgr=True)
+    assert a.ok and b.ok
+    assert np.array_equal(a.R, b.R) and np.array_equal(a.t, b.t)
+
+
+def test_a_batch_equals_single_queries_and_returns_maps(est, refs, demo_queries):
+    images = [q[0] for q in demo_queries]
+    Ks = [q[1]["K"] for q in demo_queries]
+    boxes = [q[1]["bbox_obj"] for q in demo_queries]
+    batch = est.estimate_batch(refs, images, Ks, boxes, bgr=True, maps=True)
+    n = est.img_size
+    for (image, v), b in zip(demo_queries, batch):
+        s = est.estimate(refs, image, v["K"], v["bbox_obj"], bgr=True)
+        assert b.ok and s.ok
+        assert np.array_equal(b.R, s.R) and np.array_equal(b.t, s.t)
+        assert b.coords.shape == (3, n, n) and b.conf.shape == (n, n) and b.coords.dtype == np.float32
+        assert s.coords is None
+        # RGB without bgr=True is another image: another pose.
+        other = est.estimate(refs, image, v["K"], v["bbox_obj"])
+        assert not (other.ok and np.array_equal(other.R, s.R))
+
+
+def test_the_gil_is_released_while_estimating(est, refs, demo_queries):
+    image, v = demo_queries[0]
+    done = threading.Event()
+    ticks = 0
+
+    def work():
+        est.estimate(refs, image, v["K"], v["bbox_obj"], bgr=True)
+        done.set()
+
+    th = threading.Thread(target=work)
+    t0 = time.perf_counter()
+    th.start()
+    while not done.is_set():
+        ticks += 1
+        time.sleep(0.001)
+    th.join()
+    wall = time.perf_counter() - t0
+    print(f"\nmain thread ran {ticks} times during a {wall * 1e3:.0f} ms estimate")
+    # With the GIL held for the whole call the loop would run about once.
+    assert ticks >= 10 and ticks >= 0.1 * wall / 0.001
+
+
+# ---------------------------------------------------------------- oracle
+
+def synth(tmp_path_factory):
+    """e2e_oracle's dataset (tests/e2e_oracle.rs small_config) through the synth example."""
+    out = tmp_path_factory.mktemp("e2e_oracle")
+    subprocess.run([str(example("synth")), "--out", str(out), "--seed", "3", "--objects", "4", "--views", "10",
+                    "--refs", "2", "--size", "96", "--focal", "110", "--min-fill", "0.4", "--max-fill", "0.7",
+                    "--quiet"], check=True, timeout=600)
+    return out
+
+
+def test_oracle_reaches_e2e_oracles_accuracy(tmp_path_factory):
+    ds = mfos.bop.load(synth(tmp_path_factory))
+    for kind, n in [("cuboid", 64), ("cuboid", 32), ("ellipsoid", 64)]:
+        total = ok_cm = ok_add = 0
+        for obj in ds.object_ids():
+            info = ds.model_info(obj)
+            pts = ds.model_vertices(obj)
+            proxy = dict(ds.proxy(obj), kind=kind)
+            for v in ds.views("test", obj):
+                image = cv2.imread(v["rgb_path"])
+                e = mfos.estimate_oracle(proxy, image, v["K"], v["bbox_obj"], v["R"], v["t"], img_size=n, bgr=True)
+                total += 1
+                if not e.ok:
+                    continue
+                re, te = mfos.metrics.re_te(v["R"], v["t"], e.R, e.t)
+                ok_cm += re < 5 and te < 0.05
+                add = (mfos.metrics.add_s if info["symmetric"] else mfos.metrics.add)(pts, v["R"], v["t"], e.R, e.t)
+                ok_add += add < 0.1 * info["diameter"]
+        cm5, addp = 100 * ok_cm / total, 100 * ok_add / total
+        print(f"\noracle {kind} N={n}: {total} queries, 5cm-5deg {cm5:.1f} %, ADD-0.1d {addp:.1f} %")
+        # tests/e2e_oracle.rs's bars on the same data.
+        assert total >= 30
+        assert cm5 >= 95 and addp >= 95
+
+
+def test_oracle_equals_the_rust_oracle(demo_queries):
+    rust = run_json([str(example("estimate")), "--oracle", "--bop", "demo", "--scene", "1", "--obj", "1",
+                     "--bop-image", "1", "--out", str(ROOT / "out" / "python_oracle.png")])
+    image, v = demo_queries[1]
+    assert v["im_id"] == 1
+    assert rust["mode"] == "oracle"
+    # The Rust run takes the proxy from models_info.json (--bop), as ds.proxy does.
+    e = mfos.estimate_oracle(mfos.bop.load(DEMO).proxy(1), image, v["K"], v["bbox_obj"], v["R"], v["t"], bgr=True)
+    assert e.ok and e.coords.shape == (3, 224, 224)
+    # The reference-set path form gives the same box.
+    f = mfos.estimate_oracle(REFSET, image, v["K"], v["bbox_obj"], v["R"], v["t"], bgr=True)
+    assert f.ok and np.allclose(f.R, e.R, atol=1e-9)
+    diff = max_pose_diff(e.R, e.t, rust["pose"])
+    print(f"\nPython vs Rust oracle (demo query 1): max |pose diff| = {diff:.3e}")
+    assert diff <= 1e-9
+
+
+# ---------------------------------------------------------------- bad inputs
+
+def test_bad_inputs_raise_the_documented_exceptions(est, refs, demo_queries, tmp_path):
+    image, v = demo_queries[0]
+    K, box = v["K"], v["bbox_obj"]
+    cases = [
+        (lambda: est.estimate(refs, image.astype(np.float32), K, box), ValueError, "dtype uint8"),
+        (lambda: est.estimate(refs, image[:, :, 0], K, box), ValueError, "shape (H, W, 3)"),
+        (lambda: est.estimate(refs, image.tolist(), K, box), ValueError, "NumPy uint8 array"),
+        (lambda: est.estimate(refs, image, np.full((3, 3), np.nan), box), ValueError, "query K: not finite"),
+        (lambda: est.estimate(refs, image, K, [1, 2, 3]), ValueError, "query box"),
+        (lambda: est.estimate(refs, image, K, [0, 0, -5, 10]), ValueError, "width and height must be positive"),
+        (lambda: est.estimate("refs", image, K, box), ValueError, "refs: expected the References"),
+        (lambda: mfos.estimate_oracle(REFSET, image, K, box, np.diag([1.0, 1.0, 2.0]), v["t"]),
+         ValueError, "ground truth R: not a rotation"),
+        (lambda: mfos.estimate_oracle(REFSET, image, K, box, np.diag([1.0, 1.0, -1.0]), v["t"]),
+         ValueError, "determinant is -1"),
+        (lambda: mfos.estimate_oracle(REFSET, image, K, box, [0.1, 0.2, 0.3], v["t"]), ValueError, "cv2.Rodrigues"),
+        (lambda: est.encode_references([{"image": image, "K": K, "R": 2 * np.eye(3), "t": [0, 0, 1]}],
+                                       proxy={"centre": [0, 0, 0], "size": [0.1, 0.1, 0.1]}),
+         ValueError, "views[0] R: not a rotation"),
+        (lambda: est.encode_references([{"image": image, "K": K, "R": np.eye(3), "t": [0, 0, 1]}],
+                                       proxy={"centre": [0, 0, 0], "size": [0.1, -1, 0.1]}),
+         ValueError, "proxy size: sizes must be positive"),
+        (lambda: est.encode_references([{"image": image}], proxy={"centre": [0, 0, 0], "size": [1, 1, 1]}),
+         ValueError, "views[0]: missing K, R, t"),
+        (lambda: mfos.Estimator(tmp_path / "missing.safetensors"), FileNotFoundError, "missing.safetensors"),
+        (lambda: est.encode_references(tmp_path / "missing.json"), FileNotFoundError, "missing.json"),
+        (lambda: mfos.Estimator(WEIGHTS, kernels="turbo"), ValueError, "kernels"),
+        (lambda: mfos.Estimator(WEIGHTS, num_refs=0), ValueError, "num_refs"),
+        (lambda: mfos.metrics.add(np.zeros((5, 2)), np.eye(3), [0, 0, 1], np.eye(3), [0, 0, 1]), ValueError, "N x 3"),
+        (lambda: mfos.bop.load(tmp_path / "nope"), FileNotFoundError, "nope"),
+    ]
+    # A reference set whose selected image is missing: the Rust reader's error, as FileNotFoundError.
+    spec = json.loads(REFSET.read_text())
+    for view in spec["views"]:
+        view["image"] = str(REFSET.parent / view["image"]) if not view["image"].endswith("000003.png") else "gone.png"
+    spec["views"] = spec["views"][:4]
+    broken = tmp_path / "broken.json"
+    broken.write_text(json.dumps(spec))
+    cases.append((lambda: est.encode_references(broken), FileNotFoundError, "gone.png"))
+    bad_weights = tmp_path / "bad.safetensors"
+    bad_weights.write_bytes(WEIGHTS.read_bytes()[:1000])
+    cases.append((lambda: mfos.Estimator(bad_weights), ValueError, "bad.safetensors"))
+    for i, (call, exc, words) in enumerate(cases):
+        with pytest.raises(exc) as info:
+            call()
+        assert words in str(info.value), f"case {i}: {info.value!r} does not mention {words!r}"
+    # A box far outside the image is a result, not an exception.
+    r = est.estimate(refs, image, K, [5000, 5000, 10, 10])
+    assert not r.ok and r.no_pose == "invalid_query" and "does not overlap" in r.reason, r
+
+
+# ---------------------------------------------------------------- metrics
+
+def random_rotation(rng):
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def test_metrics_agree_with_the_python_checker():
+    rng = np.random.default_rng(5)
+    pts = mfos.bop.load(DEMO).model_vertices(1)
+    K = np.array([[140.8, 0, 63.5], [0, 140.8, 63.5], [0, 0, 1.0]])
+    worst = {"add": 0.0, "add_s": 0.0, "proj2d": 0.0, "re": 0.0, "te": 0.0}
+    for _ in range(20):
+        r_gt, r = random_rotation(rng), random_rotation(rng)
+        t_gt = np.array([0, 0, 0.4]) + rng.normal(scale=0.02, size=3)
+        t = t_gt + rng.normal(scale=0.01, size=3)
+        got = {"add": mfos.metrics.add(pts, r_gt, t_gt, r, t), "add_s": mfos.metrics.add_s(pts, r_gt, t_gt, r, t),
+               "proj2d": mfos.metrics.proj2d(pts, K, r_gt, t_gt, r, t)}
+        got["re"], got["te"] = mfos.metrics.re_te(r_gt, t_gt, r, t)
+        want = {"add": eval_check.add(pts, r_gt, t_gt, r, t), "add_s": eval_check.add_s(pts, r_gt, t_gt, r, t),
+                "proj2d": eval_check.proj2d(pts, K, r_gt, t_gt, r, t),
+                "re": eval_check.rotation_error_deg(r_gt, r), "te": float(np.linalg.norm(t - t_gt))}
+        for k in worst:
+            worst[k] = max(worst[k], abs(got[k] - want[k]) / max(abs(want[k]), 1.0))
+    print("\nmetrics vs eval_check.py, max relative difference: "
+          + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
+    assert max(worst.values()) <= 1e-9
+
+
+def test_adapter_and_config(est):
+    a = est.adapter
+    assert a.kernels in ("fast", "portable") and a.backend and a.name
+    assert est.config["img_size"] == est.img_size
+    assert mfos.DEFAULTS["num_refs"] == 16 and not math.isnan(mfos.DEFAULTS["tau_min"])
+
+
+def test_the_readme_example_runs_as_written():
+    text = (ROOT / "README.md").read_text()
+    code = text.split("## Python", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    assert len(code.strip().splitlines()) <= 12, "the README promises a short example"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    print("\nREADME example:", out.stdout.strip())
+    assert out.stdout.startswith("R = ") and "deg" in out.stdout
