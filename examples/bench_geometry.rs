@@ -2,7 +2,7 @@
 //! OpenCV timed on the exact same PnP data in the same run.
 //!
 //! ```text
-//! cargo run --release --example bench_geometry [-- --problems 20 --points 1024 --outliers 0.3]
+//! cargo run --release --example bench_geometry [-- --problems 20 --points 1024 --outliers 0.3 --vertices 10000]
 //! ```
 //!
 //! OpenCV is run by a small Python script (written to a temp dir together with
@@ -15,8 +15,8 @@ use std::time::Instant;
 use glam::{DMat3, DQuat, DVec2, DVec3};
 use image::RgbImage;
 use mfos::geometry::{
-    crop_image, proxy_pointmap, rotation_error, solve_pnp, solve_pnp_ransac, CropBox, Intrinsics, Pose, ProxyBox,
-    ProxyKind, RansacOptions,
+    crop_image, proxy_pointmap, rotation_error, solve_pnp, solve_pnp_ransac, CropBox, Intrinsics, ModelIndex, Pose,
+    ProxyBox, ProxyKind, RansacOptions,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -53,13 +53,36 @@ for i, p in enumerate(data["problems"]):
 json.dump(out, open(sys.argv[2], "w"))
 "#;
 
-fn arg(name: &str, default: f64) -> f64 {
-    let args: Vec<String> = std::env::args().collect();
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
+#[derive(clap::Parser, Debug)]
+#[command(about = "Geometry benchmarks: crops, proxy pointmaps, SQPnP/RANSAC against OpenCV, ADD-S")]
+struct Args {
+    /// PnP problems.
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(1..))]
+    problems: u32,
+    /// Correspondences per problem.
+    #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u32).range(4..))]
+    points: u32,
+    /// Share of outliers, 0..1.
+    #[arg(long, default_value_t = 0.3, value_parser = unit_interval)]
+    outliers: f64,
+    /// Gaussian pixel noise on the inliers.
+    #[arg(long, default_value_t = 1.0)]
+    noise: f64,
+    /// Timed repetitions per problem.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+    reps: u32,
+    /// Model vertices of the ADD-S benchmark.
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u32).range(1..))]
+    vertices: u32,
+}
+
+fn unit_interval(s: &str) -> Result<f64, String> {
+    let x: f64 = s.parse().map_err(|e| format!("{s:?}: {e}"))?;
+    if (0.0..1.0).contains(&x) {
+        Ok(x)
+    } else {
+        Err(format!("{x} is not in [0, 1)"))
+    }
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -155,7 +178,9 @@ fn stats(v: &[f64]) -> String {
 }
 
 fn main() {
+    let args = <Args as clap::Parser>::parse();
     println!("== mfos geometry benchmark (single thread, release build) ==");
+    add_s_benchmark(args.vertices as usize);
     // ---------------------------------------------------------------- crops
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let img = RgbImage::from_fn(640, 480, |x, y| {
@@ -198,11 +223,11 @@ fn main() {
     }
 
     // ------------------------------------------------------------------ PnP
-    let n_problems = arg("--problems", 20.0) as usize;
-    let n_points = arg("--points", 1024.0) as usize;
-    let outliers = arg("--outliers", 0.3);
-    let noise = arg("--noise", 1.0);
-    let reps = arg("--reps", 10.0) as usize;
+    let n_problems = args.problems as usize;
+    let n_points = args.points as usize;
+    let outliers = args.outliers;
+    let noise = args.noise;
+    let reps = args.reps as usize;
     println!(
         "\nPnP: {n_problems} problems, {n_points} correspondences, {:.0}% outliers, {noise} px noise, 224-px crop camera",
         outliers * 100.0
@@ -343,6 +368,44 @@ fn main() {
             );
         }
     }
+}
+
+/// ADD-S through the k-d tree of `ModelIndex` against brute-force nearest
+/// neighbours on the same model and poses (brute force on a subset of the
+/// query points, scaled to all of them).
+fn add_s_benchmark(n: usize) {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let model: Vec<DVec3> = (0..n)
+        .map(|_| DVec3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.05..0.05), rng.random_range(-0.03..0.03)))
+        .collect();
+    let t_build = time_it(5, || {
+        std::hint::black_box(ModelIndex::new(&model).unwrap());
+    });
+    let idx = ModelIndex::new(&model).unwrap();
+    let gt = Pose::new(DMat3::from_rotation_y(0.2), DVec3::new(0.0, 0.0, 0.8));
+    let est = Pose::new(DMat3::from_rotation_y(0.23) * DMat3::from_rotation_x(0.05), DVec3::new(0.004, -0.002, 0.81));
+    let t_tree = time_it(5, || {
+        std::hint::black_box(idx.add_s(&gt, &est).unwrap());
+    });
+    let subset = n.min(200);
+    let t_brute = time_it(3, || {
+        let s: f64 = model[..subset]
+            .iter()
+            .map(|x| {
+                let p = gt.apply(*x);
+                model.iter().map(|y| est.apply(*y).distance(p)).fold(f64::INFINITY, f64::min)
+            })
+            .sum();
+        std::hint::black_box(s);
+    }) * n as f64
+        / subset as f64;
+    println!(
+        "ADD-S on {n} vertices: k-d tree {:.2} ms (+ {:.2} ms to build once per model), brute force {:.1} ms: {:.0}x faster",
+        t_tree * 1e3,
+        t_build * 1e3,
+        t_brute * 1e3,
+        t_brute / t_tree
+    );
 }
 
 struct CvOut {

@@ -7,6 +7,9 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 
 export MFOS_PYTHON=${MFOS_PYTHON:-${MFOS_VENV:-$HOME/.cache/mfos/venv}/bin/python}
+# Everything a test can use is generated below, so nothing may be skipped:
+# tests whose optional inputs are missing fail when CI is set.
+export CI=${CI:-1}
 # Two cores: bound lavapipe's rasterizer threads; the Vulkan loader wants a runtime dir.
 export LP_NUM_THREADS=${LP_NUM_THREADS:-2}
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp/xdg-runtime-$(id -u)}

@@ -166,8 +166,7 @@ fn python() -> Option<PathBuf> {
         "python for weights_convert/eval_check.py not found at {} (set MFOS_PYTHON)",
         p.display()
     );
-    assert!(std::env::var_os("CI").is_none(), "{msg}");
-    eprintln!("note: {msg}; skipped");
+    common::absent(&msg);
     None
 }
 

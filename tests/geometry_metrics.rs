@@ -98,9 +98,7 @@ fn add_s_kdtree_is_exact_and_fast() {
         DMat3::from_rotation_y(0.23) * DMat3::from_rotation_x(0.05),
         DVec3::new(0.004, -0.002, 0.81),
     );
-    let t0 = std::time::Instant::now();
     let fast = idx.add_s(&gt, &est).unwrap();
-    let dt = t0.elapsed();
     // Brute force on a subset of query vertices vs the tree.
     let rt = est.r.transpose();
     for x in model.iter().step_by(97) {
@@ -127,8 +125,7 @@ fn add_s_kdtree_is_exact_and_fast() {
         .sum::<f64>()
         / 500.0;
     assert!((brute_adds - tree_adds).abs() < 1e-12);
-    println!("ADD-S on 10k vertices: {fast:.6} m in {dt:?}");
-    assert!(dt.as_secs_f64() < 2.0);
+    // Its speed against brute force is measured by examples/bench_geometry.rs.
     assert!(fast <= idx.add(&gt, &est).unwrap());
 }
 

@@ -39,7 +39,7 @@ fn golden_files() -> Vec<(Golden, f32)> {
     let mut out = vec![(load_golden(&golden_dir().join("kernels.safetensors")).expect("tests/golden/kernels.safetensors"), ATOL)];
     match load_golden(&golden_dir().join("generated/kernels_large.safetensors")) {
         Some(g) => out.push((g, ATOL_LARGE)),
-        None => eprintln!("note: generated/kernels_large.safetensors absent (run `python weights_convert/make_goldens.py --large`); large cases skipped"),
+        None => absent("generated/kernels_large.safetensors absent (run `python weights_convert/make_goldens.py --large`): large cases"),
     }
     out
 }
@@ -57,7 +57,9 @@ fn positions(g: &Golden, name: &str) -> Vec<[i32; 2]> {
 }
 
 /// Run one case; returns (gpu output, golden output name).
-fn run_case(gpu: &Gpu, g: &Golden, c: &Case) -> (Vec<f32>, String) {
+/// Run one golden case: `Some((output, golden name))`, or `None` for a case
+/// the kernels refuse by design (checked here to be refused with a clear error).
+fn run_case(gpu: &Gpu, g: &Golden, c: &Case) -> Option<(Vec<f32>, String)> {
     let t = |n: &str| format!("{}.{n}", c.name);
     let mut rec = Recorder::new(gpu);
     let p = &c.params;
@@ -92,7 +94,7 @@ fn run_case(gpu: &Gpu, g: &Golden, c: &Case) -> (Vec<f32>, String) {
                 let err = ops::attention(&mut rec, AttnView::dense(&q, false).unwrap(), AttnView::dense(&k, false).unwrap(), AttnView::dense(&v, false).unwrap(), b, heads, hd);
                 assert!(matches!(err, Err(mfos::gpu::GpuError::Unsupported { .. })), "{}: expected Unsupported", c.name);
                 eprintln!("note {}: head_dim {hd} is refused with a clear error (kernels need head_dim % 4 == 0)", c.name);
-                return (g.get(&t("out")).f32().to_vec(), t("out"));
+                return None;
             }
             for (flag, x, pos) in [("rope_q", &q, "qpos"), ("rope_k", &k, "kpos")] {
                 if p[flag].as_bool().unwrap() {
@@ -131,16 +133,19 @@ fn run_case(gpu: &Gpu, g: &Golden, c: &Case) -> (Vec<f32>, String) {
     rec.submit().unwrap();
     let got = out.read_blocking(gpu).unwrap();
     assert_eq!(out.shape(), &g.get(&want).shape[..], "{}: output shape", c.name);
-    (got, want)
+    Some((got, want))
 }
 
 fn check_kernel(kernel: &str) {
     let mut failures = Vec::new();
-    let mut n = 0;
+    let (mut n, mut refused) = (0, 0);
     for (g, atol) in golden_files() {
         for c in cases(&g, atol).into_iter().filter(|c| c.kernel == kernel) {
             for (variant, gpu) in variants() {
-                let (got, want) = run_case(&gpu, &g, &c);
+                let Some((got, want)) = run_case(&gpu, &g, &c) else {
+                    refused += 1;
+                    continue;
+                };
                 let s = compare(&got, g.get(&want).f32(), c.atol, RTOL);
                 n += 1;
                 if !report(&format!("{} [{variant:?}]", c.name), &s, c.atol, RTOL) {
@@ -149,6 +154,7 @@ fn check_kernel(kernel: &str) {
             }
         }
     }
+    eprintln!("{kernel}: {n} cases compared, {refused} refused by design (not counted as comparisons)");
     assert!(n > 0, "no golden cases for kernel `{kernel}`");
     assert!(failures.is_empty(), "{kernel}: cases out of tolerance: {failures:?}");
 }

@@ -27,7 +27,7 @@ fn run_taps(model: &Mfos, io: &Golden) -> Vec<Vec<f32>> {
 fn check_goldens(weights: &str, io: &str, coords_atol: f32) -> bool {
     let dir = golden_dir();
     let (Some(_), Some(io)) = (std::fs::metadata(dir.join(weights)).ok(), load_golden(&dir.join(io))) else {
-        eprintln!("note: {weights} / {io} absent (generate with `python weights_convert/make_goldens.py --large`); skipped");
+        absent(&format!("{weights} / {io} absent (generate with `python weights_convert/make_goldens.py --large`)"));
         return false;
     };
     let ckpt = Checkpoint::from_file(&dir.join(weights)).unwrap();

@@ -99,7 +99,8 @@ pub fn compare(got: &[f32], want: &[f32], atol: f32, rtol: f32) -> ErrStats {
     assert_eq!(got.len(), want.len(), "length mismatch");
     let mut s = ErrStats { max_abs: 0.0, max_rel: 0.0, worst_ratio: 0.0, nonfinite: 0 };
     for (&a, &b) in got.iter().zip(want) {
-        if !a.is_finite() {
+        // A non-finite expected value is a broken golden, not a free pass.
+        if !a.is_finite() || !b.is_finite() {
             s.nonfinite += 1;
             continue;
         }
@@ -154,4 +155,12 @@ pub fn small_synth(seed: u64, objects: u32, views: u32, refs: u32) -> mfos::data
         style: mfos::data::synth::SynthStyle::Classic,
         npy: Default::default(),
     }
+}
+
+/// An optional input of a test (a generated golden, the Python venv) is
+/// absent: under CI (`scripts/test.sh` sets `CI=1` and generates everything)
+/// that is a failure; elsewhere the test notes it and skips that part.
+pub fn absent(msg: &str) {
+    assert!(std::env::var_os("CI").is_none(), "{msg} (CI is set: nothing may be skipped)");
+    eprintln!("note: {msg}; skipped");
 }
