@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what the tests need on a fresh Debian/Ubuntu machine, idempotently:
 #   - Mesa lavapipe (software Vulkan) so wgpu finds an adapter without a GPU,
-#   - the wasm32 Rust target (the library must build for WebGPU),
+#   - the wasm32 Rust target (the library must build for WebGPU) and, for the
+#     tests, the Windows and macOS targets (test.sh checks those builds),
 #   - for the tests only: Chromium, wasm-bindgen-cli (the version in Cargo.lock)
 #     and playwright-core, for scripts/webgpu_test.sh,
 #   - a Python venv with torch, numpy, safetensors, OpenCV, pytest, maturin, kept outside
@@ -19,9 +20,15 @@ if ! dpkg -s mesa-vulkan-drivers >/dev/null 2>&1; then
     DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq mesa-vulkan-drivers libvulkan1 >/dev/null
 fi
 
-if command -v rustup >/dev/null && ! rustup target list --installed | grep -q wasm32-unknown-unknown; then
-    echo "setup: adding the wasm32-unknown-unknown target"
-    rustup target add wasm32-unknown-unknown
+if command -v rustup >/dev/null; then
+    # wasm32: the WebGPU build; Windows and macOS: test.sh checks that they compile.
+    for target in wasm32-unknown-unknown x86_64-pc-windows-msvc aarch64-apple-darwin; do
+        if ! rustup target list --installed | grep -q "^$target\$"; then
+            [ "$target" != wasm32-unknown-unknown ] && [ "${1:-}" = "--no-python" ] && continue
+            echo "setup: adding the $target target"
+            rustup target add "$target"
+        fi
+    done
 fi
 
 [ "${1:-}" = "--no-python" ] && exit 0

@@ -44,6 +44,12 @@ fi
 echo "== wasm32 build of the library and its JavaScript API crate web/ (release: the WebGPU test below reuses it)"
 cargo build --release -p mfos-web --target wasm32-unknown-unknown
 
+echo "== the Windows (DX12, Vulkan, GL) and macOS (Metal) builds compile"
+# cargo check only: no linker or SDK needed. The targets' std comes from rustup.
+for target in x86_64-pc-windows-msvc aarch64-apple-darwin; do
+    cargo check -q --lib --target "$target"
+done
+
 echo "== WebGPU in headless Chromium"
 # examples/webgpu_smoke.rs as wasm in Chromium's SwiftShader WebGPU: kernels vs a
 # CPU reference and the tiny network vs the goldens (about 2 min cold, 10 s warm);

@@ -1,11 +1,11 @@
-// Patch embedding input (im2col) and the head's unpatchify.
+// Patch embedding input (im2col) and unpatchify (tokens back to an image).
 //
 // im2col: img [B, C, N, N] -> cols [B*S, C*p*p], row = b*S + gy*G + gx (row-major
 //   token grid), column = c*p*p + i*p + j, so that cols x W^T with the conv weight
 //   [D, C, p, p] flattened to [D, C*p*p] is the stride-p convolution.
 // unpatchify: tokens [B, S, p*p*C] -> out [B, C, N, N],
 //   out[b, c, gy*p + r, gx*p + q] = tokens[b, gy*G + gx, (r*p + q)*C + c].
-//   mode 0: raw; 1: exp() on the last channel; 2: 1 + exp() on the last channel.
+//   mode (ops::LastChannel) 0: identity; 1: exp() on the last channel; 2: 1 + exp() on it.
 // One invocation per output element, 256 per workgroup, grid may be 2D.
 
 struct Params { b: u32, c: u32, n: u32, p: u32, mode: u32, _p0: u32, _p1: u32, _p2: u32 }

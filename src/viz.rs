@@ -10,7 +10,8 @@ use glam::{DVec2, DVec3};
 use image::imageops::{self, FilterType};
 use image::{Rgb, RgbImage};
 
-use crate::data::DataError;
+use thiserror::Error;
+
 use crate::geometry::{Intrinsics, Pose, ProxyBox};
 
 pub const GREEN: Rgb<u8> = Rgb([0, 230, 64]);
@@ -138,13 +139,21 @@ pub fn draw_box_width(img: &mut RgbImage, k: &Intrinsics, pose: &Pose, proxy: &P
     }
 }
 
+/// What a picture cannot be drawn from.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum VizError {
+    /// A map whose length does not match its width and height.
+    #[error("{what}: {got} values, expected {want}")]
+    Length { what: String, got: usize, want: usize },
+}
+
 // ---------------------------------------------------------------- maps
 
-fn check_len(what: &str, got: usize, want: usize) -> Result<(), DataError> {
+fn check_len(what: &str, got: usize, want: usize) -> Result<(), VizError> {
     if got == want {
         Ok(())
     } else {
-        Err(DataError::invalid(what, format!("{got} values, expected {want}")))
+        Err(VizError::Length { what: what.to_string(), got, want })
     }
 }
 
@@ -156,7 +165,7 @@ pub fn coords_to_rgb(
     width: usize,
     height: usize,
     valid: Option<&[bool]>,
-) -> Result<RgbImage, DataError> {
+) -> Result<RgbImage, VizError> {
     let n = width * height;
     check_len("coordinate map", coords.len(), 3 * n)?;
     if let Some(m) = valid {
@@ -187,7 +196,7 @@ pub fn confidence_range(conf: &[f32], tau_min: f32) -> (f32, f32) {
 
 /// Heat map of an `[H, W]` map with viridis, `lo` -> dark, `hi` -> bright;
 /// non-finite values are black.
-pub fn confidence_to_rgb(conf: &[f32], width: usize, height: usize, lo: f32, hi: f32) -> Result<RgbImage, DataError> {
+pub fn confidence_to_rgb(conf: &[f32], width: usize, height: usize, lo: f32, hi: f32) -> Result<RgbImage, VizError> {
     check_len("confidence map", conf.len(), width * height)?;
     let span = if hi > lo { (hi - lo) as f64 } else { 1.0 };
     let mut img = RgbImage::new(width as u32, height as u32);
@@ -346,7 +355,7 @@ pub const PANEL_GAP: u32 = 4;
 /// (query with boxes) | coordinates | confidence, then a strip of reference
 /// crops with their proxy boxes. Map panels are scaled to the query's height;
 /// thumbnails are a quarter of it (at least 32 px), wrapped to the row width.
-pub fn estimate_figure(parts: &EstimateParts<'_>) -> Result<RgbImage, DataError> {
+pub fn estimate_figure(parts: &EstimateParts<'_>) -> Result<RgbImage, VizError> {
     let mut query = parts.query.clone();
     if let Some(gt) = &parts.gt {
         draw_box(&mut query, &parts.k, gt, &parts.proxy, parts.gt_color);

@@ -8,7 +8,7 @@
 mod common;
 
 use common::*;
-use mfos::gpu::ops::{self, AttnView, ConfMode};
+use mfos::gpu::ops::{self, AttnView, LastChannel};
 use mfos::gpu::{Act, Gpu, Recorder, Tensor};
 use serde_json::Value;
 
@@ -121,7 +121,7 @@ fn run_case(gpu: &Gpu, g: &Golden, c: &Case) -> Option<(Vec<f32>, String)> {
         "unpatchify" => {
             let patch = p["patch"].as_u64().unwrap() as usize;
             let ch = p["channels"].as_u64().unwrap() as usize;
-            let o = ops::unpatchify(&mut rec, &up(gpu, g, &t("tokens")), patch, ch, ConfMode::Raw).unwrap();
+            let o = ops::unpatchify(&mut rec, &up(gpu, g, &t("tokens")), patch, ch, LastChannel::Identity).unwrap();
             (o, t("out"))
         }
         "add" => {

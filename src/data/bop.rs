@@ -12,7 +12,7 @@
 //!
 //! Files are in millimetres; everything handed out is in metres (SPEC 2).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use glam::DVec3;
@@ -440,6 +440,30 @@ fn read_scene_gt(path: &Path) -> Result<BTreeMap<u32, Vec<ObjectAnnotation>>> {
         })
     })?;
     Ok(out)
+}
+
+/// A BOP detections file (a list of `{scene_id, image_id, category_id, bbox,
+/// score}`, `bbox` x, y, w, h in pixels, `score` optional): the best-scoring
+/// box per `(scene_id, image_id, obj_id)`.
+pub fn read_detections(path: &Path) -> Result<HashMap<(u32, u32, u32), [f64; 4]>> {
+    let mut best: HashMap<(u32, u32, u32), (f64, [f64; 4])> = HashMap::new();
+    json::with_root(&read_text(path)?, path, |r| {
+        r.for_each_item(|_, d| {
+            let key = (
+                d.get("scene_id", |v| v.u32())?,
+                d.get("image_id", |v| v.u32())?,
+                d.get("category_id", |v| v.u32())?,
+            );
+            let bbox = d.get("bbox", |b| b.nums::<4>())?;
+            let score = d.opt("score", |s| s.f64())?.unwrap_or(0.0);
+            let e = best.entry(key).or_insert((f64::NEG_INFINITY, bbox));
+            if score > e.0 {
+                *e = (score, bbox);
+            }
+            Ok(())
+        })
+    })?;
+    Ok(best.into_iter().map(|(k, v)| (k, v.1)).collect())
 }
 
 fn parse_pose(o: Node<'_>) -> Result<Pose> {

@@ -2,7 +2,9 @@
 //!
 //! Honours `WGPU_BACKEND` (vulkan, gl, metal, dx12, webgpu), `WGPU_ADAPTER_NAME`
 //! (substring, case-insensitive) and `WGPU_POWER_PREF`; otherwise prefers a real
-//! GPU over a CPU adapter such as lavapipe. `MFOS_KERNELS=portable|fast` forces a
+//! GPU over a CPU adapter such as lavapipe, and Vulkan/Metal/DX12 over GL for
+//! the same kind of device. Compiled-in backends: Vulkan, Metal (Apple), DX12
+//! (Windows), GL/GLES natively; the browser's WebGPU on wasm32. `MFOS_KERNELS=portable|fast` forces a
 //! kernel variant (default: fast when the adapter has usable subgroups).
 
 use std::sync::{Arc, Mutex};
@@ -58,6 +60,16 @@ fn device_rank(t: wgpu::DeviceType) -> u32 {
     }
 }
 
+/// Among adapters of one device type, the native compute APIs before GL
+/// (the same GPU often shows up through Vulkan and GL; GL has no subgroups).
+fn backend_rank(b: wgpu::Backend) -> u32 {
+    match b {
+        wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,
+        wgpu::Backend::Gl => 1,
+        _ => 2,
+    }
+}
+
 impl Gpu {
     /// Create a device on the best adapter (see module docs for the environment variables).
     pub async fn new() -> Result<Gpu> {
@@ -79,7 +91,10 @@ impl Gpu {
                     .find(|a| a.get_info().name.to_lowercase().contains(&w))
                     .ok_or(GpuError::AdapterNotFound { wanted, available: format!("{names:?}") });
             }
-            adapters.sort_by_key(|a| device_rank(a.get_info().device_type));
+            adapters.sort_by_key(|a| {
+                let i = a.get_info();
+                (device_rank(i.device_type), backend_rank(i.backend))
+            });
             if let Some(a) = adapters.into_iter().next() {
                 return Ok(a);
             }

@@ -272,16 +272,17 @@ pub fn patch_embed(rec: &mut Recorder, img: &Tensor, w: &Tensor, b: &Tensor) -> 
     linear(rec, &cols, &w2, b, Act::None, None)
 }
 
-/// How the head turns its last channel into a confidence.
+/// An elementwise map [`unpatchify`] applies to the last output channel only.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ConfMode {
-    Raw = 0,
+pub enum LastChannel {
+    Identity = 0,
     Exp = 1,
     OnePlusExp = 2,
 }
 
-/// tokens `[B, S, p*p*C]` -> image `[B, C, N, N]` (SPEC 5.3 head layout).
-pub fn unpatchify(rec: &mut Recorder, tokens: &Tensor, patch: usize, channels: usize, mode: ConfMode) -> Result<Tensor> {
+/// tokens `[B, S, p*p*C]` -> image `[B, C, N, N]`: token `s` of a `g x g` grid
+/// holds its `p x p` pixels row-major, channel fastest; `last` maps channel `C-1`.
+pub fn unpatchify(rec: &mut Recorder, tokens: &Tensor, patch: usize, channels: usize, last: LastChannel) -> Result<Tensor> {
     const OP: &str = "unpatchify";
     tokens.expect_shape(OP, &[None, None, Some(patch * patch * channels)])?;
     let (bsz, s) = (tokens.shape()[0], tokens.shape()[1]);
@@ -293,7 +294,7 @@ pub fn unpatchify(rec: &mut Recorder, tokens: &Tensor, patch: usize, channels: u
     let out = rec.alloc("head_out", &[bsz, channels, n, n])?;
     let spec = KernelSpec::new("patch.wgsl", shaders::PATCH, "unpatchify");
     let groups = elementwise_groups(rec, out.numel());
-    rec.dispatch(OP, &spec, &[u(bsz), u(channels), u(n), u(patch), mode as u32], &[tokens, &out], groups)?;
+    rec.dispatch(OP, &spec, &[u(bsz), u(channels), u(n), u(patch), last as u32], &[tokens, &out], groups)?;
     Ok(out)
 }
 

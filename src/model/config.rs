@@ -93,10 +93,10 @@ impl MfosConfig {
     }
 
     /// Confidence transform of the head's last channel.
-    pub fn conf_mode(&self) -> crate::gpu::ops::ConfMode {
+    pub fn conf_mode(&self) -> super::head::ConfMode {
         match self.conf_mode.as_str() {
-            "1+exp" => crate::gpu::ops::ConfMode::OnePlusExp,
-            _ => crate::gpu::ops::ConfMode::Exp,
+            "1+exp" => super::head::ConfMode::OnePlusExp,
+            _ => super::head::ConfMode::Exp,
         }
     }
 

@@ -1,11 +1,30 @@
 //! Head: a linear layer to p*p*4 values per token, unpatchified to per-pixel
 //! normalized proxy coordinates (3 channels) and a confidence (SPEC 5.3).
 
-use crate::gpu::ops::{self, ConfMode};
+use crate::gpu::ops::{self, LastChannel};
 use crate::gpu::{Act, Recorder, Tensor};
 
 use super::blocks::{Linear, VarBuilder};
 use super::error::Result;
+
+/// How the head turns its last channel into the confidence `tau` (SPEC 5.3;
+/// the checkpoint config's `conf_mode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConfMode {
+    /// `tau = exp(x)` (the paper).
+    Exp,
+    /// `tau = 1 + exp(x)` (DUSt3R's form).
+    OnePlusExp,
+}
+
+impl ConfMode {
+    fn last_channel(self) -> LastChannel {
+        match self {
+            ConfMode::Exp => LastChannel::Exp,
+            ConfMode::OnePlusExp => LastChannel::OnePlusExp,
+        }
+    }
+}
 
 pub struct Head {
     pub linear: Linear,
@@ -21,6 +40,6 @@ impl Head {
     /// `Z` `[Nq, S, dec]` -> `[Nq, 4, N, N]`: channels 0..3 coordinates, 3 confidence.
     pub fn forward(&self, rec: &mut Recorder, z: &Tensor) -> Result<Tensor> {
         let t = self.linear.forward(rec, z, Act::None, None)?;
-        Ok(ops::unpatchify(rec, &t, self.patch, 4, self.conf_mode)?)
+        Ok(ops::unpatchify(rec, &t, self.patch, 4, self.conf_mode.last_channel())?)
     }
 }

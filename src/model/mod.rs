@@ -26,7 +26,7 @@ pub use config::MfosConfig;
 pub use decoder::{Decoder, ReferenceSet};
 pub use encoder::ImageEncoder;
 pub use error::{ModelError, Result};
-pub use head::Head;
+pub use head::{ConfMode, Head};
 pub use pose_encoder::PoseEncoder;
 pub use taps::{compute_taps, TAP_NAMES};
 pub use weights::{expected_tensors, Checkpoint, Contents, HostTensor, FORMAT_VERSION};

@@ -1,0 +1,336 @@
+//! Evaluation on BOP-format datasets (SPEC 8): which images are references
+//! and which are queries, per-query records, the paper's tables, shards.
+//!
+//! Records are the unit of everything: [`evaluate`] produces one
+//! [`QueryRecord`] per (query image, object instance), [`summarize`] turns
+//! any set of records into the tables, and shards are merged by
+//! concatenating their records ([`merge_reports`]), so a merged evaluation
+//! equals the unsharded one.
+//!
+//! Conventions of the tables:
+//! * ADD(S)-0.1d: ADD, or ADD-S for objects whose `models_info` lists a
+//!   symmetry, below 10 % of the diameter. Proj2D: below 5 px (full-image K).
+//!   n cm - n deg for n = 1, 3, 5.
+//! * A query without a pose counts as a failure for every criterion and as an
+//!   infinite error in the medians (a median is `inf` when over half failed).
+//! * The mean row is the unweighted mean over objects of the per-object
+//!   accuracies; its medians and timings are over all queries pooled.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::{estimate_oracle, Context, Estimate, EstimatorError, EstimatorOptions, Query, ReferenceCandidate, Result};
+use crate::data::{load_rgb, BopDataset, DataError};
+use crate::geometry::{
+    add_correct, cm_deg, proj2d, rotation_error_deg, translation_error, Intrinsics, ModelIndex, Pose, ProxyKind,
+};
+
+
+mod records;
+mod report;
+mod tables;
+mod views;
+
+pub use records::*;
+pub use report::*;
+pub use tables::*;
+pub use views::*;
+
+// ---------------------------------------------------------------- what to evaluate
+
+/// How images are split into references and queries.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SplitMode {
+    /// References from one split, queries from another (the synth generator
+    /// writes `train` and `test`).
+    Splits { references: String, queries: String },
+    /// Every `n`-th image (in scene, image order) of one split is a
+    /// reference, the others are queries.
+    Every { split: String, n: usize },
+}
+
+/// Which 2D box a query is cropped around.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BoxSource {
+    /// `bbox_obj` of `scene_gt_info.json` (the whole silhouette).
+    Obj,
+    /// `bbox_visib` (the visible part).
+    Visib,
+    /// A BOP detections file (list of `{scene_id, image_id, category_id, bbox, score}`);
+    /// the best-scoring box per image and object.
+    Detections(PathBuf),
+}
+
+/// Everything that determines the numbers of an evaluation (stored in the
+/// report; shards merge only when it is equal).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalConfig {
+    pub dataset: PathBuf,
+    pub split: SplitMode,
+    /// Object ids; empty = every object of the dataset.
+    pub objects: Vec<u32>,
+    pub boxes: BoxSource,
+    /// `"oracle"` or the weights file.
+    pub method: String,
+    pub num_refs: usize,
+    pub tau_min: f32,
+    /// RANSAC inlier threshold in crop pixels (reports before it existed: 5).
+    #[serde(default = "default_ransac_px")]
+    pub ransac_px: f64,
+    pub crop_scale: f64,
+    pub seed: u64,
+    pub img_size: usize,
+    pub proxy_kind: ProxyKind,
+    /// Stop after this many queries (before sharding); `None` = all.
+    pub max_queries: Option<usize>,
+}
+
+fn default_ransac_px() -> f64 {
+    5.0
+}
+
+/// `index / count`: this process takes the queries whose global index `j`
+/// (in object, split, scene, image order) has `j % count == index`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    /// Parse `"i/n"` with `i < n`.
+    pub fn parse(s: &str) -> std::result::Result<Shard, String> {
+        let (i, n) = s
+            .split_once('/')
+            .ok_or_else(|| format!("shard {s:?}: expected i/n, e.g. 0/4"))?;
+        let index = i.trim().parse::<usize>().map_err(|e| format!("shard {s:?}: {e}"))?;
+        let count = n.trim().parse::<usize>().map_err(|e| format!("shard {s:?}: {e}"))?;
+        if count == 0 || index >= count {
+            return Err(format!("shard {s:?}: need 0 <= i < n"));
+        }
+        Ok(Shard { index, count })
+    }
+
+    fn takes(&self, j: usize) -> bool {
+        j % self.count == self.index
+    }
+}
+
+
+// ---------------------------------------------------------------- running
+
+/// The baseline's answer as an [`Estimate`] (no crop, no maps, zero PnP diagnostics).
+fn nearest_ref_estimate(refs: &[Pose], proxy: &crate::geometry::ProxyBox, gt: &Pose) -> Estimate {
+    let centre = glam::DVec3::from_array(proxy.centre);
+    let result = super::baseline::nearest_ref_pose(refs, centre, gt)
+        .map(|pose| super::PoseEstimate {
+            pose,
+            inliers: 0,
+            iterations: 0,
+            kept_pixels: 0,
+            sampled_points: 0,
+            mean_confidence: 0.0,
+        })
+        .ok_or_else(|| super::NoPose::InvalidQuery("no reference views".into()));
+    Estimate { crop: None, maps: None, result, timings: Default::default() }
+}
+
+/// The box of a query for a box source (`None` when it has none).
+fn query_box(
+    view: &BopView,
+    obj_id: u32,
+    boxes: &BoxSource,
+    dets: &HashMap<(u32, u32, u32), [f64; 4]>,
+) -> Option<[f64; 4]> {
+    match boxes {
+        BoxSource::Obj => view.bbox_obj,
+        BoxSource::Visib => view.bbox_visib,
+        BoxSource::Detections(_) => dets.get(&(view.scene_id, view.im_id, obj_id)).copied(),
+    }
+}
+
+/// The report must describe what ran: the estimator's options and crop size must be the config's.
+fn check_matches(cfg: &EvalConfig, e: &super::Estimator) -> Result<()> {
+    let o = e.options();
+    let same = o.num_refs == cfg.num_refs
+        && o.tau_min == cfg.tau_min
+        && o.ransac.threshold_px == cfg.ransac_px
+        && o.crop_scale == cfg.crop_scale
+        && o.seed == cfg.seed
+        && e.img_size() == cfg.img_size;
+    if same {
+        return Ok(());
+    }
+    Err(EstimatorError::Input {
+        what: "evaluation config".into(),
+        message: format!(
+            "differs from the estimator: num_refs {} vs {}, tau_min {} vs {}, ransac_px {} vs {}, crop_scale {} vs {}, seed {} vs {}, img_size {} vs {}",
+            cfg.num_refs, o.num_refs, cfg.tau_min, o.tau_min, cfg.ransac_px, o.ransac.threshold_px, cfg.crop_scale, o.crop_scale, cfg.seed, o.seed,
+            cfg.img_size, e.img_size()
+        ),
+    })
+}
+
+/// What produces the poses of an evaluation.
+#[derive(Clone, Copy)]
+pub enum Method<'a> {
+    /// The network (references encoded once per object).
+    Network(&'a super::Estimator),
+    /// Ground-truth proxy pointmaps of the queries through the PnP stage (no GPU).
+    Oracle,
+    /// The `nearest-ref` retrieval baseline ([`super::baseline`]): the
+    /// closest of the same FPS-selected references, best in-plane roll, GT translation.
+    NearestRef,
+}
+
+impl Method<'_> {
+    /// The `method` string of an [`EvalConfig`] for the non-network methods.
+    pub fn name(&self) -> Option<&'static str> {
+        match self {
+            Method::Network(_) => None,
+            Method::Oracle => Some("oracle"),
+            Method::NearestRef => Some("nearest-ref"),
+        }
+    }
+}
+
+/// Run an evaluation. `estimator = None` is the oracle (ground-truth proxy
+/// pointmaps of the queries, no GPU); otherwise the network. `progress(done,
+/// total)` is called after every query of this shard.
+pub async fn evaluate(
+    cfg: &EvalConfig,
+    estimator: Option<&super::Estimator>,
+    shard: Option<Shard>,
+    progress: impl FnMut(usize, usize),
+) -> Result<EvalReport> {
+    let method = estimator.map_or(Method::Oracle, Method::Network);
+    evaluate_with(cfg, method, shard, progress).await
+}
+
+/// [`evaluate`] for any [`Method`].
+pub async fn evaluate_with(
+    cfg: &EvalConfig,
+    method: Method<'_>,
+    shard: Option<Shard>,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<EvalReport> {
+    let estimator = match method {
+        Method::Network(e) => Some(e),
+        _ => None,
+    };
+    let ds = BopDataset::open(&cfg.dataset).context(|| format!("dataset {}", cfg.dataset.display()))?;
+    let opts = EstimatorOptions {
+        num_refs: cfg.num_refs,
+        tau_min: cfg.tau_min,
+        crop_scale: cfg.crop_scale,
+        seed: cfg.seed,
+        ransac: crate::geometry::RansacOptions {
+            threshold_px: cfg.ransac_px,
+            ..estimator.map_or_else(EstimatorOptions::default, |e| e.options().clone()).ransac
+        },
+        ..estimator.map_or_else(EstimatorOptions::default, |e| e.options().clone())
+    };
+    opts.validate()?;
+    if let Some(e) = estimator {
+        check_matches(cfg, e)?;
+    }
+    let dets = match &cfg.boxes {
+        BoxSource::Detections(p) => load_detections(p)?,
+        _ => HashMap::new(),
+    };
+    let total_queries = plan(&ds, cfg, None)?.iter().map(|p| p.queries.len()).sum();
+    let plans = plan(&ds, cfg, shard)?;
+    let todo: usize = plans.iter().map(|p| p.queries.len()).sum();
+    let mut records = Vec::with_capacity(todo);
+    let mut symmetric = BTreeMap::new();
+    let mut encode_ms = BTreeMap::new();
+    for p in &plans {
+        let info = ds.model_info(p.obj_id).context(|| format!("object {}", p.obj_id))?;
+        symmetric.insert(p.obj_id, info.symmetric());
+        if p.queries.is_empty() {
+            continue;
+        }
+        let model = ObjectModel::load(&ds, p.obj_id)?;
+        let proxy = ds.proxy_box(p.obj_id).context(|| format!("object {}", p.obj_id))?;
+        let refs = match estimator {
+            Some(e) => {
+                let cands = candidates(&p.references);
+                let r = e.build_references_with(&cands, proxy, cfg.proxy_kind, |i| {
+                    load_rgb(&p.references[i].rgb_path).context(|| format!("object {} reference {i}", p.obj_id))
+                })?;
+                encode_ms.insert(p.obj_id, r.encode_ms);
+                Some(r)
+            }
+            None => None,
+        };
+        // The baseline picks among the same references the network would get.
+        let baseline_refs: Vec<Pose> = match method {
+            Method::NearestRef => {
+                let cands = candidates(&p.references);
+                let poses: Vec<Pose> = cands.iter().map(|c| c.pose).collect();
+                super::select_reference_views(&poses, &proxy, opts.num_refs, opts.seed)?
+                    .into_iter()
+                    .map(|i| poses[i])
+                    .collect()
+            }
+            _ => Vec::new(),
+        };
+        for chunk in p.queries.chunks(opts.query_batch) {
+            let mut images = Vec::with_capacity(chunk.len());
+            for (j, v) in chunk {
+                images.push(load_rgb(&v.rgb_path).context(|| format!("query {j} ({})", v.rgb_path.display()))?);
+            }
+            let boxes: Vec<Option<[f64; 4]>> = chunk
+                .iter()
+                .map(|(_, v)| query_box(v, p.obj_id, &cfg.boxes, &dets))
+                .collect();
+            let with_box: Vec<usize> = (0..chunk.len()).filter(|&i| boxes[i].is_some()).collect();
+            let queries: Vec<Query<'_>> = with_box
+                .iter()
+                .map(|&i| Query {
+                    image: &images[i],
+                    k: chunk[i].1.k,
+                    bbox: boxes[i].unwrap_or_default(),
+                })
+                .collect();
+            let estimates: Vec<Estimate> = match (&refs, estimator) {
+                (Some(r), Some(e)) => e.estimate(r, &queries).await?,
+                _ if matches!(method, Method::NearestRef) => with_box
+                    .iter()
+                    .map(|&i| nearest_ref_estimate(&baseline_refs, &proxy, &chunk[i].1.pose))
+                    .collect(),
+                _ => with_box
+                    .iter()
+                    .zip(&queries)
+                    .map(|(&i, q)| estimate_oracle(&opts, &proxy, cfg.proxy_kind, q, &chunk[i].1.pose, cfg.img_size))
+                    .collect(),
+            };
+            let mut by_slot: Vec<Option<Estimate>> = vec![None; chunk.len()];
+            for (&i, e) in with_box.iter().zip(estimates) {
+                by_slot[i] = Some(e);
+            }
+            for (slot, (j, v)) in chunk.iter().enumerate() {
+                let rec = match &by_slot[slot] {
+                    Some(e) => record(*j, v, p.obj_id, boxes[slot], e, &model)?,
+                    None => no_box_record(*j, v, p.obj_id, &cfg.boxes),
+                };
+                records.push(rec);
+                progress(records.len(), todo);
+            }
+        }
+    }
+    let summary = summarize(&records, &symmetric);
+    Ok(EvalReport {
+        config: cfg.clone(),
+        shard,
+        total_queries,
+        symmetric,
+        records,
+        summary,
+        encode_ms,
+    })
+}
