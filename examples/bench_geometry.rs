@@ -103,8 +103,7 @@ fn time_it<F: FnMut()>(reps: usize, mut f: F) -> f64 {
 }
 
 fn gauss(r: &mut ChaCha8Rng) -> f64 {
-    let (a, b): (f64, f64) = (r.random_range(1e-12..1.0), r.random_range(0.0..1.0));
-    (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+    r.sample(rand_distr::StandardNormal)
 }
 
 fn random_rotation(r: &mut ChaCha8Rng) -> DMat3 {

@@ -33,15 +33,7 @@ struct Args {
 
 fn random(gpu: &Gpu, name: &str, shape: &[usize], seed: u32) -> Tensor {
     let n: usize = shape.iter().product();
-    let mut s = seed.wrapping_mul(2654435761).wrapping_add(12345);
-    let data: Vec<f32> = (0..n)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            (s as f32 / u32::MAX as f32 - 0.5) * 0.2
-        })
-        .collect();
+    let data = mfos::seeded_uniform(n, -0.1, 0.1, seed as u64);
     gpu.upload(name, shape, &data).expect("upload")
 }
 

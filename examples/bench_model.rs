@@ -60,15 +60,7 @@ fn timed<T>(gpu: &Gpu, reps: usize, mut f: impl FnMut(&mut Recorder) -> T) -> (f
 
 fn random_images(model: &Mfos, count: usize, seed: u32) -> Tensor {
     let n = model.config().img_size;
-    let mut s = seed.wrapping_mul(2654435761) | 1;
-    let data: Vec<f32> = (0..count * 3 * n * n)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            (s as f32 / u32::MAX as f32) * 4.0 - 2.0
-        })
-        .collect();
+    let data = mfos::seeded_uniform(count * 3 * n * n, -2.0, 2.0, seed as u64);
     model.upload_images("bench", &data, count).expect("upload")
 }
 

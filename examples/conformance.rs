@@ -19,7 +19,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use mfos::gpu::Gpu;
-use mfos::model::{compute_taps, Checkpoint, HostTensor, Mfos};
+use mfos::model::{compute_taps, read_f32_tensors, Checkpoint, HostTensor, Mfos};
 
 #[derive(Parser)]
 struct Args {
@@ -36,15 +36,7 @@ struct Args {
 
 fn read_tensors(path: &PathBuf) -> Result<Vec<(String, HostTensor)>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut out = Vec::new();
-    for (name, v) in st.tensors() {
-        if v.dtype() != safetensors::Dtype::F32 {
-            continue;
-        }
-        out.push((name, HostTensor { shape: v.shape().to_vec(), data: bytemuck::pod_collect_to_vec(v.data()) }));
-    }
-    Ok(out)
+    read_f32_tensors(&bytes, &path.display().to_string()).map_err(|e| e.to_string())
 }
 
 fn run(args: Args) -> Result<(), String> {

@@ -14,6 +14,7 @@
 //!
 //!     cargo run --release --example webgpu_smoke          # native (lavapipe or a GPU)
 
+use libm::erf;
 use mfos::gpu::ops::{self, Act, AttnView};
 use mfos::gpu::{Gpu, Recorder};
 use mfos::model::{compute_taps, Checkpoint, HostTensor, Mfos, TAP_NAMES};
@@ -24,33 +25,8 @@ const KERNEL_TOL: (f64, f64) = (1e-5, 1e-4);
 /// atol 1e-4 + rtol 1e-3.
 const TINY_ATOL: f64 = 1e-4;
 
-fn pseudo_random(n: usize, seed: u32, scale: f32) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(747796405).wrapping_add(2891336453) | 1;
-    (0..n)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            ((s as f32 / u32::MAX as f32) * 2.0 - 1.0) * scale
-        })
-        .collect()
-}
-
-/// erf by its Taylor series (|x| <= 4, ~1e-10 in f64), +-1 beyond (erfc(4) = 1.5e-8).
-fn erf(x: f64) -> f64 {
-    if x.abs() > 4.0 {
-        return x.signum();
-    }
-    let (mut term, mut sum) = (x, x);
-    for n in 1..200 {
-        term *= -x * x / n as f64;
-        let t = term / (2 * n + 1) as f64;
-        sum += t;
-        if t.abs() < 1e-17 {
-            break;
-        }
-    }
-    sum * 2.0 / std::f64::consts::PI.sqrt()
+fn pseudo_random(n: usize, seed: u64, scale: f32) -> Vec<f32> {
+    mfos::seeded_uniform(n, -scale, scale, seed)
 }
 
 /// Max abs error and max of `|g - r| / (atol + rtol |r|)` (<= 1 passes); NaN counts as failing.
@@ -206,24 +182,9 @@ async fn check_attention(gpu: &Gpu) -> Result<Stats, String> {
     Ok(Stats::of(&got, &want, KERNEL_TOL.0, KERNEL_TOL.1))
 }
 
-/// Parse a safetensors file of f32 tensors.
+/// The f32 tensors of a safetensors file (the library's reader).
 fn read_safetensors(bytes: &[u8], what: &str) -> Result<Vec<(String, HostTensor)>, String> {
-    let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| format!("{what}: {e}"))?;
-    let mut out = Vec::new();
-    for (name, view) in st.tensors() {
-        if view.dtype() != safetensors::Dtype::F32 {
-            return Err(format!("{what}: tensor {name} is {:?}, expected F32", view.dtype()));
-        }
-        let data: Vec<f32> = bytemuck::pod_collect_to_vec(view.data());
-        out.push((
-            name,
-            HostTensor {
-                shape: view.shape().to_vec(),
-                data,
-            },
-        ));
-    }
-    Ok(out)
+    mfos::model::read_f32_tensors(bytes, what).map_err(|e| e.to_string())
 }
 
 /// The tiny network on the golden inputs: (tap, error) in TAP_NAMES order.

@@ -9,6 +9,15 @@ pub mod gpu;
 pub mod model;
 pub mod viz;
 
+/// `len` numbers uniform in `[lo, hi)` from a ChaCha8 stream seeded with
+/// `seed`: the one source of reproducible random data for tests, benchmarks
+/// and the WebGPU smoke test (same numbers on every platform, wasm included).
+pub fn seeded_uniform(len: usize, lo: f32, hi: f32, seed: u64) -> Vec<f32> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..len).map(|_| rng.random_range(lo..hi)).collect()
+}
+
 /// An error and its sources as one line, skipping a source whose text the
 /// message already contains (the layers' errors often embed their source).
 /// What the command-line tools print and what the JavaScript API rejects with.

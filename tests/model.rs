@@ -8,7 +8,7 @@ mod common;
 
 use common::*;
 use mfos::gpu::{Gpu, Recorder, Tensor};
-use mfos::model::{compute_taps, Checkpoint, HostTensor, Mfos, MfosConfig, ModelError, TAP_NAMES as TAPS};
+use mfos::model::{compute_taps, read_f32_tensors, Checkpoint, HostTensor, Mfos, MfosConfig, ModelError, TAP_NAMES as TAPS};
 
 fn read(gpu: &Gpu, t: &Tensor) -> Vec<f32> {
     t.read_blocking(gpu).unwrap()
@@ -64,16 +64,8 @@ fn base_width_model_matches_torch() {
     check_goldens("generated/base_width.safetensors", "generated/base_width_io.safetensors", 1e-3);
 }
 
-fn random_inputs(n: usize, count: usize, seed: u32) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(747796405).wrapping_add(2891336453);
-    (0..count * 3 * n * n)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            (s as f32 / u32::MAX as f32) * 4.0 - 2.0
-        })
-        .collect()
+fn random_inputs(n: usize, count: usize, seed: u64) -> Vec<f32> {
+    mfos::seeded_uniform(count * 3 * n * n, -2.0, 2.0, seed)
 }
 
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
@@ -160,11 +152,10 @@ fn golden_bytes() -> Vec<u8> {
 /// Rewrite a checkpoint with edited tensors / metadata.
 fn rewrite(edit: impl FnOnce(&mut Vec<(String, Vec<usize>, Vec<f32>)>, &mut std::collections::HashMap<String, String>)) -> Vec<u8> {
     let bytes = golden_bytes();
-    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
     let mut meta = meta.metadata().clone().unwrap();
     let mut tensors: Vec<(String, Vec<usize>, Vec<f32>)> =
-        st.tensors().into_iter().map(|(n, v)| (n, v.shape().to_vec(), bytemuck::pod_collect_to_vec(v.data()))).collect();
+        read_f32_tensors(&bytes, "tiny.safetensors").unwrap().into_iter().map(|(n, t)| (n, t.shape, t.data)).collect();
     edit(&mut tensors, &mut meta);
     let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
         .iter()

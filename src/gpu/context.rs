@@ -62,6 +62,7 @@ fn device_rank(t: wgpu::DeviceType) -> u32 {
 
 /// Among adapters of one device type, the native compute APIs before GL
 /// (the same GPU often shows up through Vulkan and GL; GL has no subgroups).
+#[cfg(not(target_arch = "wasm32"))]
 fn backend_rank(b: wgpu::Backend) -> u32 {
     match b {
         wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,

@@ -29,7 +29,7 @@ pub use error::{ModelError, Result};
 pub use head::{ConfMode, Head};
 pub use pose_encoder::PoseEncoder;
 pub use taps::{compute_taps, TAP_NAMES};
-pub use weights::{expected_tensors, Checkpoint, Contents, HostTensor, FORMAT_VERSION};
+pub use weights::{expected_tensors, read_f32_tensors, Checkpoint, Contents, HostTensor, FORMAT_VERSION};
 
 use crate::gpu::ops;
 use crate::gpu::{Gpu, Recorder, Tensor};

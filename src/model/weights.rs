@@ -28,6 +28,22 @@ pub struct HostTensor {
     pub data: Vec<f32>,
 }
 
+/// The f32 tensors of any safetensors file (golden inputs and outputs, tap
+/// dumps), in the file's order; tensors of other dtypes (the goldens' i32
+/// positions) are left out. `what` names the file in errors.
+pub fn read_f32_tensors(bytes: &[u8], what: &str) -> Result<Vec<(String, HostTensor)>> {
+    let st = safetensors::SafeTensors::deserialize(bytes)
+        .map_err(|e| ModelError::Format { path: what.to_string(), message: e.to_string() })?;
+    let mut out = Vec::new();
+    for (name, view) in st.tensors() {
+        if view.dtype() == safetensors::Dtype::F32 {
+            let data = bytemuck::pod_collect_to_vec(view.data());
+            out.push((name, HostTensor { shape: view.shape().to_vec(), data }));
+        }
+    }
+    Ok(out)
+}
+
 /// A checked checkpoint in host memory.
 pub struct Checkpoint {
     pub config: MfosConfig,
