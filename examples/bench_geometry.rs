@@ -124,26 +124,14 @@ fn problem(r: &mut ChaCha8Rng, n: usize, outlier_ratio: f64, noise: f64) -> Prob
     let k = Intrinsics::new(r.random_range(400.0..700.0), r.random_range(400.0..700.0), 111.5, 111.5);
     let gt = Pose::new(
         random_rotation(r),
-        DVec3::new(
-            r.random_range(-0.02..0.02),
-            r.random_range(-0.02..0.02),
-            r.random_range(0.6..1.0),
-        ),
+        DVec3::new(r.random_range(-0.02..0.02), r.random_range(-0.02..0.02), r.random_range(0.6..1.0)),
     );
-    let half = DVec3::new(
-        r.random_range(0.04..0.1),
-        r.random_range(0.04..0.1),
-        r.random_range(0.04..0.1),
-    );
+    let half = DVec3::new(r.random_range(0.04..0.1), r.random_range(0.04..0.1), r.random_range(0.04..0.1));
     let mut obj = Vec::with_capacity(n);
     let mut img = Vec::with_capacity(n);
     let mut inlier = Vec::with_capacity(n);
     while obj.len() < n {
-        let x = DVec3::new(
-            r.random_range(-1.0..1.0),
-            r.random_range(-1.0..1.0),
-            r.random_range(-1.0..1.0),
-        ) * half;
+        let x = DVec3::new(r.random_range(-1.0..1.0), r.random_range(-1.0..1.0), r.random_range(-1.0..1.0)) * half;
         let Some((u, v)) = k.project(gt.apply(x)) else { continue };
         obj.push(x);
         if r.random::<f64>() < outlier_ratio {
@@ -154,13 +142,7 @@ fn problem(r: &mut ChaCha8Rng, n: usize, outlier_ratio: f64, noise: f64) -> Prob
             inlier.push(true);
         }
     }
-    Problem {
-        k,
-        gt,
-        obj,
-        img,
-        inlier,
-    }
+    Problem { k, gt, obj, img, inlier }
 }
 
 fn stats(v: &[f64]) -> String {
@@ -182,9 +164,7 @@ fn main() {
     add_s_benchmark(args.vertices as usize);
     // ---------------------------------------------------------------- crops
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let img = RgbImage::from_fn(640, 480, |x, y| {
-        image::Rgb([(x % 256) as u8, (y % 256) as u8, ((x + y) % 256) as u8])
-    });
+    let img = RgbImage::from_fn(640, 480, |x, y| image::Rgb([(x % 256) as u8, (y % 256) as u8, ((x + y) % 256) as u8]));
     let crop = CropBox::from_bbox([200.3, 150.7, 180.0, 140.0], 1.2).unwrap();
     let t_crop = time_it(200, || {
         std::hint::black_box(crop_image(&img, &crop, 224).unwrap());
@@ -192,19 +172,11 @@ fn main() {
     println!("crop 640x480 -> 224x224 (bilinear): {:.3} ms", t_crop * 1e3);
 
     // ------------------------------------------------------------ pointmaps
-    let proxy = ProxyBox {
-        centre: [0.0, 0.01, -0.02],
-        size: [0.12, 0.18, 0.09],
-    };
+    let proxy = ProxyBox { centre: [0.0, 0.01, -0.02], size: [0.12, 0.18, 0.09] };
     let k = Intrinsics::new(480.0, 480.0, 111.5, 111.5);
     for kind in [ProxyKind::Cuboid, ProxyKind::Ellipsoid] {
         let poses: Vec<Pose> = (0..16)
-            .map(|_| {
-                Pose::new(
-                    random_rotation(&mut rng),
-                    DVec3::new(0.0, 0.0, rng.random_range(0.5..0.8)),
-                )
-            })
+            .map(|_| Pose::new(random_rotation(&mut rng), DVec3::new(0.0, 0.0, rng.random_range(0.5..0.8))))
             .collect();
         let mut i = 0;
         let mut valid = 0;
@@ -214,11 +186,7 @@ fn main() {
             i += 1;
             std::hint::black_box(pm);
         });
-        println!(
-            "proxy pointmap 224x224 {kind:?}: {:.3} ms (median of 200, ~{} valid px)",
-            t * 1e3,
-            valid / i.max(1)
-        );
+        println!("proxy pointmap 224x224 {kind:?}: {:.3} ms (median of 200, ~{} valid px)", t * 1e3, valid / i.max(1));
     }
 
     // ------------------------------------------------------------------ PnP
@@ -231,9 +199,7 @@ fn main() {
         "\nPnP: {n_problems} problems, {n_points} correspondences, {:.0}% outliers, {noise} px noise, 224-px crop camera",
         outliers * 100.0
     );
-    let problems: Vec<Problem> = (0..n_problems)
-        .map(|_| problem(&mut rng, n_points, outliers, noise))
-        .collect();
+    let problems: Vec<Problem> = (0..n_problems).map(|_| problem(&mut rng, n_points, outliers, noise)).collect();
 
     let opts = RansacOptions::default();
     let mut ours_t = Vec::new();
@@ -274,97 +240,46 @@ fn main() {
 
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     println!("\nRANSAC (ours: SQPnP on 4-point samples, refit on inliers; max 1000 it, conf 0.999, 5 px)");
-    println!(
-        "  ours time (ms):            {}",
-        stats(&ours_t.iter().map(|t| t * 1e3).collect::<Vec<_>>())
-    );
+    println!("  ours time (ms):            {}", stats(&ours_t.iter().map(|t| t * 1e3).collect::<Vec<_>>()));
     println!("  ours iterations:           {}", stats(&ours_it));
     println!("  ours rot err (deg):        {}", stats(&ours_err));
     println!("  ours t err (mm):           {}", stats(&ours_terr));
-    println!(
-        "  ours+LM time (ms):         {}",
-        stats(&ours_lm_t.iter().map(|t| t * 1e3).collect::<Vec<_>>())
-    );
+    println!("  ours+LM time (ms):         {}", stats(&ours_lm_t.iter().map(|t| t * 1e3).collect::<Vec<_>>()));
     println!("  ours+LM rot err (deg):     {}", stats(&ours_lm_err));
-    println!(
-        "SQPnP alone on the true inliers (~{} points)",
-        (n_points as f64 * (1.0 - outliers)) as usize
-    );
-    println!(
-        "  ours time (ms):            {}",
-        stats(&sq_t.iter().map(|t| t * 1e3).collect::<Vec<_>>())
-    );
+    println!("SQPnP alone on the true inliers (~{} points)", (n_points as f64 * (1.0 - outliers)) as usize);
+    println!("  ours time (ms):            {}", stats(&sq_t.iter().map(|t| t * 1e3).collect::<Vec<_>>()));
     println!("  ours rot err (deg):        {}", stats(&sq_err));
     match cv {
         Err(why) => println!("\nOpenCV comparison skipped: {why}"),
         Ok(cv) => {
             println!("\nOpenCV {} (cv2 threads {}), same data:", cv.version, cv.threads);
-            let cv_err: Vec<f64> = problems
-                .iter()
-                .zip(&cv.ransac)
-                .map(|(p, c)| rotation_error(&p.gt, &c.0).to_degrees())
-                .collect();
-            let cv_terr: Vec<f64> = problems
-                .iter()
-                .zip(&cv.ransac)
-                .map(|(p, c)| (c.0.t - p.gt.t).length() * 1e3)
-                .collect();
+            let cv_err: Vec<f64> =
+                problems.iter().zip(&cv.ransac).map(|(p, c)| rotation_error(&p.gt, &c.0).to_degrees()).collect();
+            let cv_terr: Vec<f64> =
+                problems.iter().zip(&cv.ransac).map(|(p, c)| (c.0.t - p.gt.t).length() * 1e3).collect();
             let cv_t: Vec<f64> = cv.ransac.iter().map(|c| c.1).collect();
-            let cvs_err: Vec<f64> = problems
-                .iter()
-                .zip(&cv.sqpnp)
-                .map(|(p, c)| rotation_error(&p.gt, &c.0).to_degrees())
-                .collect();
+            let cvs_err: Vec<f64> =
+                problems.iter().zip(&cv.sqpnp).map(|(p, c)| rotation_error(&p.gt, &c.0).to_degrees()).collect();
             let cvs_t: Vec<f64> = cv.sqpnp.iter().map(|c| c.1).collect();
-            println!(
-                "  solvePnPRansac time (ms):  {}",
-                stats(&cv_t.iter().map(|t| t * 1e3).collect::<Vec<_>>())
-            );
+            println!("  solvePnPRansac time (ms):  {}", stats(&cv_t.iter().map(|t| t * 1e3).collect::<Vec<_>>()));
             println!("  solvePnPRansac rot (deg):  {}", stats(&cv_err));
             println!("  solvePnPRansac t (mm):     {}", stats(&cv_terr));
-            println!(
-                "  solvePnP SQPNP time (ms):  {}",
-                stats(&cvs_t.iter().map(|t| t * 1e3).collect::<Vec<_>>())
-            );
+            println!("  solvePnP SQPNP time (ms):  {}", stats(&cvs_t.iter().map(|t| t * 1e3).collect::<Vec<_>>()));
             println!("  solvePnP SQPNP rot (deg):  {}", stats(&cvs_err));
             let no_worse = ours_err.iter().zip(&cv_err).filter(|(a, b)| **a <= **b + 1e-6).count();
             println!("\nRatios (ours / OpenCV; < 1 is better for us):");
-            println!(
-                "  RANSAC time (mean of per-problem medians): {:.3}",
-                mean(&ours_t) / mean(&cv_t)
-            );
+            println!("  RANSAC time (mean of per-problem medians): {:.3}", mean(&ours_t) / mean(&cv_t));
             println!(
                 "  RANSAC time (median):                      {:.3}",
                 median(&mut ours_t.clone()) / median(&mut cv_t.clone())
             );
-            println!(
-                "  RANSAC mean rotation error:                {:.3}",
-                mean(&ours_err) / mean(&cv_err)
-            );
-            println!(
-                "  RANSAC mean translation error:             {:.3}",
-                mean(&ours_terr) / mean(&cv_terr)
-            );
-            println!(
-                "  RANSAC+LM time:                            {:.3}",
-                mean(&ours_lm_t) / mean(&cv_t)
-            );
-            println!(
-                "  RANSAC+LM mean rotation error:             {:.3}",
-                mean(&ours_lm_err) / mean(&cv_err)
-            );
-            println!(
-                "  SQPnP time:                                {:.3}",
-                mean(&sq_t) / mean(&cvs_t)
-            );
-            println!(
-                "  SQPnP mean rotation error:                 {:.3}",
-                mean(&sq_err) / mean(&cvs_err)
-            );
-            println!(
-                "  RANSAC per-problem rotation error no worse than OpenCV: {no_worse}/{}",
-                problems.len()
-            );
+            println!("  RANSAC mean rotation error:                {:.3}", mean(&ours_err) / mean(&cv_err));
+            println!("  RANSAC mean translation error:             {:.3}", mean(&ours_terr) / mean(&cv_terr));
+            println!("  RANSAC+LM time:                            {:.3}", mean(&ours_lm_t) / mean(&cv_t));
+            println!("  RANSAC+LM mean rotation error:             {:.3}", mean(&ours_lm_err) / mean(&cv_err));
+            println!("  SQPnP time:                                {:.3}", mean(&sq_t) / mean(&cvs_t));
+            println!("  SQPnP mean rotation error:                 {:.3}", mean(&sq_err) / mean(&cvs_err));
+            println!("  RANSAC per-problem rotation error no worse than OpenCV: {no_worse}/{}", problems.len());
         }
     }
 }
@@ -445,23 +360,14 @@ fn run_opencv(python: &str, problems: &[Problem], reps: usize) -> Result<CvOut, 
         .output()
         .map_err(|e| format!("cannot run {python}: {e}"))?;
     if !st.status.success() {
-        return Err(format!(
-            "{python} failed: {}",
-            String::from_utf8_lossy(&st.stderr).trim()
-        ));
+        return Err(format!("{python} failed: {}", String::from_utf8_lossy(&st.stderr).trim()));
     }
     let text = std::fs::read_to_string(&output).map_err(|e| e.to_string())?;
     let _ = std::fs::remove_dir_all(&dir);
     let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
     let pose = |e: &serde_json::Value| -> Pose {
-        let r: Vec<f64> = e["r"]
-            .as_array()
-            .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
-            .unwrap_or_default();
-        let t: Vec<f64> = e["t"]
-            .as_array()
-            .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
-            .unwrap_or_default();
+        let r: Vec<f64> = e["r"].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default();
+        let t: Vec<f64> = e["t"].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default();
         if r.len() == 9 && t.len() == 3 {
             Pose::from_row_major(&r.try_into().unwrap_or([0.0; 9]), [t[0], t[1], t[2]])
         } else {
@@ -471,11 +377,7 @@ fn run_opencv(python: &str, problems: &[Problem], reps: usize) -> Result<CvOut, 
     let list = |key: &str| -> Vec<(Pose, f64)> {
         v[key]
             .as_array()
-            .map(|a| {
-                a.iter()
-                    .map(|e| (pose(e), e["time"].as_f64().unwrap_or(f64::NAN)))
-                    .collect()
-            })
+            .map(|a| a.iter().map(|e| (pose(e), e["time"].as_f64().unwrap_or(f64::NAN))).collect())
             .unwrap_or_default()
     };
     let out = CvOut {

@@ -64,7 +64,11 @@ fn time_op(gpu: &Gpu, reps: usize, mut f: impl FnMut(&mut Recorder)) -> f64 {
 fn default_python() -> String {
     std::env::var("MFOS_PYTHON").ok().unwrap_or_else(|| {
         let venv = format!("{}/.cache/mfos/venv/bin/python", std::env::var("HOME").unwrap_or_default());
-        if std::path::Path::new(&venv).exists() { venv } else { "python3".into() }
+        if std::path::Path::new(&venv).exists() {
+            venv
+        } else {
+            "python3".into()
+        }
     })
 }
 
@@ -125,7 +129,11 @@ fn main() {
         let k = random(v, "k", &[1, tk, h * hd], 5);
         let vv = random(v, "v", &[1, tk, h * hd], 6);
         let t = time_op(v, args.reps, |rec| {
-            let (qv, kv, vv) = (AttnView::dense(&q, false).unwrap(), AttnView::dense(&k, false).unwrap(), AttnView::dense(&vv, false).unwrap());
+            let (qv, kv, vv) = (
+                AttnView::dense(&q, false).unwrap(),
+                AttnView::dense(&k, false).unwrap(),
+                AttnView::dense(&vv, false).unwrap(),
+            );
             ops::attention(rec, qv, kv, vv, 1, h, hd).expect("attention");
         });
         g.push(flops / t / 1e9);
@@ -134,7 +142,11 @@ fn main() {
         rows.push((format!("attention_{tq}x{tk}_h{h}_hd{hd}"), flops, g));
     }
 
-    let torch = if args.no_torch { None } else { torch_baseline(&args.python.clone().unwrap_or_else(default_python), args.reps) };
+    let torch = if args.no_torch {
+        None
+    } else {
+        torch_baseline(&args.python.clone().unwrap_or_else(default_python), args.reps)
+    };
     let torch_gflops = |name: &str| -> Option<f64> {
         let res = torch.as_ref()?["results"].as_array()?;
         let key = if name.starts_with("attention") { "attention_sdpa" } else { name };
@@ -160,7 +172,11 @@ fn main() {
         }
     }
     if let Some(t) = &torch {
-        println!("\n(torch {} on {} threads; attention baseline = scaled_dot_product_attention; load avg {:.1})",
-            t["torch_version"].as_str().unwrap_or("?"), t["threads"], t["load_avg"].as_f64().unwrap_or(0.0));
+        println!(
+            "\n(torch {} on {} threads; attention baseline = scaled_dot_product_attention; load avg {:.1})",
+            t["torch_version"].as_str().unwrap_or("?"),
+            t["threads"],
+            t["load_avg"].as_f64().unwrap_or(0.0)
+        );
     }
 }

@@ -72,7 +72,16 @@ fn torch(python: &str, args: &Args) -> Option<serde_json::Value> {
         .arg(script)
         .arg("--k")
         .args(&ks)
-        .args(["--reps", &args.reps.to_string(), "--paper-reps", "1", "--config", &args.config, "--ref-batch", &args.ref_batch.to_string()])
+        .args([
+            "--reps",
+            &args.reps.to_string(),
+            "--paper-reps",
+            "1",
+            "--config",
+            &args.config,
+            "--ref-batch",
+            &args.ref_batch.to_string(),
+        ])
         .stderr(std::process::Stdio::inherit())
         .output();
     match out {
@@ -90,7 +99,9 @@ fn main() {
     let config = match args.config.as_str() {
         "base" => MfosConfig::base(),
         "tiny" => MfosConfig::tiny(),
-        "base_width" => MfosConfig { enc_depth: 1, pose_depth: 1, pose_dec_depth: 1, dec_depth: 2, ..MfosConfig::base() },
+        "base_width" => {
+            MfosConfig { enc_depth: 1, pose_depth: 1, pose_dec_depth: 1, dec_depth: 2, ..MfosConfig::base() }
+        }
         other => {
             eprintln!("unknown --config {other}: base | base_width | tiny");
             std::process::exit(2)
@@ -140,32 +151,82 @@ fn main() {
 
     let py = args.python.clone().or_else(|| std::env::var("MFOS_PYTHON").ok()).unwrap_or_else(|| {
         let v = format!("{}/.cache/mfos/venv/bin/python", std::env::var("HOME").unwrap_or_default());
-        if std::path::Path::new(&v).exists() { v } else { "python3".into() }
+        if std::path::Path::new(&v).exists() {
+            v
+        } else {
+            "python3".into()
+        }
     });
     let t = if args.no_torch { None } else { torch(&py, &args) };
     let tk = |k: usize, key: &str| -> Option<f64> {
         t.as_ref()?["per_k"].as_array()?.iter().find(|e| e["k"].as_u64() == Some(k as u64))?["per_query"][key].as_f64()
     };
     let ms = |s: f64| s * 1e3;
-    let ratio = |ours: f64, theirs: Option<f64>| theirs.map(|x| format!("{:.2}x", ours / x)).unwrap_or_else(|| "-".into());
+    let ratio =
+        |ours: f64, theirs: Option<f64>| theirs.map(|x| format!("{:.2}x", ours / x)).unwrap_or_else(|| "-".into());
 
     println!("\nconfig {} ({} MiB of weights on the device)", args.config, weights_bytes >> 20);
-    println!("reference encoding per reference: {:.0} ms (encoder {:.0}, pose encoder {:.0}, cache {:.0}); torch {}",
-        per_ref_ms, ms(t_enc) / r as f64, ms(t_pose) / r as f64, ms(t_cache) / r as f64,
-        t.as_ref().and_then(|t| t["reference_encoding"]["per_reference"]["total_ms"].as_f64()).map(|v| format!("{v:.0} ms")).unwrap_or("-".into()));
+    println!(
+        "reference encoding per reference: {:.0} ms (encoder {:.0}, pose encoder {:.0}, cache {:.0}); torch {}",
+        per_ref_ms,
+        ms(t_enc) / r as f64,
+        ms(t_pose) / r as f64,
+        ms(t_cache) / r as f64,
+        t.as_ref()
+            .and_then(|t| t["reference_encoding"]["per_reference"]["total_ms"].as_f64())
+            .map(|v| format!("{v:.0} ms"))
+            .unwrap_or("-".into())
+    );
     println!("\nper query (Nq = 1), ms          ours     torch  ours/torch");
     for (k, t_build, t_dec, t_head, t_paper, bytes, peak) in rows {
         let total = ms(t_qenc + t_dec + t_head);
-        println!("K = {k}: memory {} tokens, cache {:.0} MiB, built in {:.0} ms, peak {:.0} MiB", k * config.tokens(), bytes as f64 / 1048576.0, ms(t_build), peak as f64 / 1048576.0);
-        println!("  encoder                   {:>9.0} {:>9} {:>10}", ms(t_qenc), tk(k, "encoder_ms").map(|v| format!("{v:.0}")).unwrap_or("-".into()), ratio(ms(t_qenc), tk(k, "encoder_ms")));
-        println!("  decoder (cached)          {:>9.0} {:>9} {:>10}", ms(t_dec), tk(k, "decoder_cached_ms").map(|v| format!("{v:.0}")).unwrap_or("-".into()), ratio(ms(t_dec), tk(k, "decoder_cached_ms")));
-        println!("  decoder (paper, uncached) {:>9.0} {:>9} {:>10}", ms(t_paper), tk(k, "decoder_paper_ms").map(|v| format!("{v:.0}")).unwrap_or("-".into()), ratio(ms(t_paper), tk(k, "decoder_paper_ms")));
-        println!("  head                      {:>9.1} {:>9} {:>10}", ms(t_head), tk(k, "head_ms").map(|v| format!("{v:.1}")).unwrap_or("-".into()), ratio(ms(t_head), tk(k, "head_ms")));
-        println!("  total (cached)            {:>9.0} {:>9} {:>10}   vs torch paper formulation: {}", total,
-            tk(k, "total_cached_ms").map(|v| format!("{v:.0}")).unwrap_or("-".into()), ratio(total, tk(k, "total_cached_ms")), ratio(total, tk(k, "total_paper_ms")));
+        println!(
+            "K = {k}: memory {} tokens, cache {:.0} MiB, built in {:.0} ms, peak {:.0} MiB",
+            k * config.tokens(),
+            bytes as f64 / 1048576.0,
+            ms(t_build),
+            peak as f64 / 1048576.0
+        );
+        println!(
+            "  encoder                   {:>9.0} {:>9} {:>10}",
+            ms(t_qenc),
+            tk(k, "encoder_ms").map(|v| format!("{v:.0}")).unwrap_or("-".into()),
+            ratio(ms(t_qenc), tk(k, "encoder_ms"))
+        );
+        println!(
+            "  decoder (cached)          {:>9.0} {:>9} {:>10}",
+            ms(t_dec),
+            tk(k, "decoder_cached_ms").map(|v| format!("{v:.0}")).unwrap_or("-".into()),
+            ratio(ms(t_dec), tk(k, "decoder_cached_ms"))
+        );
+        println!(
+            "  decoder (paper, uncached) {:>9.0} {:>9} {:>10}",
+            ms(t_paper),
+            tk(k, "decoder_paper_ms").map(|v| format!("{v:.0}")).unwrap_or("-".into()),
+            ratio(ms(t_paper), tk(k, "decoder_paper_ms"))
+        );
+        println!(
+            "  head                      {:>9.1} {:>9} {:>10}",
+            ms(t_head),
+            tk(k, "head_ms").map(|v| format!("{v:.1}")).unwrap_or("-".into()),
+            ratio(ms(t_head), tk(k, "head_ms"))
+        );
+        println!(
+            "  total (cached)            {:>9.0} {:>9} {:>10}   vs torch paper formulation: {}",
+            total,
+            tk(k, "total_cached_ms").map(|v| format!("{v:.0}")).unwrap_or("-".into()),
+            ratio(total, tk(k, "total_cached_ms")),
+            ratio(total, tk(k, "total_paper_ms"))
+        );
     }
     if let Some(t) = &t {
-        println!("\n(torch {} on {} threads, peak RSS {:.0} MB; load avg {:.1} -> {:.1})", t["torch_version"].as_str().unwrap_or("?"), t["threads"],
-            t["peak_rss_mb"].as_f64().unwrap_or(0.0), t["load_avg_start"].as_f64().unwrap_or(0.0), t["load_avg_end"].as_f64().unwrap_or(0.0));
+        println!(
+            "\n(torch {} on {} threads, peak RSS {:.0} MB; load avg {:.1} -> {:.1})",
+            t["torch_version"].as_str().unwrap_or("?"),
+            t["threads"],
+            t["peak_rss_mb"].as_f64().unwrap_or(0.0),
+            t["load_avg_start"].as_f64().unwrap_or(0.0),
+            t["load_avg_end"].as_f64().unwrap_or(0.0)
+        );
     }
 }

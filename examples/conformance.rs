@@ -50,9 +50,13 @@ fn run(args: Args) -> Result<(), String> {
     let views: Vec<(String, safetensors::tensor::TensorView)> = taps
         .iter()
         .map(|(n, t)| {
-            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, t.shape.clone(), bytemuck::cast_slice(&t.data))
-                .map(|v| (n.clone(), v))
-                .map_err(|e| e.to_string())
+            safetensors::tensor::TensorView::new(
+                safetensors::Dtype::F32,
+                t.shape.clone(),
+                bytemuck::cast_slice(&t.data),
+            )
+            .map(|v| (n.clone(), v))
+            .map_err(|e| e.to_string())
         })
         .collect::<Result<_, _>>()?;
     if let Some(dir) = args.out.parent() {

@@ -18,13 +18,13 @@ use clap::Parser;
 use image::RgbImage;
 use mfos::data::synth::{generate, SynthConfig, SynthStyle};
 use mfos::data::{load_rgb, save_rgb, BopDataset, PlyFormat, RefSet};
+use mfos::error_chain;
 use mfos::estimator::eval::{candidates, query_metrics, scene_views, ObjectModel, PoseJson};
 use mfos::estimator::{
     estimate_oracle, prepare_references, Context, EncodedView, Estimate, Estimator, EstimatorError, EstimatorOptions,
     Query, ReferenceCandidate,
 };
 use mfos::geometry::{Intrinsics, Pose, ProxyBox, ProxyKind};
-use mfos::error_chain;
 use mfos::viz::{self, EstimateParts, MapView, RefThumb};
 use serde_json::{json, Value};
 
@@ -142,12 +142,7 @@ impl RefSource {
         let set = RefSet::load(path)?;
         let candidates = set.views.iter().map(ReferenceCandidate::from).collect();
         let paths = set.views.iter().map(|v| v.image.clone()).collect();
-        Ok(RefSource {
-            proxy: set.proxy,
-            kind: set.kind,
-            candidates,
-            paths,
-        })
+        Ok(RefSource { proxy: set.proxy, kind: set.kind, candidates, paths })
     }
 
     fn from_bop(ds: &BopDataset, split: &str, scene: u32, obj: u32, kind: ProxyKind) -> AnyResult<Self> {
@@ -180,13 +175,7 @@ struct QuerySource {
 }
 
 fn parse_numbers(s: &str, what: &str) -> AnyResult<Vec<f64>> {
-    s.split(',')
-        .map(|x| {
-            x.trim()
-                .parse::<f64>()
-                .map_err(|e| format!("{what}: {x:?}: {e}").into())
-        })
-        .collect()
+    s.split(',').map(|x| x.trim().parse::<f64>().map_err(|e| format!("{what}: {x:?}: {e}").into())).collect()
 }
 
 fn parse_k(s: &str) -> AnyResult<Intrinsics> {
@@ -209,12 +198,8 @@ fn bop_query(ds: &BopDataset, split: &str, scene: u32, obj: u32, im_id: u32, vis
         .iter()
         .find(|v| v.im_id == im_id)
         .ok_or_else(|| format!("object {obj} is not annotated in image {im_id} of {split}/{scene:06}"))?;
-    let bbox = if visib { v.bbox_visib } else { v.bbox_obj }.ok_or_else(|| {
-        format!(
-            "image {im_id}: no {} box",
-            if visib { "bbox_visib" } else { "bbox_obj" }
-        )
-    })?;
+    let bbox = if visib { v.bbox_visib } else { v.bbox_obj }
+        .ok_or_else(|| format!("image {im_id}: no {} box", if visib { "bbox_visib" } else { "bbox_obj" }))?;
     Ok(QuerySource {
         image: load_rgb(&v.rgb_path)?,
         k: v.k,
@@ -228,12 +213,7 @@ fn bop_query(ds: &BopDataset, split: &str, scene: u32, obj: u32, im_id: u32, vis
 // ---------------------------------------------------------------- running
 
 fn options(a: &Args) -> EstimatorOptions {
-    let mut o = EstimatorOptions {
-        num_refs: a.num_refs,
-        tau_min: a.tau_min,
-        seed: a.seed,
-        ..Default::default()
-    };
+    let mut o = EstimatorOptions { num_refs: a.num_refs, tau_min: a.tau_min, seed: a.seed, ..Default::default() };
     o.ransac.refine_lm = a.lm;
     o
 }
@@ -277,27 +257,16 @@ fn run(a: &Args) -> AnyResult<()> {
     };
     let opts = options(a);
     let (report, figure) = if a.oracle {
-        let gt = query
-            .gt
-            .ok_or("--oracle needs the ground-truth pose: use a BOP query (--bop-image)")?;
+        let gt = query.gt.ok_or("--oracle needs the ground-truth pose: use a BOP query (--bop-image)")?;
         let n = a.img_size;
-        eprintln!(
-            "oracle: ground-truth proxy pointmap of {} ({n}x{n} crop) -> PnP",
-            query.label
-        );
+        eprintln!("oracle: ground-truth proxy pointmap of {} ({n}x{n} crop) -> PnP", query.label);
         let e = estimate_oracle(&opts, &refs.proxy, refs.kind, &query_of(&query), &gt, n);
         let views = cpu_reference_crops(&opts, &refs, n)?;
-        (
-            describe(&e, &query, "oracle")?,
-            figure(&e, &query, &refs, &views, &opts)?,
-        )
+        (describe(&e, &query, "oracle")?, figure(&e, &query, &refs, &views, &opts)?)
     } else {
         let weights = a.weights.clone().ok_or("--weights FILE is required (or --oracle)")?;
         let (e, views, _) = network_estimate(&weights, &opts, &refs, &query)?;
-        (
-            describe(&e, &query, "network")?,
-            figure(&e, &query, &refs, &views, &opts)?,
-        )
+        (describe(&e, &query, "network")?, figure(&e, &query, &refs, &views, &opts)?)
     };
     println!("{}", serde_json::to_string_pretty(&report)?);
     save_rgb(&figure, &a.out)?;
@@ -306,11 +275,7 @@ fn run(a: &Args) -> AnyResult<()> {
 }
 
 fn query_of(q: &QuerySource) -> Query<'_> {
-    Query {
-        image: &q.image,
-        k: q.k,
-        bbox: q.bbox,
-    }
+    Query { image: &q.image, k: q.k, bbox: q.bbox }
 }
 
 fn network_estimate(
@@ -324,11 +289,7 @@ fn network_estimate(
     eprintln!("device: {}", gpu.describe());
     eprintln!("loading {}...", weights.display());
     let est = Estimator::from_checkpoint(&gpu, weights, opts.clone())?;
-    eprintln!(
-        "encoding up to {} of {} reference views...",
-        opts.num_refs,
-        refs.candidates.len()
-    );
+    eprintln!("encoding up to {} of {} reference views...", opts.num_refs, refs.candidates.len());
     let encoded = est.build_references_with(&refs.candidates, refs.proxy, refs.kind, |i| refs.load(i))?;
     eprintln!("  {} views in {:.0} ms", encoded.views.len(), encoded.encode_ms);
     eprintln!("estimating {}...", query.label);
@@ -366,10 +327,7 @@ fn verdict(e: &Estimate, q: &QuerySource, trained: bool) -> String {
                 }
             )
         }
-        (None, _) => format!(
-            "{what}: no pose ({})",
-            e.result.as_ref().err().map_or(String::new(), |w| w.to_string())
-        ),
+        (None, _) => format!("{what}: no pose ({})", e.result.as_ref().err().map_or(String::new(), |w| w.to_string())),
         (Some(_), None) => format!("{what}: pose found (no ground truth to compare)"),
     }
 }
@@ -430,27 +388,12 @@ fn figure(
     parts.pred = e.pose().copied();
     parts.gt = q.gt;
     if let Some(m) = &e.maps {
-        parts.coords = Some(MapView {
-            data: &m.coords,
-            width: m.size,
-            height: m.size,
-        });
-        parts.conf = Some(MapView {
-            data: &m.conf,
-            width: m.size,
-            height: m.size,
-        });
+        parts.coords = Some(MapView { data: &m.coords, width: m.size, height: m.size });
+        parts.conf = Some(MapView { data: &m.conf, width: m.size, height: m.size });
         parts.conf_range = viz::confidence_range(&m.conf, opts.tau_min);
     }
     parts.conf_threshold = opts.tau_min;
-    parts.refs = views
-        .iter()
-        .map(|v| RefThumb {
-            image: &v.image,
-            k: v.k,
-            pose: v.pose,
-        })
-        .collect();
+    parts.refs = views.iter().map(|v| RefThumb { image: &v.image, k: v.k, pose: v.pose }).collect();
     Ok(viz::estimate_figure(&parts)?)
 }
 
@@ -498,14 +441,8 @@ fn run_demo() -> AnyResult<()> {
     };
     eprintln!("oracle: ground-truth proxy pointmap of {} -> PnP", query.label);
     let n = 224;
-    let oracle = estimate_oracle(
-        &opts,
-        &refs.proxy,
-        refs.kind,
-        &query_of(&query),
-        &query.gt.ok_or("demo query has no GT")?,
-        n,
-    );
+    let oracle =
+        estimate_oracle(&opts, &refs.proxy, refs.kind, &query_of(&query), &query.gt.ok_or("demo query has no GT")?, n);
     report["oracle"] = describe(&oracle, &query, "oracle")?;
     let views = cpu_reference_crops(&opts, &refs, n)?;
     panels.push(figure(&oracle, &query, &refs, &views, &opts)?);
@@ -514,11 +451,7 @@ fn run_demo() -> AnyResult<()> {
     save_rgb(&out, DEMO_OUT)?;
     eprintln!(
         "figure: {DEMO_OUT} (left: network{}, right: oracle)",
-        if trained {
-            ""
-        } else {
-            " with the untrained tiny network"
-        }
+        if trained { "" } else { " with the untrained tiny network" }
     );
     if !net_ok {
         return Err("the network path failed (see above)".into());

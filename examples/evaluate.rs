@@ -135,11 +135,7 @@ fn main() -> ExitCode {
 
 fn run(a: &Args) -> AnyResult<()> {
     let report = if !a.merge.is_empty() {
-        let parts = a
-            .merge
-            .iter()
-            .map(|p| EvalReport::load(p))
-            .collect::<Result<Vec<_>, _>>()?;
+        let parts = a.merge.iter().map(|p| EvalReport::load(p)).collect::<Result<Vec<_>, _>>()?;
         eprintln!("merging {} shard reports", parts.len());
         merge_reports(parts)?
     } else {
@@ -163,14 +159,8 @@ fn config(a: &Args, dataset: &Path, img_size: usize) -> EvalConfig {
     EvalConfig {
         dataset: dataset.to_path_buf(),
         split: match a.every {
-            Some(n) => SplitMode::Every {
-                split: a.split.clone(),
-                n,
-            },
-            None => SplitMode::Splits {
-                references: a.ref_split.clone(),
-                queries: a.query_split.clone(),
-            },
+            Some(n) => SplitMode::Every { split: a.split.clone(), n },
+            None => SplitMode::Splits { references: a.ref_split.clone(), queries: a.query_split.clone() },
         },
         objects: a.obj.clone(),
         boxes: match (&a.boxes, a.gt_box) {
@@ -255,9 +245,8 @@ fn run_method(cfg: &EvalConfig, method: Method<'_>, shard: Option<Shard>) -> Any
         bar.set_position(done as u64);
     }))?;
     bar.finish_and_clear();
-    let shard_note = shard.map_or(String::new(), |s| {
-        format!(" (shard {}/{} of {})", s.index, s.count, report.total_queries)
-    });
+    let shard_note =
+        shard.map_or(String::new(), |s| format!(" (shard {}/{} of {})", s.index, s.count, report.total_queries));
     eprintln!("{}: {} queries evaluated{shard_note}", method.name().unwrap_or("network"), report.records.len());
     Ok(report)
 }

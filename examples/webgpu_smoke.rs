@@ -41,11 +41,7 @@ impl Stats {
     fn of(got: &[f32], want: &[f64], atol: f64, rtol: f64) -> Stats {
         let mut e = Stats::default();
         if got.len() != want.len() {
-            return Stats {
-                max_abs: f64::INFINITY,
-                worst: f64::INFINITY,
-                nonfinite: 0,
-            };
+            return Stats { max_abs: f64::INFINITY, worst: f64::INFINITY, nonfinite: 0 };
         }
         for (&g, &w) in got.iter().zip(want) {
             if !g.is_finite() {
@@ -136,13 +132,7 @@ async fn check_attention(gpu: &Gpu) -> Result<Stats, String> {
     let mut rec = Recorder::new(gpu);
     // q and k are the first 2*heads heads of each row.
     ops::rope_inplace(&mut rec, &t, 0, 2 * heads, hd, &table).map_err(e)?;
-    let view = |offset| AttnView {
-        t: &t,
-        offset,
-        row_stride: width,
-        batch_stride: tokens * width,
-        tokens,
-    };
+    let view = |offset| AttnView { t: &t, offset, row_stride: width, batch_stride: tokens * width, tokens };
     let out = ops::attention(&mut rec, view(0), view(dim), view(2 * dim), batch, heads, hd).map_err(e)?;
     rec.submit().map_err(e)?;
     let got = out.read(gpu).await.map_err(e)?;
@@ -152,10 +142,8 @@ async fn check_attention(gpu: &Gpu) -> Result<Stats, String> {
     for b in 0..batch {
         for h in 0..heads {
             let head = |i: usize, which: usize, rope: bool| {
-                let mut v: Vec<f64> = row(b, i)[which * dim + h * hd..which * dim + (h + 1) * hd]
-                    .iter()
-                    .map(|&f| f as f64)
-                    .collect();
+                let mut v: Vec<f64> =
+                    row(b, i)[which * dim + h * hd..which * dim + (h + 1) * hd].iter().map(|&f| f as f64).collect();
                 if rope {
                     rope_cpu(&mut v, positions[i], base as f64);
                 }
@@ -165,10 +153,8 @@ async fn check_attention(gpu: &Gpu) -> Result<Stats, String> {
             let vs: Vec<Vec<f64>> = (0..tokens).map(|j| head(j, 2, false)).collect();
             for i in 0..tokens {
                 let q = head(i, 0, true);
-                let scores: Vec<f64> = ks
-                    .iter()
-                    .map(|k| q.iter().zip(k).map(|(a, b)| a * b).sum::<f64>() / (hd as f64).sqrt())
-                    .collect();
+                let scores: Vec<f64> =
+                    ks.iter().map(|k| q.iter().zip(k).map(|(a, b)| a * b).sum::<f64>() / (hd as f64).sqrt()).collect();
                 let m = scores.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
                 let p: Vec<f64> = scores.iter().map(|s| (s - m).exp()).collect();
                 let z: f64 = p.iter().sum();
@@ -200,19 +186,10 @@ async fn check_network(gpu: &Gpu, weights: &[u8], io: &[u8]) -> Result<Vec<(&'st
     let taps = compute_taps(&model, &inputs).await.map_err(|e| e.to_string())?;
     let mut errs = Vec::new();
     for name in TAP_NAMES {
-        let got = taps
-            .iter()
-            .find(|(n, _)| n == name)
-            .ok_or(format!("tap {name} not computed"))?;
-        let want = io
-            .iter()
-            .find(|(n, _)| n == name)
-            .ok_or(format!("golden {name} missing"))?;
+        let got = taps.iter().find(|(n, _)| n == name).ok_or(format!("tap {name} not computed"))?;
+        let want = io.iter().find(|(n, _)| n == name).ok_or(format!("golden {name} missing"))?;
         if got.1.shape != want.1.shape {
-            return Err(format!(
-                "tap {name}: shape {:?}, golden {:?}",
-                got.1.shape, want.1.shape
-            ));
+            return Err(format!("tap {name}: shape {:?}, golden {:?}", got.1.shape, want.1.shape));
         }
         let want64: Vec<f64> = want.1.data.iter().map(|&v| v as f64).collect();
         let rtol = if name == "coords" { 0.0 } else { 1e-3 };
@@ -241,12 +218,7 @@ async fn run(files: Result<(Vec<u8>, Vec<u8>), String>, browser_adapter: Option<
         if let Some(b) = &browser {
             let part = |k: &str| b.get(k).and_then(|v| v.as_str()).unwrap_or("").to_string();
             let parts = [part("vendor"), part("architecture"), part("description")];
-            name = parts
-                .iter()
-                .filter(|p| !p.is_empty())
-                .cloned()
-                .collect::<Vec<_>>()
-                .join(" ");
+            name = parts.iter().filter(|p| !p.is_empty()).cloned().collect::<Vec<_>>().join(" ");
         }
     }
     let mut fields = vec![
@@ -267,10 +239,7 @@ async fn run(files: Result<(Vec<u8>, Vec<u8>), String>, browser_adapter: Option<
     }
     let mut ok = true;
     let mut errors = Vec::new();
-    for (label, res) in [
-        ("linear", check_linear(&gpu).await),
-        ("attention", check_attention(&gpu).await),
-    ] {
+    for (label, res) in [("linear", check_linear(&gpu).await), ("attention", check_attention(&gpu).await)] {
         match res {
             Ok(e) => {
                 ok &= e.ok();
@@ -292,17 +261,10 @@ async fn run(files: Result<(Vec<u8>, Vec<u8>), String>, browser_adapter: Option<
                     .map(|(n, e)| {
                         ok &= e.ok();
                         worst_tap = worst_tap.max(e.max_abs);
-                        format!(
-                            "\"{n}\": {}",
-                            json_f(if e.nonfinite > 0 { f64::NAN } else { e.max_abs })
-                        )
+                        format!("\"{n}\": {}", json_f(if e.nonfinite > 0 { f64::NAN } else { e.max_abs }))
                     })
                     .collect();
-                let coords = taps
-                    .iter()
-                    .find(|(n, _)| *n == "coords")
-                    .map(|(_, e)| e.max_abs)
-                    .unwrap_or(f64::NAN);
+                let coords = taps.iter().find(|(n, _)| *n == "coords").map(|(_, e)| e.max_abs).unwrap_or(f64::NAN);
                 fields.push(format!("\"network_coords_max_err\": {}", json_f(coords)));
                 fields.push(format!("\"network_ok\": {}", taps.iter().all(|(_, e)| e.ok())));
                 fields.push(format!("\"network_taps_max_err\": {{{}}}", per.join(", ")));
@@ -348,19 +310,14 @@ mod web {
     /// Write the result into `<pre id="result">` (and the console).
     pub fn report(text: &str) {
         web_sys::console::log_1(&text.into());
-        if let Some(el) = web_sys::window()
-            .and_then(|w| w.document())
-            .and_then(|d| d.get_element_by_id("result"))
-        {
+        if let Some(el) = web_sys::window().and_then(|w| w.document()).and_then(|d| d.get_element_by_id("result")) {
             el.set_text_content(Some(text));
         }
     }
 
     pub async fn fetch(url: &str) -> Result<Vec<u8>, String> {
         let window = web_sys::window().ok_or("no window")?;
-        let resp = JsFuture::from(window.fetch_with_str(url))
-            .await
-            .map_err(|e| format!("fetch {url}: {e:?}"))?;
+        let resp = JsFuture::from(window.fetch_with_str(url)).await.map_err(|e| format!("fetch {url}: {e:?}"))?;
         let resp: web_sys::Response = resp.dyn_into().map_err(|_| format!("fetch {url}: not a Response"))?;
         if !resp.ok() {
             return Err(format!("fetch {url}: HTTP {}", resp.status()));
@@ -375,19 +332,11 @@ mod web {
 #[cfg(target_arch = "wasm32")]
 fn main() {
     std::panic::set_hook(Box::new(|info| {
-        web::report(&format!(
-            "{{\"ok\": false, \"error\": {}}}",
-            json_s(&format!("panic: {info}"))
-        ));
+        web::report(&format!("{{\"ok\": false, \"error\": {}}}", json_s(&format!("panic: {info}"))));
     }));
     wasm_bindgen_futures::spawn_local(async {
-        let files = async {
-            Ok((
-                web::fetch("tiny.safetensors").await?,
-                web::fetch("tiny_io.safetensors").await?,
-            ))
-        }
-        .await;
+        let files =
+            async { Ok((web::fetch("tiny.safetensors").await?, web::fetch("tiny_io.safetensors").await?)) }.await;
         let adapter = web_sys::window()
             .and_then(|w| w.document())
             .and_then(|d| d.get_element_by_id("adapter"))

@@ -15,6 +15,12 @@ export LP_NUM_THREADS=${LP_NUM_THREADS:-2}
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp/xdg-runtime-$(id -u)}
 mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"
 
+echo "== style: rustfmt (rustfmt.toml) and clippy with warnings as errors (native, Python binding, wasm)"
+cargo fmt --all --check
+cargo clippy -q --release --all-targets -- -D warnings
+PYO3_PYTHON="$MFOS_PYTHON" cargo clippy -q --release -p mfos-python -- -D warnings
+cargo clippy -q --release -p mfos-web --target wasm32-unknown-unknown -- -D warnings
+
 echo "== goldens (base-width and ViT-B kernel cases into tests/golden/generated/)"
 "$MFOS_PYTHON" weights_convert/make_goldens.py --large --out-dir tests/golden
 

@@ -2,6 +2,10 @@
 //!
 //! Layers (arrows point one way): `estimator` -> (`model`, `geometry`, `data`);
 //! `model` -> `gpu`; `geometry` and `data` never import `gpu` or `model`.
+// On wasm32 wgpu's handles are neither Send nor Sync (one JS thread); the
+// Arcs that share them are still the right shape for native.
+#![cfg_attr(target_arch = "wasm32", allow(clippy::arc_with_non_send_sync))]
+
 pub mod data;
 pub mod estimator;
 pub mod geometry;

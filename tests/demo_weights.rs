@@ -32,11 +32,8 @@ fn shipped_weights_estimate_the_demo_queries() {
     let ds = BopDataset::open(&root).unwrap();
     let views = object_views(&ds, "test", 1).unwrap();
     let images: Vec<_> = views.iter().map(|v| load_rgb(&v.rgb_path).unwrap()).collect();
-    let queries: Vec<Query<'_>> = views
-        .iter()
-        .zip(&images)
-        .map(|(v, img)| Query { image: img, k: v.k, bbox: v.bbox_obj.unwrap() })
-        .collect();
+    let queries: Vec<Query<'_>> =
+        views.iter().zip(&images).map(|(v, img)| Query { image: img, k: v.k, bbox: v.bbox_obj.unwrap() }).collect();
     let out = pollster::block_on(est.estimate(&refs, &queries)).unwrap();
     let mut ok = true;
     for (i, (e, v)) in out.iter().zip(&views).enumerate() {

@@ -37,10 +37,7 @@ fn mark_symmetric(root: &Path, obj: u32) {
 fn config(root: &Path, method: &str) -> EvalConfig {
     EvalConfig {
         dataset: root.to_path_buf(),
-        split: SplitMode::Splits {
-            references: "train".into(),
-            queries: "test".into(),
-        },
+        split: SplitMode::Splits { references: "train".into(), queries: "test".into() },
         objects: Vec::new(),
         boxes: BoxSource::Obj,
         method: method.into(),
@@ -61,13 +58,7 @@ fn run(cfg: &EvalConfig, est: Option<&Estimator>, shard: Option<Shard>) -> EvalR
 
 /// A record without its wall times (they differ run to run).
 fn untimed(r: &QueryRecord) -> QueryRecord {
-    QueryRecord {
-        crop_ms: 0.0,
-        network_ms: 0.0,
-        pnp_ms: 0.0,
-        total_ms: 0.0,
-        ..r.clone()
-    }
+    QueryRecord { crop_ms: 0.0, network_ms: 0.0, pnp_ms: 0.0, total_ms: 0.0, ..r.clone() }
 }
 
 fn untimed_summary(r: &EvalReport) -> String {
@@ -84,12 +75,7 @@ fn merged_shards_equal_the_unsharded_evaluation() {
     let cfg = config(&root, "oracle");
     let full = run(&cfg, None, None);
     assert_eq!(full.records.len(), 18);
-    assert_eq!(
-        full.summary.mean.add_01d,
-        100.0,
-        "{}",
-        mfos::estimator::eval::markdown(&full.summary)
-    );
+    assert_eq!(full.summary.mean.add_01d, 100.0, "{}", mfos::estimator::eval::markdown(&full.summary));
     assert_eq!(full.summary.objects[1].metric, "ADD-S");
 
     let dir = root.join("shards");
@@ -117,10 +103,7 @@ fn merged_shards_equal_the_unsharded_evaluation() {
 fn every_nth_split_and_detection_boxes() {
     let root = dataset("e2e_eval_every");
     let mut cfg = config(&root, "oracle");
-    cfg.split = SplitMode::Every {
-        split: "test".into(),
-        n: 3,
-    };
+    cfg.split = SplitMode::Every { split: "test".into(), n: 3 };
     let r = run(&cfg, None, None);
     // 6 test images per object, indices 0 and 3 are references: 4 queries each.
     assert_eq!(r.records.len(), 12);
@@ -162,28 +145,18 @@ fn python() -> Option<PathBuf> {
     if p.is_file() {
         return Some(p);
     }
-    let msg = format!(
-        "python for weights_convert/eval_check.py not found at {} (set MFOS_PYTHON)",
-        p.display()
-    );
+    let msg = format!("python for weights_convert/eval_check.py not found at {} (set MFOS_PYTHON)", p.display());
     common::absent(&msg);
     None
 }
 
 fn python_check(py: &Path, report: &Path) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights_convert/eval_check.py");
-    let out = Command::new(py)
-        .arg(&script)
-        .arg(report)
-        .output()
-        .unwrap_or_else(|e| panic!("running {}: {e}", py.display()));
+    let out =
+        Command::new(py).arg(&script).arg(report).output().unwrap_or_else(|e| panic!("running {}: {e}", py.display()));
     let stdout = String::from_utf8_lossy(&out.stdout);
     eprintln!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
-    assert!(
-        out.status.success(),
-        "eval_check.py disagrees with the Rust evaluation on {}",
-        report.display()
-    );
+    assert!(out.status.success(), "eval_check.py disagrees with the Rust evaluation on {}", report.display());
     assert!(stdout.contains("OK:"));
 }
 
@@ -200,22 +173,13 @@ fn evaluation_numbers_match_python() {
     // Tiny random network: wrong poses, i.e. errors of every size.
     let ckpt = Checkpoint::from_file(&common::golden_dir().join("tiny.safetensors")).unwrap_or_else(|e| panic!("{e}"));
     let model = Mfos::load(common::gpu(), &ckpt).unwrap_or_else(|e| panic!("{e}"));
-    let est = Estimator::new(
-        model,
-        EstimatorOptions {
-            num_refs: 4,
-            ..Default::default()
-        },
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
+    let est =
+        Estimator::new(model, EstimatorOptions { num_refs: 4, ..Default::default() }).unwrap_or_else(|e| panic!("{e}"));
     let mut cfg = config(&root, "tests/golden/tiny.safetensors");
     cfg.img_size = est.img_size();
     let net = run(&cfg, Some(&est), None);
     assert_eq!(net.records.len(), 18);
-    assert!(
-        net.records.iter().any(|r| r.pose.is_some()),
-        "the tiny network should give some (wrong) poses"
-    );
+    assert!(net.records.iter().any(|r| r.pose.is_some()), "the tiny network should give some (wrong) poses");
     let path = root.join("network.json");
     net.save(&path).unwrap_or_else(|e| panic!("{e}"));
     python_check(&py, &path);

@@ -26,33 +26,20 @@ fn estimator(opts: EstimatorOptions) -> Estimator {
 fn check_valid(i: usize, e: &Estimate, n: usize) {
     match &e.result {
         Ok(p) => {
-            assert!(
-                p.pose.r.is_finite() && p.pose.t.is_finite(),
-                "query {i}: non-finite pose"
-            );
+            assert!(p.pose.r.is_finite() && p.pose.t.is_finite(), "query {i}: non-finite pose");
             let rtr = p.pose.r.transpose() * p.pose.r;
             assert!(
-                (rtr - glam::DMat3::IDENTITY)
-                    .to_cols_array()
-                    .iter()
-                    .all(|x| x.abs() < 1e-6),
+                (rtr - glam::DMat3::IDENTITY).to_cols_array().iter().all(|x| x.abs() < 1e-6),
                 "query {i}: R not a rotation"
             );
-            assert!(
-                p.inliers >= 4 && p.inliers <= p.sampled_points,
-                "query {i}: {} inliers",
-                p.inliers
-            );
+            assert!(p.inliers >= 4 && p.inliers <= p.sampled_points, "query {i}: {} inliers", p.inliers);
             assert!(p.mean_confidence.is_finite(), "query {i}");
         }
         Err(why) => assert!(!why.to_string().is_empty(), "query {i}: empty reason"),
     }
     let maps = e.maps.as_ref().expect("a cropped query has maps");
     assert_eq!((maps.size, maps.coords.len(), maps.conf.len()), (n, 3 * n * n, n * n));
-    assert!(
-        maps.conf.iter().all(|c| c.is_finite() && *c > 0.0),
-        "query {i}: confidence must be finite and > 0"
-    );
+    assert!(maps.conf.iter().all(|c| c.is_finite() && *c > 0.0), "query {i}: confidence must be finite and > 0");
     assert!(e.timings.total_ms >= e.timings.network_ms);
 }
 
@@ -61,49 +48,24 @@ fn tiny_network_gives_a_pose_or_a_reason_for_every_query() {
     let dir = dataset();
     let set = RefSet::load(dir.join("refsets/obj_000001.json")).unwrap_or_else(|e| panic!("{e}"));
     // query_batch 3 with 8 queries + 1 bad one: chunks of 3, 3, 2 packed queries.
-    let est = estimator(EstimatorOptions {
-        num_refs: 4,
-        query_batch: 3,
-        ..EstimatorOptions::default()
-    });
+    let est = estimator(EstimatorOptions { num_refs: 4, query_batch: 3, ..EstimatorOptions::default() });
     let refs = est.references_from_refset(&set).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(refs.views.len(), 4, "FPS keeps num_refs views");
-    assert!(
-        refs.views.iter().all(|v| v.pointmap_pixels > 0),
-        "each reference crop shows its proxy"
-    );
+    assert!(refs.views.iter().all(|v| v.pointmap_pixels > 0), "each reference crop shows its proxy");
 
     let ds = BopDataset::open(&dir).unwrap_or_else(|e| panic!("{e}"));
     let views = object_views(&ds, "test", 1).unwrap_or_else(|e| panic!("{e}"));
-    let images: Vec<_> = views
-        .iter()
-        .map(|v| load_rgb(&v.rgb_path).unwrap_or_else(|e| panic!("{e}")))
-        .collect();
+    let images: Vec<_> = views.iter().map(|v| load_rgb(&v.rgb_path).unwrap_or_else(|e| panic!("{e}"))).collect();
     let mut queries: Vec<Query<'_>> = views
         .iter()
         .zip(&images)
-        .map(|(v, img)| Query {
-            image: img,
-            k: v.k,
-            bbox: v.bbox_obj.unwrap_or_default(),
-        })
+        .map(|(v, img)| Query { image: img, k: v.k, bbox: v.bbox_obj.unwrap_or_default() })
         .collect();
-    queries.insert(
-        2,
-        Query {
-            image: &images[0],
-            k: views[0].k,
-            bbox: [1.0, 1.0, 0.0, 0.0],
-        },
-    );
+    queries.insert(2, Query { image: &images[0], k: views[0].k, bbox: [1.0, 1.0, 0.0, 0.0] });
 
     let out = pollster::block_on(est.estimate(&refs, &queries)).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(out.len(), queries.len());
-    assert!(
-        matches!(out[2].result, Err(NoPose::InvalidQuery(_))),
-        "{:?}",
-        out[2].result
-    );
+    assert!(matches!(out[2].result, Err(NoPose::InvalidQuery(_))), "{:?}", out[2].result);
     let n = est.img_size();
     for (i, e) in out.iter().enumerate().filter(|(i, _)| *i != 2) {
         check_valid(i, e, n);
@@ -119,12 +81,7 @@ fn tiny_network_gives_a_pose_or_a_reason_for_every_query() {
     // Packing does not change a query's network output: query 0 alone vs in the batch.
     let alone = pollster::block_on(est.estimate(&refs, &queries[..1])).unwrap_or_else(|e| panic!("{e}"));
     let (a, b) = (alone[0].maps.as_ref().unwrap(), out[0].maps.as_ref().unwrap());
-    let diff = a
-        .coords
-        .iter()
-        .zip(&b.coords)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
+    let diff = a.coords.iter().zip(&b.coords).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
     assert!(diff < 1e-4, "packed vs single query coords differ by {diff}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -25,12 +25,7 @@ fn crops_match_opencv_warp_affine() {
         let ours = crop_image(&img, &crop, n).unwrap();
         let cv = fx.u8(&format!("crop_{i}"));
         assert_eq!(ours.as_raw().len(), cv.len(), "crop {i} size");
-        let diffs: Vec<f64> = ours
-            .as_raw()
-            .iter()
-            .zip(&cv)
-            .map(|(a, b)| (*a as f64 - *b as f64).abs())
-            .collect();
+        let diffs: Vec<f64> = ours.as_raw().iter().zip(&cv).map(|(a, b)| (*a as f64 - *b as f64).abs()).collect();
         let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
         let max = diffs.iter().cloned().fold(0.0, f64::max);
         println!("crop {i:2}: x0={x0:7.2} y0={y0:7.2} L={side:6.2} N={n:2}  mean|diff|={mean:.4}  max|diff|={max}");
@@ -51,27 +46,17 @@ fn crop_intrinsics_agree_with_projection() {
             r.random_range(200.0..400.0),
             r.random_range(150.0..300.0),
         );
-        let crop = CropBox::new(
-            r.random_range(-50.0..500.0),
-            r.random_range(-50.0..400.0),
-            r.random_range(20.0..400.0),
-        )
-        .unwrap();
+        let crop =
+            CropBox::new(r.random_range(-50.0..500.0), r.random_range(-50.0..400.0), r.random_range(20.0..400.0))
+                .unwrap();
         let n = r.random_range(16..300usize);
         let kc = crop.intrinsics(&k, n);
-        let p = DVec3::new(
-            r.random_range(-0.3..0.3),
-            r.random_range(-0.3..0.3),
-            r.random_range(0.2..3.0),
-        );
+        let p = DVec3::new(r.random_range(-0.3..0.3), r.random_range(-0.3..0.3), r.random_range(0.2..3.0));
         let (u, v) = k.project(p).unwrap();
         let full = DVec2::new(u, v);
         let (uc, vc) = kc.project(p).unwrap();
         let mapped = crop.full_to_crop(n, full);
-        assert!(
-            (mapped - DVec2::new(uc, vc)).length() < 1e-9 * (1.0 + mapped.length()),
-            "{mapped} vs ({uc}, {vc})"
-        );
+        assert!((mapped - DVec2::new(uc, vc)).length() < 1e-9 * (1.0 + mapped.length()), "{mapped} vs ({uc}, {vc})");
         let back = crop.crop_to_full(n, mapped);
         assert!((back - full).length() < 1e-9 * (1.0 + full.length()));
         let m = crop.affine_full_to_crop(n);
@@ -95,20 +80,14 @@ fn crop_geometry_conventions() {
     // Reference crop from the projected proxy corners.
     let k = Intrinsics::new(500.0, 500.0, 319.5, 239.5);
     let pose = Pose::new(glam::DMat3::IDENTITY, DVec3::new(0.0, 0.0, 1.0));
-    let proxy = ProxyBox {
-        centre: [0.0; 3],
-        size: [0.2, 0.2, 0.2],
-    };
+    let proxy = ProxyBox { centre: [0.0; 3], size: [0.2, 0.2, 0.2] };
     let c = CropBox::for_proxy(&k, &pose, &proxy, 1.0).unwrap();
     // Nearest face at z = 0.9: half width 500 * 0.1 / 0.9 px around the principal point.
     let half = 500.0 * 0.1 / 0.9;
     assert!((c.side - 2.0 * half).abs() < 1e-9, "{c:?}");
     assert!((c.x0 - (319.5 + 0.5 - half)).abs() < 1e-9);
     let behind = Pose::new(glam::DMat3::IDENTITY, DVec3::new(0.0, 0.0, 0.05));
-    assert!(matches!(
-        CropBox::for_proxy(&k, &behind, &proxy, 1.2),
-        Err(GeometryError::CornerBehindCamera { .. })
-    ));
+    assert!(matches!(CropBox::for_proxy(&k, &behind, &proxy, 1.2), Err(GeometryError::CornerBehindCamera { .. })));
 }
 
 #[test]
@@ -120,31 +99,12 @@ fn crop_edge_cases_and_errors() {
     // Identity crop reproduces the image.
     let id = crop_image(&img, &CropBox::new(0.0, 0.0, 8.0).unwrap(), 8).unwrap();
     assert_eq!(&id.as_raw()[..3], &[200, 100, 50]);
-    assert!(matches!(
-        CropBox::new(0.0, 0.0, 0.0),
-        Err(GeometryError::InvalidCrop { .. })
-    ));
-    assert!(matches!(
-        CropBox::new(f64::NAN, 0.0, 1.0),
-        Err(GeometryError::InvalidCrop { .. })
-    ));
-    assert!(matches!(
-        CropBox::from_bbox([0.0, 0.0, 0.0, 0.0], 1.2),
-        Err(GeometryError::InvalidBox { .. })
-    ));
-    assert!(matches!(
-        CropBox::from_bbox([0.0, 0.0, 1.0, 1.0], -1.0),
-        Err(GeometryError::InvalidScale(_))
-    ));
-    assert!(matches!(
-        CropBox::from_points(&[], 1.2),
-        Err(GeometryError::NoPoints(0))
-    ));
-    let bad = CropBox {
-        x0: 0.0,
-        y0: 0.0,
-        side: -3.0,
-    };
+    assert!(matches!(CropBox::new(0.0, 0.0, 0.0), Err(GeometryError::InvalidCrop { .. })));
+    assert!(matches!(CropBox::new(f64::NAN, 0.0, 1.0), Err(GeometryError::InvalidCrop { .. })));
+    assert!(matches!(CropBox::from_bbox([0.0, 0.0, 0.0, 0.0], 1.2), Err(GeometryError::InvalidBox { .. })));
+    assert!(matches!(CropBox::from_bbox([0.0, 0.0, 1.0, 1.0], -1.0), Err(GeometryError::InvalidScale(_))));
+    assert!(matches!(CropBox::from_points(&[], 1.2), Err(GeometryError::NoPoints(0))));
+    let bad = CropBox { x0: 0.0, y0: 0.0, side: -3.0 };
     assert!(crop_image(&img, &bad, 4).is_err());
     assert!(matches!(
         crop_image(&img, &CropBox::new(0.0, 0.0, 4.0).unwrap(), 0),
@@ -161,7 +121,8 @@ fn normalize_chw_layout_and_values() {
     img.put_pixel(2, 1, image::Rgb([255, 0, 128]));
     let t = normalize_chw(&img);
     assert_eq!(t.len(), 3 * 6);
-    let idx = 1 * 3 + 2;
+    let (row, col, width) = (1, 2, 3);
+    let idx = row * width + col;
     assert!((t[idx] - (1.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0]).abs() < 1e-6);
     assert!((t[6 + idx] - (0.0 - IMAGENET_MEAN[1]) / IMAGENET_STD[1]).abs() < 1e-6);
     assert!((t[12 + idx] - (128.0 / 255.0 - IMAGENET_MEAN[2]) / IMAGENET_STD[2]).abs() < 1e-6);

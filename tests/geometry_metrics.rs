@@ -41,10 +41,7 @@ fn symmetric_object_add_s_zero_add_not() {
     // A cube rotated by 90 deg about z maps its vertex set onto itself.
     let model = cube_corners(0.05);
     let gt = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 1.0));
-    let est = Pose::new(
-        DMat3::from_rotation_z(std::f64::consts::FRAC_PI_2),
-        DVec3::new(0.0, 0.0, 1.0),
-    );
+    let est = Pose::new(DMat3::from_rotation_z(std::f64::consts::FRAC_PI_2), DVec3::new(0.0, 0.0, 1.0));
     let adds = add_s(&model, &gt, &est).unwrap();
     let a = add(&model, &gt, &est).unwrap();
     assert!(adds < 1e-12, "ADD-S {adds}");
@@ -58,10 +55,7 @@ fn symmetric_object_add_s_zero_add_not() {
 fn rotation_error_hand_computed() {
     let gt = Pose::new(DMat3::from_rotation_x(0.3), DVec3::Z);
     for deg in [0.0f64, 1.0, 10.0, 90.0, 179.0, 180.0] {
-        let est = Pose::new(
-            DMat3::from_axis_angle(DVec3::new(1.0, 2.0, 2.0) / 3.0, deg.to_radians()) * gt.r,
-            DVec3::Z,
-        );
+        let est = Pose::new(DMat3::from_axis_angle(DVec3::new(1.0, 2.0, 2.0) / 3.0, deg.to_radians()) * gt.r, DVec3::Z);
         assert!((rotation_error_deg(&gt, &est) - deg).abs() < 1e-5, "{deg}");
     }
 }
@@ -84,20 +78,11 @@ fn proj2d_hand_computed() {
 fn add_s_kdtree_is_exact_and_fast() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let model: Vec<DVec3> = (0..10_000)
-        .map(|_| {
-            DVec3::new(
-                rng.random_range(-0.1..0.1),
-                rng.random_range(-0.05..0.05),
-                rng.random_range(-0.03..0.03),
-            )
-        })
+        .map(|_| DVec3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.05..0.05), rng.random_range(-0.03..0.03)))
         .collect();
     let idx = ModelIndex::new(&model).unwrap();
     let gt = Pose::new(DMat3::from_rotation_y(0.2), DVec3::new(0.0, 0.0, 0.8));
-    let est = Pose::new(
-        DMat3::from_rotation_y(0.23) * DMat3::from_rotation_x(0.05),
-        DVec3::new(0.004, -0.002, 0.81),
-    );
+    let est = Pose::new(DMat3::from_rotation_y(0.23) * DMat3::from_rotation_x(0.05), DVec3::new(0.004, -0.002, 0.81));
     let fast = idx.add_s(&gt, &est).unwrap();
     // Brute force on a subset of query vertices vs the tree.
     let rt = est.r.transpose();
@@ -111,19 +96,12 @@ fn add_s_kdtree_is_exact_and_fast() {
         .take(500)
         .map(|x| {
             let p = gt.apply(*x);
-            model
-                .iter()
-                .map(|y| est.apply(*y).distance(p))
-                .fold(f64::INFINITY, f64::min)
+            model.iter().map(|y| est.apply(*y).distance(p)).fold(f64::INFINITY, f64::min)
         })
         .sum::<f64>()
         / 500.0;
-    let tree_adds: f64 = model
-        .iter()
-        .take(500)
-        .map(|x| idx.nearest_distance(rt * (gt.apply(*x) - est.t)))
-        .sum::<f64>()
-        / 500.0;
+    let tree_adds: f64 =
+        model.iter().take(500).map(|x| idx.nearest_distance(rt * (gt.apply(*x) - est.t))).sum::<f64>() / 500.0;
     assert!((brute_adds - tree_adds).abs() < 1e-12);
     // Its speed against brute force is measured by examples/bench_geometry.rs.
     assert!(fast <= idx.add(&gt, &est).unwrap());

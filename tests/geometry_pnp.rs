@@ -21,20 +21,12 @@ fn k0() -> Intrinsics {
 fn problem(r: &mut ChaCha8Rng, n: usize, planar: bool, noise: f64) -> (Pose, Vec<DVec3>, Vec<DVec2>) {
     let pose = random_pose(r, 1.0);
     let tilt = geometry_common::random_rotation(r);
-    let off = DVec3::new(
-        r.random_range(-0.05..0.05),
-        r.random_range(-0.05..0.05),
-        r.random_range(-0.05..0.05),
-    );
+    let off = DVec3::new(r.random_range(-0.05..0.05), r.random_range(-0.05..0.05), r.random_range(-0.05..0.05));
     let k = k0();
     let mut obj = Vec::new();
     let mut img = Vec::new();
     while obj.len() < n {
-        let mut p = DVec3::new(
-            r.random_range(-0.15..0.15),
-            r.random_range(-0.15..0.15),
-            r.random_range(-0.15..0.15),
-        );
+        let mut p = DVec3::new(r.random_range(-0.15..0.15), r.random_range(-0.15..0.15), r.random_range(-0.15..0.15));
         if planar {
             p.z = 0.0;
             p = tilt * p;
@@ -102,10 +94,7 @@ fn ransac_with_outliers() {
             for p in img.iter_mut().take(n_out) {
                 *p = DVec2::new(r.random_range(0.0..640.0), r.random_range(0.0..480.0));
             }
-            let opts = RansacOptions {
-                seed: case as u64,
-                ..Default::default()
-            };
+            let opts = RansacOptions { seed: case as u64, ..Default::default() };
             let res = solve_pnp_ransac(&obj, &img, &k, None, &opts).unwrap();
             let re = rotation_error(&gt, &res.pose).to_degrees();
             let te = (res.pose.t - gt.t).length();
@@ -137,12 +126,7 @@ fn lm_polish_reduces_reprojection_error() {
     let k = k0();
     let p0 = solve_pnp(&obj, &img, &k, None).unwrap();
     let p1 = refine_lm(&obj, &img, &k, None, &p0, 20).unwrap();
-    let err = |p: &Pose| {
-        mfos::geometry::reprojection_errors(&obj, &img, &k, p)
-            .iter()
-            .map(|e| e * e)
-            .sum::<f64>()
-    };
+    let err = |p: &Pose| mfos::geometry::reprojection_errors(&obj, &img, &k, p).iter().map(|e| e * e).sum::<f64>();
     assert!(err(&p1) <= err(&p0) + 1e-9, "{} > {}", err(&p1), err(&p0));
 }
 
@@ -155,111 +139,52 @@ fn pnp_input_errors() {
     let e = solve_pnp(&obj[..3], &img[..3], &k, None).unwrap_err();
     assert_eq!(e, GeometryError::TooFewPoints(3));
     assert_eq!(e.to_string(), "pnp: need at least 4 correspondences, got 3");
-    assert!(matches!(
-        solve_pnp_ransac(&obj[..3], &img[..3], &k, None, &opts),
-        Err(GeometryError::TooFewPoints(3))
-    ));
-    assert!(matches!(
-        solve_pnp(&obj, &img[..9], &k, None),
-        Err(GeometryError::LengthMismatch { .. })
-    ));
+    assert!(matches!(solve_pnp_ransac(&obj[..3], &img[..3], &k, None, &opts), Err(GeometryError::TooFewPoints(3))));
+    assert!(matches!(solve_pnp(&obj, &img[..9], &k, None), Err(GeometryError::LengthMismatch { .. })));
     let mut bad = obj.clone();
     bad[4].y = f64::NAN;
     assert!(matches!(
         solve_pnp(&bad, &img, &k, None),
-        Err(GeometryError::NonFiniteInput {
-            what: "object point",
-            index: 4
-        })
+        Err(GeometryError::NonFiniteInput { what: "object point", index: 4 })
     ));
     let mut badi = img.clone();
     badi[2].x = f64::INFINITY;
     assert!(matches!(
         solve_pnp_ransac(&obj, &badi, &k, None, &opts),
-        Err(GeometryError::NonFiniteInput {
-            what: "image point",
-            index: 2
-        })
+        Err(GeometryError::NonFiniteInput { what: "image point", index: 2 })
     ));
-    assert!(matches!(
-        solve_pnp(&obj, &img, &k, Some(&[1.0; 3])),
-        Err(GeometryError::WeightLengthMismatch { .. })
-    ));
+    assert!(matches!(solve_pnp(&obj, &img, &k, Some(&[1.0; 3])), Err(GeometryError::WeightLengthMismatch { .. })));
     let mut w = vec![1.0; 10];
     w[1] = -1.0;
-    assert!(matches!(
-        solve_pnp(&obj, &img, &k, Some(&w)),
-        Err(GeometryError::BadWeight { index: 1, .. })
-    ));
-    assert!(matches!(
-        solve_pnp(&obj, &img, &k, Some(&[0.0; 10])),
-        Err(GeometryError::Degenerate(_))
-    ));
+    assert!(matches!(solve_pnp(&obj, &img, &k, Some(&w)), Err(GeometryError::BadWeight { index: 1, .. })));
+    assert!(matches!(solve_pnp(&obj, &img, &k, Some(&[0.0; 10])), Err(GeometryError::Degenerate(_))));
     // Collinear and identical object points.
-    let line: Vec<DVec3> = (0..10)
-        .map(|i| DVec3::new(0.01 * i as f64, 0.02 * i as f64, 0.5))
-        .collect();
+    let line: Vec<DVec3> = (0..10).map(|i| DVec3::new(0.01 * i as f64, 0.02 * i as f64, 0.5)).collect();
     assert!(matches!(solve_pnp(&line, &img, &k, None), Err(GeometryError::Degenerate(m)) if m.contains("collinear")));
-    assert!(matches!(
-        solve_pnp_ransac(&line, &img, &k, None, &opts),
-        Err(GeometryError::Degenerate(_))
-    ));
+    assert!(matches!(solve_pnp_ransac(&line, &img, &k, None, &opts), Err(GeometryError::Degenerate(_))));
     let same = vec![DVec3::new(0.1, 0.2, 0.3); 10];
     assert!(matches!(solve_pnp(&same, &img, &k, None), Err(GeometryError::Degenerate(m)) if m.contains("identical")));
     let same_img = vec![DVec2::new(100.0, 100.0); 10];
     assert!(matches!(solve_pnp(&obj, &same_img, &k, None), Err(GeometryError::Degenerate(m)) if m.contains("image")));
     // Non-invertible intrinsics.
-    for bk in [
-        Intrinsics::new(0.0, 500.0, 320.0, 240.0),
-        Intrinsics::new(500.0, f64::NAN, 320.0, 240.0),
-    ] {
-        assert!(matches!(
-            solve_pnp(&obj, &img, &bk, None),
-            Err(GeometryError::InvalidIntrinsics { .. })
-        ));
-        assert!(matches!(
-            solve_pnp_ransac(&obj, &img, &bk, None, &opts),
-            Err(GeometryError::InvalidIntrinsics { .. })
-        ));
+    for bk in [Intrinsics::new(0.0, 500.0, 320.0, 240.0), Intrinsics::new(500.0, f64::NAN, 320.0, 240.0)] {
+        assert!(matches!(solve_pnp(&obj, &img, &bk, None), Err(GeometryError::InvalidIntrinsics { .. })));
+        assert!(matches!(solve_pnp_ransac(&obj, &img, &bk, None, &opts), Err(GeometryError::InvalidIntrinsics { .. })));
     }
     // Bad options.
     for o in [
-        RansacOptions {
-            threshold_px: 0.0,
-            ..opts
-        },
-        RansacOptions {
-            confidence: 1.0,
-            ..opts
-        },
-        RansacOptions {
-            max_iterations: 0,
-            ..opts
-        },
+        RansacOptions { threshold_px: 0.0, ..opts },
+        RansacOptions { confidence: 1.0, ..opts },
+        RansacOptions { max_iterations: 0, ..opts },
     ] {
-        assert!(matches!(
-            solve_pnp_ransac(&obj, &img, &k, None, &o),
-            Err(GeometryError::InvalidOption { .. })
-        ));
+        assert!(matches!(solve_pnp_ransac(&obj, &img, &k, None, &o), Err(GeometryError::InvalidOption { .. })));
     }
     // Pure garbage: error or a pose, never a panic.
     let mut r = rng(6);
-    let junk_o: Vec<DVec3> = (0..50)
-        .map(|_| DVec3::new(r.random(), r.random(), r.random()))
-        .collect();
-    let junk_i: Vec<DVec2> = (0..50)
-        .map(|_| DVec2::new(r.random_range(0.0..640.0), r.random_range(0.0..480.0)))
-        .collect();
-    let _ = solve_pnp_ransac(
-        &junk_o,
-        &junk_i,
-        &k,
-        None,
-        &RansacOptions {
-            threshold_px: 0.5,
-            ..opts
-        },
-    );
+    let junk_o: Vec<DVec3> = (0..50).map(|_| DVec3::new(r.random(), r.random(), r.random())).collect();
+    let junk_i: Vec<DVec2> =
+        (0..50).map(|_| DVec2::new(r.random_range(0.0..640.0), r.random_range(0.0..480.0))).collect();
+    let _ = solve_pnp_ransac(&junk_o, &junk_i, &k, None, &RansacOptions { threshold_px: 0.5, ..opts });
 }
 
 struct Set {
@@ -298,9 +223,7 @@ impl Set {
                     gt: pose(&gr[9 * i..9 * i + 9], &gt[3 * i..3 * i + 3]),
                     cv: pose(&cr[9 * i..9 * i + 9], &ct[3 * i..3 * i + 3]),
                     cv_ok: st[2 * i] > 0.5,
-                    obj: (a..b)
-                        .map(|j| DVec3::new(obj[3 * j], obj[3 * j + 1], obj[3 * j + 2]))
-                        .collect(),
+                    obj: (a..b).map(|j| DVec3::new(obj[3 * j], obj[3 * j + 1], obj[3 * j + 2])).collect(),
                     img: (a..b).map(|j| DVec2::new(img[2 * j], img[2 * j + 1])).collect(),
                 }
             })
@@ -337,11 +260,7 @@ fn compare_with_opencv(label: &str, cases: &[(f64, f64, f64, f64)]) -> f64 {
         }
     }
     let frac = ok as f64 / cases.len() as f64;
-    println!(
-        "{label}: ours no worse than OpenCV on {ok}/{} cases ({:.1}%)",
-        cases.len(),
-        100.0 * frac
-    );
+    println!("{label}: ours no worse than OpenCV on {ok}/{} cases ({:.1}%)", cases.len(), 100.0 * frac);
     let col = |i: usize, s: f64| cases.iter().map(|c| [c.0, c.1, c.2, c.3][i] * s).collect::<Vec<_>>();
     summary("ours rot err (deg)", &col(0, 180.0 / std::f64::consts::PI));
     summary("opencv rot err (deg)", &col(2, 180.0 / std::f64::consts::PI));
@@ -352,9 +271,7 @@ fn compare_with_opencv(label: &str, cases: &[(f64, f64, f64, f64)]) -> f64 {
 
 #[test]
 fn sqpnp_vs_opencv_fixtures() {
-    let set = Set {
-        fx: Fixture::load("pnp_sqpnp.safetensors"),
-    };
+    let set = Set { fx: Fixture::load("pnp_sqpnp.safetensors") };
     let mut cases = Vec::new();
     for p in set.problems() {
         let est = solve_pnp(&p.obj, &p.img, &p.k, None).unwrap();
@@ -363,12 +280,7 @@ fn sqpnp_vs_opencv_fixtures() {
         } else {
             (f64::INFINITY, f64::INFINITY)
         };
-        cases.push((
-            rotation_error(&p.gt, &est),
-            (est.t - p.gt.t).length(),
-            cv_err.0,
-            cv_err.1,
-        ));
+        cases.push((rotation_error(&p.gt, &est), (est.t - p.gt.t).length(), cv_err.0, cv_err.1));
     }
     let frac = compare_with_opencv("solvePnP(SQPNP), no RANSAC", &cases);
     assert!(frac >= 0.95, "ours worse than OpenCV on more than 5% of the cases");
@@ -385,9 +297,7 @@ fn sqpnp_vs_opencv_fixtures() {
 /// and ADD) are asserted overall.
 #[test]
 fn ransac_vs_opencv_fixtures() {
-    let set = Set {
-        fx: Fixture::load("pnp_ransac.safetensors"),
-    };
+    let set = Set { fx: Fixture::load("pnp_ransac.safetensors") };
     let status = set.fx.f64("cv_status");
     let problems = set.problems();
     for lm in [false, true] {
@@ -395,11 +305,7 @@ fn ransac_vs_opencv_fixtures() {
         let mut same_set = Vec::new();
         let (mut add_ours, mut add_cv) = (Vec::new(), Vec::new());
         for (i, p) in problems.iter().enumerate() {
-            let opts = RansacOptions {
-                seed: i as u64,
-                refine_lm: lm,
-                ..Default::default()
-            };
+            let opts = RansacOptions { seed: i as u64, refine_lm: lm, ..Default::default() };
             let res = solve_pnp_ransac(&p.obj, &p.img, &p.k, None, &opts).unwrap();
             assert!(p.cv_ok, "OpenCV failed on fixture {i}");
             let c = (
@@ -423,27 +329,16 @@ fn ransac_vs_opencv_fixtures() {
         println!("{label}: per-case no worse on {:.1}% of all cases", 100.0 * all);
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         let col = |i: usize| cases.iter().map(|c| [c.0, c.1, c.2, c.3][i]).collect::<Vec<_>>();
-        for (ours, cv, what) in [
-            (col(0), col(2), "rotation"),
-            (col(1), col(3), "translation"),
-            (add_ours.clone(), add_cv.clone(), "ADD"),
-        ] {
+        for (ours, cv, what) in
+            [(col(0), col(2), "rotation"), (col(1), col(3), "translation"), (add_ours.clone(), add_cv.clone(), "ADD")]
+        {
             assert!(mean(&ours) <= mean(&cv), "{label}: mean {what} error worse than OpenCV");
-            assert!(
-                pct(&ours, 0.5) <= pct(&cv, 0.5) * 1.02,
-                "{label}: median {what} error worse than OpenCV"
-            );
-            assert!(
-                pct(&ours, 0.9) <= pct(&cv, 0.9) * 1.02,
-                "{label}: p90 {what} error worse than OpenCV"
-            );
+            assert!(pct(&ours, 0.5) <= pct(&cv, 0.5) * 1.02, "{label}: median {what} error worse than OpenCV");
+            assert!(pct(&ours, 0.9) <= pct(&cv, 0.9) * 1.02, "{label}: p90 {what} error worse than OpenCV");
         }
         if !lm {
             assert!(same_set.len() >= 50, "too few comparable cases");
-            assert!(
-                same >= 0.95,
-                "ours worse than OpenCV on more than 5% of the equal-inlier cases"
-            );
+            assert!(same >= 0.95, "ours worse than OpenCV on more than 5% of the equal-inlier cases");
         }
     }
 }
@@ -453,16 +348,10 @@ fn sqpnp_rotation_only_sanity() {
     // Identity pose, object in front: exact.
     let k = k0();
     let pose = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 1.0));
-    let obj: Vec<DVec3> = [
-        (0.1, 0.1, 0.0),
-        (-0.1, 0.1, 0.05),
-        (0.1, -0.1, -0.05),
-        (-0.1, -0.1, 0.0),
-        (0.0, 0.05, 0.1),
-    ]
-    .iter()
-    .map(|&(x, y, z)| DVec3::new(x, y, z))
-    .collect();
+    let obj: Vec<DVec3> = [(0.1, 0.1, 0.0), (-0.1, 0.1, 0.05), (0.1, -0.1, -0.05), (-0.1, -0.1, 0.0), (0.0, 0.05, 0.1)]
+        .iter()
+        .map(|&(x, y, z)| DVec3::new(x, y, z))
+        .collect();
     let img: Vec<DVec2> = obj
         .iter()
         .map(|p| {

@@ -80,16 +80,8 @@ struct Cmp {
 
 fn compare(proxy: &ProxyBox, kind: ProxyKind, k: &Intrinsics, pose: &Pose, n: usize) -> Cmp {
     let pm = proxy_pointmap(proxy, kind, k, pose, n).unwrap();
-    let refs: Vec<Option<(DVec3, f64)>> = (0..n * n)
-        .map(|p| ray_cast(proxy, kind, k, pose, p % n, p / n))
-        .collect();
-    let mut c = Cmp {
-        interior: 0,
-        max_err: 0.0,
-        max_depth_err: 0.0,
-        mask_mismatch_interior: 0,
-        mask_mismatch_edge: 0,
-    };
+    let refs: Vec<Option<(DVec3, f64)>> = (0..n * n).map(|p| ray_cast(proxy, kind, k, pose, p % n, p / n)).collect();
+    let mut c = Cmp { interior: 0, max_err: 0.0, max_depth_err: 0.0, mask_mismatch_interior: 0, mask_mismatch_edge: 0 };
     for v in 0..n {
         for u in 0..n {
             let p = v * n + u;
@@ -118,9 +110,7 @@ fn compare(proxy: &ProxyBox, kind: ProxyKind, k: &Intrinsics, pose: &Pose, n: us
             if let Some((nr, z)) = refs[p] {
                 c.interior += 1;
                 let got = pm.at(u, v);
-                let e = (DVec3::new(got[0] as f64, got[1] as f64, got[2] as f64) - nr)
-                    .abs()
-                    .max_element();
+                let e = (DVec3::new(got[0] as f64, got[1] as f64, got[2] as f64) - nr).abs().max_element();
                 c.max_err = c.max_err.max(e);
                 let dz = (pm.depth[p] as f64 - z).abs() / z;
                 c.max_depth_err = c.max_depth_err.max(dz);
@@ -138,10 +128,7 @@ fn head_on(n: usize, f: f64) -> (Intrinsics, Pose, ProxyBox) {
     (
         Intrinsics::new(f, f, c, c),
         Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, 1.0)),
-        ProxyBox {
-            centre: [0.0; 3],
-            size: [0.2, 0.2, 0.2],
-        },
+        ProxyBox { centre: [0.0; 3], size: [0.2, 0.2, 0.2] },
     )
 }
 
@@ -153,10 +140,7 @@ fn cuboid_head_on_analytic() {
     let c = n / 2;
     // Centre pixel: the front face (object z = -0.1), normalized (0, 0, -1), depth 0.9.
     let p = pm.at(c, c);
-    assert!(
-        p[0].abs() < 1e-6 && p[1].abs() < 1e-6 && (p[2] + 1.0).abs() < 1e-6,
-        "{p:?}"
-    );
+    assert!(p[0].abs() < 1e-6 && p[1].abs() < 1e-6 && (p[2] + 1.0).abs() < 1e-6, "{p:?}");
     assert!((pm.depth[c * n + c] - 0.9).abs() < 1e-6);
     // Silhouette: front face half width 100 * 0.1 / 0.9 = 11.1 px -> pixels |du| <= 11.
     for du in -16i64..=16 {
@@ -164,11 +148,7 @@ fn cuboid_head_on_analytic() {
         assert_eq!(pm.valid(u, c), du.abs() <= 11, "du = {du}");
         assert_eq!(pm.valid(c, u), du.abs() <= 11, "dv = {du}");
     }
-    assert_eq!(
-        pm.valid_count(),
-        23 * 23,
-        "watertight: every pixel of the face exactly once"
-    );
+    assert_eq!(pm.valid_count(), 23 * 23, "watertight: every pixel of the face exactly once");
     // Pixel (c + 5, c - 3): n = (X, Y, -1) with X = 5 * 0.9 / 100 / 0.1.
     let p = pm.at(c + 5, c - 3);
     assert!(
@@ -177,9 +157,7 @@ fn cuboid_head_on_analytic() {
     );
     // Seen from the other side (rotated 180 deg about y): the +z face.
     let flip = Pose::new(DMat3::from_rotation_y(std::f64::consts::PI), DVec3::new(0.0, 0.0, 1.0));
-    let p = proxy_pointmap(&proxy, ProxyKind::Cuboid, &k, &flip, n)
-        .unwrap()
-        .at(c, c);
+    let p = proxy_pointmap(&proxy, ProxyKind::Cuboid, &k, &flip, n).unwrap().at(c, c);
     assert!((p[2] - 1.0).abs() < 1e-6, "{p:?}");
 }
 
@@ -190,10 +168,7 @@ fn ellipsoid_head_on_analytic() {
     let pm = proxy_pointmap(&proxy, ProxyKind::Ellipsoid, &k, &pose, n).unwrap();
     let c = n / 2;
     let p = pm.at(c, c);
-    assert!(
-        p[0].abs() < 1e-6 && p[1].abs() < 1e-6 && (p[2] + 1.0).abs() < 1e-6,
-        "{p:?}"
-    );
+    assert!(p[0].abs() < 1e-6 && p[1].abs() < 1e-6 && (p[2] + 1.0).abs() < 1e-6, "{p:?}");
     assert!((pm.depth[c * n + c] - 0.9).abs() < 1e-6);
     // Sphere of radius 0.1 at distance 1: silhouette radius f * tan(asin(0.1)) = 10.05 px.
     for du in -14i64..=14 {
@@ -219,16 +194,8 @@ fn pointmaps_agree_with_ray_cast_on_random_poses() {
         let (mut max_err, mut max_dz, mut interior, mut edge_mismatch) = (0.0f64, 0.0f64, 0, 0);
         for _ in 0..12 {
             let proxy = ProxyBox {
-                centre: [
-                    r.random_range(-0.02..0.02),
-                    r.random_range(-0.02..0.02),
-                    r.random_range(-0.02..0.02),
-                ],
-                size: [
-                    r.random_range(0.05..0.3),
-                    r.random_range(0.05..0.3),
-                    r.random_range(0.05..0.3),
-                ],
+                centre: [r.random_range(-0.02..0.02), r.random_range(-0.02..0.02), r.random_range(-0.02..0.02)],
+                size: [r.random_range(0.05..0.3), r.random_range(0.05..0.3), r.random_range(0.05..0.3)],
             };
             let dist = r.random_range(0.4..1.2);
             let pose = random_pose(&mut r, dist);
@@ -257,38 +224,21 @@ fn pointmaps_agree_with_ray_cast_on_random_poses() {
 fn proxy_partly_behind_camera_or_outside() {
     let n = 64;
     let k = Intrinsics::new(60.0, 60.0, 31.5, 31.5);
-    let proxy = ProxyBox {
-        centre: [0.0; 3],
-        size: [0.2, 0.2, 0.2],
-    };
+    let proxy = ProxyBox { centre: [0.0; 3], size: [0.2, 0.2, 0.2] };
     for kind in [ProxyKind::Cuboid, ProxyKind::Ellipsoid] {
         // Straddles z = 0, camera outside it.
         let wide = Intrinsics::new(25.0, 25.0, 31.5, 31.5);
         let pose = Pose::new(DMat3::from_rotation_y(0.3), DVec3::new(0.13, 0.02, 0.0));
         let c = compare(&proxy, kind, &wide, &pose, n);
         assert_eq!(c.mask_mismatch_interior, 0);
-        assert!(
-            c.interior > 0 && c.max_err < 1e-4,
-            "{kind:?} straddling: {} px, err {}",
-            c.interior,
-            c.max_err
-        );
+        assert!(c.interior > 0 && c.max_err < 1e-4, "{kind:?} straddling: {} px, err {}", c.interior, c.max_err);
         // Camera inside the proxy: every ray hits the far side.
         let pose = Pose::new(DMat3::from_rotation_x(0.2), DVec3::new(0.01, 0.0, 0.02));
         let c = compare(&proxy, kind, &k, &pose, n);
         assert_eq!(c.mask_mismatch_interior, 0);
-        assert!(
-            c.interior > 1000 && c.max_err < 1e-4,
-            "{kind:?} inside: {} px, err {}",
-            c.interior,
-            c.max_err
-        );
+        assert!(c.interior > 1000 && c.max_err < 1e-4, "{kind:?} inside: {} px, err {}", c.interior, c.max_err);
         // Entirely behind the camera, and entirely outside the crop: empty, no panic.
-        for t in [
-            DVec3::new(0.0, 0.0, -1.0),
-            DVec3::new(5.0, 0.0, 1.0),
-            DVec3::new(0.0, -3.0, 0.5),
-        ] {
+        for t in [DVec3::new(0.0, 0.0, -1.0), DVec3::new(5.0, 0.0, 1.0), DVec3::new(0.0, -3.0, 0.5)] {
             let pm = proxy_pointmap(&proxy, kind, &k, &Pose::new(DMat3::IDENTITY, t), n).unwrap();
             assert_eq!(pm.valid_count(), 0, "{kind:?} {t}");
             assert!(pm.coords.iter().all(|v| *v == 0.0) && pm.depth.iter().all(|v| *v == 0.0));
@@ -306,10 +256,7 @@ fn pointmap_layout_and_errors() {
     assert!(proxy_pointmap(&proxy, ProxyKind::Cuboid, &k, &pose, 0).is_err());
     let bad_k = Intrinsics::new(f64::NAN, 1.0, 0.0, 0.0);
     assert!(proxy_pointmap(&proxy, ProxyKind::Cuboid, &bad_k, &pose, 8).is_err());
-    let bad_proxy = ProxyBox {
-        centre: [0.0; 3],
-        size: [0.0, 1.0, 1.0],
-    };
+    let bad_proxy = ProxyBox { centre: [0.0; 3], size: [0.0, 1.0, 1.0] };
     assert!(proxy_pointmap(&bad_proxy, ProxyKind::Ellipsoid, &k, &pose, 8).is_err());
     let bad_pose = Pose::new(DMat3::IDENTITY, DVec3::new(f64::INFINITY, 0.0, 1.0));
     assert!(proxy_pointmap(&proxy, ProxyKind::Cuboid, &k, &bad_pose, 8).is_err());
@@ -321,24 +268,12 @@ fn pointmap_layout_and_errors() {
 /// ray-plane intersection; depth test between overlapping triangles.
 #[test]
 fn rasterizer_perspective_correct_attributes_and_depth_test() {
-    let verts = vec![
-        DVec3::new(-0.3, -0.2, 0.0),
-        DVec3::new(0.35, -0.25, 0.2),
-        DVec3::new(0.0, 0.3, -0.25),
-    ];
+    let verts = vec![DVec3::new(-0.3, -0.2, 0.0), DVec3::new(0.35, -0.25, 0.2), DVec3::new(0.0, 0.3, -0.25)];
     // attributes: u, v, r, g, b
-    let attrs = vec![
-        0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.5, 1.0, 0.0, 0.0, 1.0,
-    ];
-    let mesh = Mesh::new(verts.clone(), vec![[0, 1, 2]])
-        .unwrap()
-        .with_attributes(5, attrs.clone())
-        .unwrap();
+    let attrs = vec![0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.5, 1.0, 0.0, 0.0, 1.0];
+    let mesh = Mesh::new(verts.clone(), vec![[0, 1, 2]]).unwrap().with_attributes(5, attrs.clone()).unwrap();
     let k = Intrinsics::new(120.0, 110.0, 40.0, 36.0);
-    let pose = Pose::new(
-        DMat3::from_rotation_x(0.6) * DMat3::from_rotation_y(-0.4),
-        DVec3::new(0.02, -0.01, 1.0),
-    );
+    let pose = Pose::new(DMat3::from_rotation_x(0.6) * DMat3::from_rotation_y(-0.4), DVec3::new(0.02, -0.01, 1.0));
     let out = rasterize(&mesh, &k, &pose, 80, 72, &RasterOptions::default()).unwrap();
     assert!(out.covered_count() > 500);
     let cam: Vec<DVec3> = verts.iter().map(|v| pose.apply(*v)).collect();
@@ -369,28 +304,16 @@ fn rasterizer_perspective_correct_attributes_and_depth_test() {
     assert!(max_err < 1e-5);
 
     // Depth test: two overlapping squares; the nearer one wins regardless of order.
-    let quad = |z: f64, s: f64| {
-        vec![
-            DVec3::new(-s, -s, z),
-            DVec3::new(s, -s, z),
-            DVec3::new(s, s, z),
-            DVec3::new(-s, s, z),
-        ]
-    };
+    let quad =
+        |z: f64, s: f64| vec![DVec3::new(-s, -s, z), DVec3::new(s, -s, z), DVec3::new(s, s, z), DVec3::new(-s, s, z)];
     for near_first in [true, false] {
-        let (a, b) = if near_first {
-            (quad(0.0, 0.1), quad(0.2, 0.3))
-        } else {
-            (quad(0.2, 0.3), quad(0.0, 0.1))
-        };
+        let (a, b) = if near_first { (quad(0.0, 0.1), quad(0.2, 0.3)) } else { (quad(0.2, 0.3), quad(0.0, 0.1)) };
         let mut v = a;
         v.extend(b);
         let id = |z: f64| if (z == 0.0) == near_first { 1.0f32 } else { 2.0 };
         let attr: Vec<f32> = (0..8).map(|i| if i < 4 { id(0.0) } else { id(1.0) }).collect();
-        let mesh = Mesh::new(v, vec![[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
-            .unwrap()
-            .with_attributes(1, attr)
-            .unwrap();
+        let mesh =
+            Mesh::new(v, vec![[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]]).unwrap().with_attributes(1, attr).unwrap();
         let k = Intrinsics::new(100.0, 100.0, 31.5, 31.5);
         let out = rasterize(
             &mesh,
@@ -401,60 +324,25 @@ fn rasterizer_perspective_correct_attributes_and_depth_test() {
             &RasterOptions::default(),
         )
         .unwrap();
-        assert_eq!(
-            out.attribute(0, 31, 31),
-            1.0,
-            "near square must win (near_first={near_first})"
-        );
+        assert_eq!(out.attribute(0, 31, 31), 1.0, "near square must win (near_first={near_first})");
         assert!((out.depth[31 * 64 + 31] - 1.0).abs() < 1e-6);
         assert_eq!(out.attribute(0, 10, 10), 2.0);
     }
 
     // Back-face culling: the cuboid's visible faces are front faces.
-    let proxy = ProxyBox {
-        centre: [0.0; 3],
-        size: [0.2, 0.2, 0.2],
-    };
+    let proxy = ProxyBox { centre: [0.0; 3], size: [0.2, 0.2, 0.2] };
     let mesh = cuboid_mesh(&proxy).unwrap();
-    let pose = Pose::new(
-        DMat3::from_rotation_y(0.5) * DMat3::from_rotation_x(0.4),
-        DVec3::new(0.0, 0.0, 1.0),
-    );
+    let pose = Pose::new(DMat3::from_rotation_y(0.5) * DMat3::from_rotation_x(0.4), DVec3::new(0.0, 0.0, 1.0));
     let k = Intrinsics::new(100.0, 100.0, 31.5, 31.5);
     let a = rasterize(&mesh, &k, &pose, 64, 64, &RasterOptions::default()).unwrap();
-    let b = rasterize(
-        &mesh,
-        &k,
-        &pose,
-        64,
-        64,
-        &RasterOptions {
-            cull_backfaces: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let b = rasterize(&mesh, &k, &pose, 64, 64, &RasterOptions { cull_backfaces: true, ..Default::default() }).unwrap();
     assert_eq!(a.mask, b.mask);
     assert_eq!(a.attributes, b.attributes);
 
     // Input validation.
     assert!(Mesh::new(vec![DVec3::ZERO], vec![[0, 1, 0]]).is_err());
     assert!(Mesh::new(vec![DVec3::NAN], vec![]).is_err());
-    assert!(Mesh::new(vec![DVec3::ZERO], vec![])
-        .unwrap()
-        .with_attributes(2, vec![0.0])
-        .is_err());
+    assert!(Mesh::new(vec![DVec3::ZERO], vec![]).unwrap().with_attributes(2, vec![0.0]).is_err());
     assert!(rasterize(&mesh, &k, &pose, 0, 4, &RasterOptions::default()).is_err());
-    assert!(rasterize(
-        &mesh,
-        &k,
-        &pose,
-        4,
-        4,
-        &RasterOptions {
-            near: 0.0,
-            ..Default::default()
-        }
-    )
-    .is_err());
+    assert!(rasterize(&mesh, &k, &pose, 4, 4, &RasterOptions { near: 0.0, ..Default::default() }).is_err());
 }

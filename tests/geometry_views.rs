@@ -7,11 +7,7 @@ use rand_chacha::ChaCha8Rng;
 /// A camera at `dist` along direction `dir` (object frame) looking at the origin.
 fn look_from(dir: DVec3, dist: f64) -> Pose {
     let z = -dir.normalize(); // camera z axis points at the object
-    let up = if z.cross(DVec3::Y).length() > 1e-6 {
-        DVec3::Y
-    } else {
-        DVec3::X
-    };
+    let up = if z.cross(DVec3::Y).length() > 1e-6 { DVec3::Y } else { DVec3::X };
     let x = up.cross(z).normalize();
     let y = z.cross(x);
     // Rows of R are the camera axes in the object frame.
@@ -27,21 +23,15 @@ fn axis_views_are_picked_first_among_clusters() {
     let mut poses = Vec::new();
     let mut axis_idx = Vec::new();
     // Many views clustered within ~5 deg of a few directions near +x, +z...
-    for a in 0..6 {
+    for axis in axes {
         for _ in 0..20 {
-            let jitter = DVec3::new(
-                rng.random_range(-0.08..0.08),
-                rng.random_range(-0.08..0.08),
-                rng.random_range(-0.08..0.08),
-            );
-            poses.push(look_from(
-                (axes[a] + DVec3::new(0.4, 0.4, 0.4) + jitter).normalize(),
-                rng.random_range(0.5..1.5),
-            ));
+            let jitter =
+                DVec3::new(rng.random_range(-0.08..0.08), rng.random_range(-0.08..0.08), rng.random_range(-0.08..0.08));
+            poses.push(look_from((axis + DVec3::new(0.4, 0.4, 0.4) + jitter).normalize(), rng.random_range(0.5..1.5)));
         }
         // ... and the 6 axis-aligned views, interleaved at arbitrary positions.
         axis_idx.push(poses.len());
-        poses.push(look_from(axes[a], 1.0));
+        poses.push(look_from(axis, 1.0));
     }
     for start in [FpsStart::Index(axis_idx[0]), FpsStart::Index(axis_idx[3])] {
         let sel = select_views(&poses, DVec3::ZERO, 6, start).unwrap();
@@ -58,13 +48,7 @@ fn axis_views_are_picked_first_among_clusters() {
 fn fps_properties() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let dirs: Vec<DVec3> = (0..200)
-        .map(|_| {
-            DVec3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            )
-        })
+        .map(|_| DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)))
         .filter(|d: &DVec3| d.length() > 0.1)
         .collect();
     // Seeded start: deterministic, and different seeds usually differ.
@@ -80,19 +64,14 @@ fn fps_properties() {
     let ang = |x: DVec3, y: DVec3| x.normalize().dot(y.normalize()).clamp(-1.0, 1.0).acos();
     let mut prev = f64::INFINITY;
     for i in 1..a.len() {
-        let m = a[..i]
-            .iter()
-            .map(|&j| ang(dirs[a[i]], dirs[j]))
-            .fold(f64::INFINITY, f64::min);
+        let m = a[..i].iter().map(|&j| ang(dirs[a[i]], dirs[j])).fold(f64::INFINITY, f64::min);
         assert!(m <= prev + 1e-12);
         prev = m;
     }
     // First: starts at 0; second pick is the farthest from it.
     let f = farthest_point_sampling(&dirs, 2, FpsStart::First).unwrap();
     assert_eq!(f[0], 0);
-    let far = (0..dirs.len())
-        .max_by(|&x, &y| ang(dirs[0], dirs[x]).total_cmp(&ang(dirs[0], dirs[y])))
-        .unwrap();
+    let far = (0..dirs.len()).max_by(|&x, &y| ang(dirs[0], dirs[x]).total_cmp(&ang(dirs[0], dirs[y]))).unwrap();
     assert_eq!(f[1], far);
     // Fewer views than K: all, once each.
     let all = farthest_point_sampling(&dirs[..5], 16, FpsStart::First).unwrap();
@@ -104,10 +83,7 @@ fn fps_properties() {
 fn view_errors() {
     // Camera at the object centre has no direction.
     let p = Pose::new(DMat3::IDENTITY, DVec3::ZERO);
-    assert_eq!(
-        select_views(&[p], DVec3::ZERO, 1, FpsStart::First),
-        Err(GeometryError::DegenerateView(0))
-    );
+    assert_eq!(select_views(&[p], DVec3::ZERO, 1, FpsStart::First), Err(GeometryError::DegenerateView(0)));
     let q = Pose::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, f64::NAN));
     assert_eq!(
         select_views(&[look_from(DVec3::X, 1.0), q], DVec3::ZERO, 2, FpsStart::First),

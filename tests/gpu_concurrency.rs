@@ -18,7 +18,11 @@ fn concurrent_recorders_never_share_live_temporaries() {
                     let x: Vec<f32> = (0..m * k).map(|i| ((i as f32 * 0.37 + seed) % 7.0) - 3.0).collect();
                     let w: Vec<f32> = (0..n * k).map(|i| ((i as f32 * 0.11 + seed) % 5.0) - 2.0).collect();
                     let b = vec![0.25f32; n];
-                    let (tx, tw, tb) = (g.upload("x", &[m, k], &x).unwrap(), g.upload("w", &[n, k], &w).unwrap(), g.upload("b", &[n], &b).unwrap());
+                    let (tx, tw, tb) = (
+                        g.upload("x", &[m, k], &x).unwrap(),
+                        g.upload("w", &[n, k], &w).unwrap(),
+                        g.upload("b", &[n], &b).unwrap(),
+                    );
                     let mut rec = Recorder::new(g);
                     // y and its sum are temporaries dropped before the submit.
                     let out = {
@@ -33,7 +37,11 @@ fn concurrent_recorders_never_share_live_temporaries() {
                         for c in 0..n {
                             let want: f32 = 3.0 * ((0..k).map(|i| x[r * k + i] * w[c * k + i]).sum::<f32>() + 0.25);
                             let d = (got[r * n + c] - want).abs();
-                            assert!(d <= 1e-3 + 1e-4 * want.abs(), "thread {t} iter {it} ({r},{c}): {} vs {want}", got[r * n + c]);
+                            assert!(
+                                d <= 1e-3 + 1e-4 * want.abs(),
+                                "thread {t} iter {it} ({r},{c}): {} vs {want}",
+                                got[r * n + c]
+                            );
                         }
                     }
                 }

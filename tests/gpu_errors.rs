@@ -27,9 +27,17 @@ fn shape_mismatch_names_the_tensor_and_expected_shape() {
     let q = g.upload("q", &[1, 3, 8], &[0.0; 24]).unwrap();
     let k = g.upload("k", &[1, 5, 8], &[0.0; 40]).unwrap();
     let v = g.upload("v_short", &[1, 4, 8], &[0.0; 32]).unwrap();
-    let msg = ops::attention(&mut rec, AttnView::dense(&q, false).unwrap(), AttnView::dense(&k, false).unwrap(), AttnView::dense(&v, false).unwrap(), 1, 2, 4)
-        .unwrap_err()
-        .to_string();
+    let msg = ops::attention(
+        &mut rec,
+        AttnView::dense(&q, false).unwrap(),
+        AttnView::dense(&k, false).unwrap(),
+        AttnView::dense(&v, false).unwrap(),
+        1,
+        2,
+        4,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(msg.contains("v_short") && msg.contains("5 tokens"), "{msg}");
     eprintln!("ok: {msg}");
 }
@@ -64,7 +72,12 @@ fn exceeding_a_device_limit_is_an_error_naming_the_limit() {
     let mut rec = Recorder::new(g);
     let err = ops::linear(&mut rec, &big, &w, &b, Act::None, None).unwrap_err();
     let msg = err.to_string();
-    assert!(matches!(err, GpuError::Limit { .. }) && msg.contains("max_storage_buffer_binding_size") && msg.contains("big_activations"), "{msg}");
+    assert!(
+        matches!(err, GpuError::Limit { .. })
+            && msg.contains("max_storage_buffer_binding_size")
+            && msg.contains("big_activations"),
+        "{msg}"
+    );
     eprintln!("ok: {msg}");
     drop(big);
     rec.submit().unwrap();

@@ -36,7 +36,8 @@ fn cases(g: &Golden, atol: f32) -> Vec<Case> {
 }
 
 fn golden_files() -> Vec<(Golden, f32)> {
-    let mut out = vec![(load_golden(&golden_dir().join("kernels.safetensors")).expect("tests/golden/kernels.safetensors"), ATOL)];
+    let mut out =
+        vec![(load_golden(&golden_dir().join("kernels.safetensors")).expect("tests/golden/kernels.safetensors"), ATOL)];
     match load_golden(&golden_dir().join("generated/kernels_large.safetensors")) {
         Some(g) => out.push((g, ATOL_LARGE)),
         None => absent("generated/kernels_large.safetensors absent (run `python weights_convert/make_goldens.py --large`): large cases"),
@@ -67,19 +68,29 @@ fn run_case(gpu: &Gpu, g: &Golden, c: &Case) -> Option<(Vec<f32>, String)> {
         "linear" => {
             let res = p["residual"].as_bool().unwrap().then(|| up(gpu, g, &t("res")));
             let act = if p["gelu"].as_bool().unwrap() { Act::Gelu } else { Act::None };
-            let y = ops::linear(&mut rec, &up(gpu, g, &t("x")), &up(gpu, g, &t("w")), &up(gpu, g, &t("b")), act, res.as_ref()).unwrap();
+            let y = ops::linear(
+                &mut rec,
+                &up(gpu, g, &t("x")),
+                &up(gpu, g, &t("w")),
+                &up(gpu, g, &t("b")),
+                act,
+                res.as_ref(),
+            )
+            .unwrap();
             (y, t("y"))
         }
         "layernorm" => {
             let eps = p["eps"].as_f64().unwrap() as f32;
-            let y = ops::layernorm(&mut rec, &up(gpu, g, &t("x")), &up(gpu, g, &t("w")), &up(gpu, g, &t("b")), eps).unwrap();
+            let y = ops::layernorm(&mut rec, &up(gpu, g, &t("x")), &up(gpu, g, &t("w")), &up(gpu, g, &t("b")), eps)
+                .unwrap();
             (y, t("y"))
         }
         "rope" => {
             let x = up(gpu, g, &t("x"));
             let heads = p["heads"].as_u64().unwrap() as usize;
             let hd = x.shape()[2] / heads;
-            let table = ops::rope_table(gpu, &positions(g, &t("pos")), hd, p["rope_freq"].as_f64().unwrap() as f32).unwrap();
+            let table =
+                ops::rope_table(gpu, &positions(g, &t("pos")), hd, p["rope_freq"].as_f64().unwrap() as f32).unwrap();
             ops::rope_inplace(&mut rec, &x, 0, heads, hd, &table).unwrap();
             (x, t("y"))
         }
@@ -89,11 +100,26 @@ fn run_case(gpu: &Gpu, g: &Golden, c: &Case) -> Option<(Vec<f32>, String)> {
             let (b, dim) = (q.shape()[0], q.shape()[2]);
             let base = p["rope_freq"].as_f64().unwrap() as f32;
             let hd = dim / heads;
-            if hd % 4 != 0 {
+            if !hd.is_multiple_of(4) {
                 // Documented limit: RoPE needs head_dim % 4 == 0, and the kernels read vec4s.
-                let err = ops::attention(&mut rec, AttnView::dense(&q, false).unwrap(), AttnView::dense(&k, false).unwrap(), AttnView::dense(&v, false).unwrap(), b, heads, hd);
-                assert!(matches!(err, Err(mfos::gpu::GpuError::Unsupported { .. })), "{}: expected Unsupported", c.name);
-                eprintln!("note {}: head_dim {hd} is refused with a clear error (kernels need head_dim % 4 == 0)", c.name);
+                let err = ops::attention(
+                    &mut rec,
+                    AttnView::dense(&q, false).unwrap(),
+                    AttnView::dense(&k, false).unwrap(),
+                    AttnView::dense(&v, false).unwrap(),
+                    b,
+                    heads,
+                    hd,
+                );
+                assert!(
+                    matches!(err, Err(mfos::gpu::GpuError::Unsupported { .. })),
+                    "{}: expected Unsupported",
+                    c.name
+                );
+                eprintln!(
+                    "note {}: head_dim {hd} is refused with a clear error (kernels need head_dim % 4 == 0)",
+                    c.name
+                );
                 return None;
             }
             for (flag, x, pos) in [("rope_q", &q, "qpos"), ("rope_k", &k, "kpos")] {
@@ -115,7 +141,8 @@ fn run_case(gpu: &Gpu, g: &Golden, c: &Case) -> Option<(Vec<f32>, String)> {
             (o, t("out"))
         }
         "patch_embed" => {
-            let o = ops::patch_embed(&mut rec, &up(gpu, g, &t("img")), &up(gpu, g, &t("w")), &up(gpu, g, &t("b"))).unwrap();
+            let o =
+                ops::patch_embed(&mut rec, &up(gpu, g, &t("img")), &up(gpu, g, &t("w")), &up(gpu, g, &t("b"))).unwrap();
             (o, t("out"))
         }
         "unpatchify" => {

@@ -8,7 +8,9 @@ mod common;
 
 use common::*;
 use mfos::gpu::{Gpu, Recorder, Tensor};
-use mfos::model::{compute_taps, read_f32_tensors, Checkpoint, HostTensor, Mfos, MfosConfig, ModelError, TAP_NAMES as TAPS};
+use mfos::model::{
+    compute_taps, read_f32_tensors, Checkpoint, HostTensor, Mfos, MfosConfig, ModelError, TAP_NAMES as TAPS,
+};
 
 fn read(gpu: &Gpu, t: &Tensor) -> Vec<f32> {
     t.read_blocking(gpu).unwrap()
@@ -21,7 +23,9 @@ fn run_taps(model: &Mfos, io: &Golden) -> Vec<Vec<f32>> {
         .map(|n| (n.to_string(), HostTensor { shape: io.get(n).shape.clone(), data: io.get(n).f32().to_vec() }))
         .collect();
     let taps = pollster::block_on(compute_taps(model, &inputs)).unwrap();
-    TAPS.iter().map(|n| taps.iter().find(|(t, _)| t == n).unwrap_or_else(|| panic!("tap {n} missing")).1.data.clone()).collect()
+    TAPS.iter()
+        .map(|n| taps.iter().find(|(t, _)| t == n).unwrap_or_else(|| panic!("tap {n} missing")).1.data.clone())
+        .collect()
 }
 
 fn check_goldens(weights: &str, io: &str, coords_atol: f32) -> bool {
@@ -103,7 +107,10 @@ fn cached_memory_equals_paper_formulation_and_packing_equals_one_by_one() {
         let d_cache = max_diff(&p, &read(gpu, &uncached));
         let one_by_one: Vec<f32> = singles.iter().flat_map(|t| read(gpu, t)).collect();
         let d_pack = max_diff(&p, &one_by_one);
-        eprintln!("K={k:>2}: |cached - paper| = {d_cache:.2e}, |packed - one-by-one| = {d_pack:.2e}, cache {} KiB", refs.bytes() / 1024);
+        eprintln!(
+            "K={k:>2}: |cached - paper| = {d_cache:.2e}, |packed - one-by-one| = {d_pack:.2e}, cache {} KiB",
+            refs.bytes() / 1024
+        );
         assert!(d_cache <= 1e-5, "K={k}: cached vs uncached differ by {d_cache}");
         assert!(d_pack <= 1e-5, "K={k}: packed vs one-by-one differ by {d_pack}");
         assert_eq!(refs.bytes(), model.reference_set_bytes(k));
@@ -150,7 +157,9 @@ fn golden_bytes() -> Vec<u8> {
 }
 
 /// Rewrite a checkpoint with edited tensors / metadata.
-fn rewrite(edit: impl FnOnce(&mut Vec<(String, Vec<usize>, Vec<f32>)>, &mut std::collections::HashMap<String, String>)) -> Vec<u8> {
+fn rewrite(
+    edit: impl FnOnce(&mut Vec<(String, Vec<usize>, Vec<f32>)>, &mut std::collections::HashMap<String, String>),
+) -> Vec<u8> {
     let bytes = golden_bytes();
     let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
     let mut meta = meta.metadata().clone().unwrap();
@@ -159,7 +168,13 @@ fn rewrite(edit: impl FnOnce(&mut Vec<(String, Vec<usize>, Vec<f32>)>, &mut std:
     edit(&mut tensors, &mut meta);
     let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
         .iter()
-        .map(|(n, s, d)| (n.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), bytemuck::cast_slice(d)).unwrap()))
+        .map(|(n, s, d)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), bytemuck::cast_slice(d))
+                    .unwrap(),
+            )
+        })
         .collect();
     safetensors::serialize(views, Some(meta)).unwrap()
 }
@@ -173,9 +188,19 @@ fn checkpoint_errors_name_every_bad_tensor() {
         *shape = vec![data.len() - 1];
         data.pop();
     });
-    let msg = Checkpoint::from_bytes(&bytes, "edited.safetensors").err().expect("must fail").to_string();
+    let Err(err) = Checkpoint::from_bytes(&bytes, "edited.safetensors") else { panic!("must fail") };
+    let msg = err.to_string();
     eprintln!("{msg}");
-    for needle in ["edited.safetensors", "head.weight", "enc_norm.bias", "extra.tensor", "dec_norm.weight", "missing (2)", "unexpected (1)", "mis-shaped (1)"] {
+    for needle in [
+        "edited.safetensors",
+        "head.weight",
+        "enc_norm.bias",
+        "extra.tensor",
+        "dec_norm.weight",
+        "missing (2)",
+        "unexpected (1)",
+        "mis-shaped (1)",
+    ] {
         assert!(msg.contains(needle), "`{needle}` not in: {msg}");
     }
 }
@@ -187,26 +212,56 @@ fn malformed_files_are_errors_not_panics() {
         ("empty", vec![]),
         ("truncated header", good[..20].to_vec()),
         ("truncated data", good[..good.len() - 100].to_vec()),
-        ("garbage header", { let mut b = good.clone(); for x in &mut b[8..40] { *x = b'#'; } b }),
-        ("oversized header length", { let mut b = good.clone(); b[..8].copy_from_slice(&u64::MAX.to_le_bytes()); b }),
-        ("no config", rewrite(|_, m| { m.remove("mfos_config"); })),
-        ("wrong version", rewrite(|_, m| { m.insert("mfos_format_version".into(), "99".into()); })),
-        ("config disagrees with shapes", rewrite(|_, m| {
-            let c = m["mfos_config"].replace("\"enc_embed_dim\": 32", "\"enc_embed_dim\": 64");
-            m.insert("mfos_config".into(), c);
-        })),
-        ("invalid config", rewrite(|_, m| {
-            let c = m["mfos_config"].replace("\"patch_size\": 8", "\"patch_size\": 7");
-            m.insert("mfos_config".into(), c);
-        })),
+        ("garbage header", {
+            let mut b = good.clone();
+            for x in &mut b[8..40] {
+                *x = b'#';
+            }
+            b
+        }),
+        ("oversized header length", {
+            let mut b = good.clone();
+            b[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+            b
+        }),
+        (
+            "no config",
+            rewrite(|_, m| {
+                m.remove("mfos_config");
+            }),
+        ),
+        (
+            "wrong version",
+            rewrite(|_, m| {
+                m.insert("mfos_format_version".into(), "99".into());
+            }),
+        ),
+        (
+            "config disagrees with shapes",
+            rewrite(|_, m| {
+                let c = m["mfos_config"].replace("\"enc_embed_dim\": 32", "\"enc_embed_dim\": 64");
+                m.insert("mfos_config".into(), c);
+            }),
+        ),
+        (
+            "invalid config",
+            rewrite(|_, m| {
+                let c = m["mfos_config"].replace("\"patch_size\": 8", "\"patch_size\": 7");
+                m.insert("mfos_config".into(), c);
+            }),
+        ),
     ];
     for (label, bytes) in cases {
-        let err = Checkpoint::from_bytes(&bytes, "bad.safetensors").err().unwrap_or_else(|| panic!("{label}: accepted"));
+        let err =
+            Checkpoint::from_bytes(&bytes, "bad.safetensors").err().unwrap_or_else(|| panic!("{label}: accepted"));
         let msg = err.to_string();
         eprintln!("{label:<30} -> {msg}");
         assert!(msg.contains("bad.safetensors") || label == "invalid config", "{label}: {msg}");
     }
-    assert!(Checkpoint::from_file("/nonexistent/w.safetensors".as_ref()).unwrap_err().to_string().contains("/nonexistent/w.safetensors"));
+    assert!(Checkpoint::from_file("/nonexistent/w.safetensors".as_ref())
+        .unwrap_err()
+        .to_string()
+        .contains("/nonexistent/w.safetensors"));
 }
 
 #[test]
@@ -246,13 +301,21 @@ fn f16_and_bf16_checkpoints_load_to_f32() {
                 let vals: Vec<f32> = bytemuck::pod_collect_to_vec(v.data());
                 let raw: Vec<u8> = vals
                     .iter()
-                    .flat_map(|x| if label == "f16" { half::f16::from_f32(*x).to_le_bytes() } else { half::bf16::from_f32(*x).to_le_bytes() })
+                    .flat_map(|x| {
+                        if label == "f16" {
+                            half::f16::from_f32(*x).to_le_bytes()
+                        } else {
+                            half::bf16::from_f32(*x).to_le_bytes()
+                        }
+                    })
                     .collect();
                 (n, v.shape().to_vec(), raw)
             })
             .collect();
-        let views: Vec<(String, safetensors::tensor::TensorView)> =
-            halves.iter().map(|(n, s, d)| (n.clone(), safetensors::tensor::TensorView::new(dtype, s.clone(), d).unwrap())).collect();
+        let views: Vec<(String, safetensors::tensor::TensorView)> = halves
+            .iter()
+            .map(|(n, s, d)| (n.clone(), safetensors::tensor::TensorView::new(dtype, s.clone(), d).unwrap()))
+            .collect();
         let file = safetensors::serialize(views, meta.metadata().clone()).unwrap();
         let ckpt = Checkpoint::from_bytes(&file, label).unwrap();
         let mut worst = 0f32;

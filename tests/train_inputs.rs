@@ -34,9 +34,10 @@ fn training_inputs_equal_the_estimators() {
         // Every view as a reference (K = all): the estimator's reference path.
         let opts = EstimatorOptions { num_refs: refs.len(), ..Default::default() };
         let cands = candidates(&refs);
-        let prepared =
-            prepare_references(&opts, &cands, &proxy, ProxyKind::Cuboid, n, |i| Ok(load_rgb(&refs[i].rgb_path).unwrap()))
-                .unwrap();
+        let prepared = prepare_references(&opts, &cands, &proxy, ProxyKind::Cuboid, n, |i| {
+            Ok(load_rgb(&refs[i].rgb_path).unwrap())
+        })
+        .unwrap();
         let r = prepared.iter().find(|p| p.view.source_index == idx).expect("view selected");
         let img = mfos::geometry::normalize_chw(&r.view.image);
         // Normalized pixels: 1/255/std ~ 0.0175 per grey level; crops must agree to float rounding.

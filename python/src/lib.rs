@@ -20,7 +20,7 @@ use mfos::error_chain;
 use mfos::estimator::eval::object_views;
 use mfos::estimator::{self as est, EncodedReferences, Estimate, EstimatorOptions, Query, ReferenceCandidate};
 use mfos::geometry::checks::{check_box, check_intrinsics_matrix, check_rotation, check_size};
-use mfos::geometry::{self as geo, Intrinsics, Pose, ProxyBox, ProxyKind};
+use mfos::geometry::{self as geo, Intrinsics, Pose, ProxyBox, ProxyKind, RansacOptions};
 use mfos::gpu::{Gpu, GpuError, Variant};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
@@ -62,8 +62,7 @@ fn value_err(what: &str, msg: impl std::fmt::Display) -> PyErr {
 // ---------------------------------------------------------------- inputs
 
 fn arr<const N: usize>(v: &[f64], what: &str) -> PyResult<[f64; N]> {
-    v.try_into()
-        .map_err(|_| value_err(what, format!("expected {N} numbers, got {}", v.len())))
+    v.try_into().map_err(|_| value_err(what, format!("expected {N} numbers, got {}", v.len())))
 }
 
 fn intrinsics(k: &[f64], what: &str) -> PyResult<Intrinsics> {
@@ -128,9 +127,7 @@ fn rgb_image(a: &PyReadonlyArray3<'_, u8>, what: &str) -> PyResult<RgbImage> {
     if shape[2] != 3 || h == 0 || w == 0 {
         return Err(value_err(what, format!("expected a non-empty H x W x 3 image, got shape {shape:?}")));
     }
-    let data = a
-        .as_slice()
-        .map_err(|_| value_err(what, "the array is not C-contiguous"))?;
+    let data = a.as_slice().map_err(|_| value_err(what, "the array is not C-contiguous"))?;
     let (w32, h32) = (u32::try_from(w), u32::try_from(h));
     match (w32, h32) {
         (Ok(w), Ok(h)) => RgbImage::from_raw(w, h, data.to_vec()).ok_or_else(|| value_err(what, "bad image size")),
@@ -208,15 +205,9 @@ fn options(
     max_points: usize,
     crop_scale: f64,
 ) -> PyResult<EstimatorOptions> {
-    let mut o = EstimatorOptions::default();
-    o.num_refs = num_refs;
-    o.tau_min = tau_min;
-    o.ransac.threshold_px = ransac_px;
-    o.ransac.max_iterations = ransac_iterations;
-    o.ransac.refine_lm = refine_lm;
-    o.seed = seed;
-    o.max_points = max_points;
-    o.crop_scale = crop_scale;
+    let d = EstimatorOptions::default();
+    let ransac = RansacOptions { threshold_px: ransac_px, max_iterations: ransac_iterations, refine_lm, ..d.ransac };
+    let o = EstimatorOptions { num_refs, tau_min, ransac, seed, max_points, crop_scale, ..d };
     o.validate().map_err(|e| to_py_err(&e))?;
     if !(ransac_px.is_finite() && ransac_px > 0.0) {
         return Err(value_err("ransac_px", format!("must be finite and > 0, got {ransac_px}")));
@@ -324,7 +315,12 @@ impl Estimator {
             "auto" => None,
             "fast" => Some(Variant::Fast),
             "portable" => Some(Variant::Portable),
-            _ => return Err(value_err("kernels", format!("expected \"auto\", \"fast\" or \"portable\", got {kernels:?}"))),
+            _ => {
+                return Err(value_err(
+                    "kernels",
+                    format!("expected \"auto\", \"fast\" or \"portable\", got {kernels:?}"),
+                ))
+            }
         };
         py.detach(|| {
             let gpu = pollster::block_on(Gpu::new()).map_err(|e| to_py_err(&e))?;
@@ -498,9 +494,8 @@ fn estimate_oracle<'py>(
     if !(8..=4096).contains(&img_size) {
         return Err(value_err("img_size", format!("expected 8..=4096, got {img_size}")));
     }
-    let e = py.detach(|| {
-        est::estimate_oracle(&opts, &proxy, kind, &Query { image: &image, k, bbox: b }, &gt, img_size)
-    });
+    let e =
+        py.detach(|| est::estimate_oracle(&opts, &proxy, kind, &Query { image: &image, k, bbox: b }, &gt, img_size));
     estimate_dict(py, &e, true)
 }
 
@@ -612,9 +607,7 @@ impl BopReader {
 
     /// The model's vertices, metres (N x 3).
     fn model_vertices<'py>(&self, py: Python<'py>, obj_id: u32) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let v = py
-            .detach(|| self.inner.load_model_vertices(obj_id))
-            .map_err(|e| to_py_err(&e))?;
+        let v = py.detach(|| self.inner.load_model_vertices(obj_id)).map_err(|e| to_py_err(&e))?;
         let flat: Vec<f64> = v.iter().flat_map(|p| p.to_array()).collect();
         Ok(Array2::from_shape_vec((v.len(), 3), flat).expect("N x 3").into_pyarray(py))
     }

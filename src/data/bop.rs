@@ -449,11 +449,8 @@ pub fn read_detections(path: &Path) -> Result<HashMap<(u32, u32, u32), [f64; 4]>
     let mut best: HashMap<(u32, u32, u32), (f64, [f64; 4])> = HashMap::new();
     json::with_root(&read_text(path)?, path, |r| {
         r.for_each_item(|_, d| {
-            let key = (
-                d.get("scene_id", |v| v.u32())?,
-                d.get("image_id", |v| v.u32())?,
-                d.get("category_id", |v| v.u32())?,
-            );
+            let key =
+                (d.get("scene_id", |v| v.u32())?, d.get("image_id", |v| v.u32())?, d.get("category_id", |v| v.u32())?);
             let bbox = d.get("bbox", |b| b.nums::<4>())?;
             let score = d.opt("score", |s| s.f64())?.unwrap_or(0.0);
             let e = best.entry(key).or_insert((f64::NEG_INFINITY, bbox));

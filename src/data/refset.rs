@@ -207,7 +207,6 @@ fn view_json(v: &RefView, i: usize, base: &Path) -> Result<String> {
     Ok(s)
 }
 
-
 /// How to write `image` in a file whose folder is `base`: relative when both
 /// are relative or both absolute, else as given.
 pub fn path_for_file(image: &Path, base: &Path) -> PathBuf {

@@ -288,7 +288,8 @@ impl SynthObject {
             b.add_box(-base / 2.0, base / 2.0);
             for _ in 0..rng.random_range(1..=2) {
                 let start = b.vertices.len();
-                let part = base * DVec3::new(rng.random_range(0.3..0.8), rng.random_range(0.3..0.8), rng.random_range(0.3..0.8));
+                let part = base
+                    * DVec3::new(rng.random_range(0.3..0.8), rng.random_range(0.3..0.8), rng.random_range(0.3..0.8));
                 match rng.random_range(0..3) {
                     0 => b.add_box(-part / 2.0, part / 2.0),
                     1 => b.add_cylinder(part.x.min(part.y) / 2.0, part.z, 32),
@@ -880,7 +881,8 @@ fn rich_background(rng: &mut ChaCha8Rng, w: u32, h: u32) -> RgbImage {
     for _ in 0..rng.random_range(2..8) {
         let (tex, dim) = noise(rng);
         let (cx, cy) = (rng.random_range(0.0..w as f64), rng.random_range(0.0..h as f64));
-        let (rx, ry) = (rng.random_range(3.0..(w as f64 / 4.0).max(4.0)), rng.random_range(3.0..(h as f64 / 4.0).max(4.0)));
+        let (rx, ry) =
+            (rng.random_range(3.0..(w as f64 / 4.0).max(4.0)), rng.random_range(3.0..(h as f64 / 4.0).max(4.0)));
         let disc = rng.random_bool(0.5);
         let (x0, x1) = ((cx - rx).max(0.0) as u32, ((cx + rx) as u32).min(w));
         let (y0, y1) = ((cy - ry).max(0.0) as u32, ((cy + ry) as u32).min(h));

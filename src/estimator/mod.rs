@@ -139,10 +139,7 @@ macro_rules! impl_context {
     ($err:ty, $variant:ident) => {
         impl<T> Context<T> for std::result::Result<T, $err> {
             fn context(self, what: impl FnOnce() -> String) -> Result<T> {
-                self.map_err(|source| EstimatorError::$variant {
-                    context: what(),
-                    source: Box::new(source),
-                })
+                self.map_err(|source| EstimatorError::$variant { context: what(), source: Box::new(source) })
             }
         }
     };
@@ -152,10 +149,7 @@ impl_context!(GeometryError, Geometry);
 impl_context!(DataError, Data);
 
 fn input_error(what: impl Into<String>, message: impl Into<String>) -> EstimatorError {
-    EstimatorError::Input {
-        what: what.into(),
-        message: message.into(),
-    }
+    EstimatorError::Input { what: what.into(), message: message.into() }
 }
 
 /// Why a query got no pose. Recorded per query; never fails a batch.
@@ -239,10 +233,7 @@ impl EstimatorOptions {
             return bad("crop_scale", format!("must be finite and > 0, got {}", self.crop_scale));
         }
         if self.max_points < 4 {
-            return bad(
-                "max_points",
-                format!("PnP needs at least 4 points, got {}", self.max_points),
-            );
+            return bad("max_points", format!("PnP needs at least 4 points, got {}", self.max_points));
         }
         if self.query_batch == 0 {
             return bad("query_batch", "must be at least 1".into());
@@ -251,10 +242,7 @@ impl EstimatorOptions {
     }
 
     fn ransac(&self) -> RansacOptions {
-        RansacOptions {
-            seed: self.seed,
-            ..self.ransac
-        }
+        RansacOptions { seed: self.seed, ..self.ransac }
     }
 }
 
@@ -427,11 +415,7 @@ impl Estimate {
             crop: None,
             maps: None,
             result: Err(why),
-            timings: Timings {
-                crop_ms,
-                total_ms: crop_ms,
-                ..Timings::default()
-            },
+            timings: Timings { crop_ms, total_ms: crop_ms, ..Timings::default() },
         }
     }
 }
@@ -485,14 +469,8 @@ impl Estimator {
         proxy: ProxyBox,
         kind: ProxyKind,
     ) -> Result<EncodedReferences> {
-        let candidates: Vec<ReferenceCandidate> = views
-            .iter()
-            .map(|v| ReferenceCandidate {
-                k: v.k,
-                pose: v.pose,
-                bbox: v.bbox,
-            })
-            .collect();
+        let candidates: Vec<ReferenceCandidate> =
+            views.iter().map(|v| ReferenceCandidate { k: v.k, pose: v.pose, bbox: v.bbox }).collect();
         self.build_references_with(&candidates, proxy, kind, |i| Ok(views[i].image.clone()))
     }
 
@@ -518,13 +496,7 @@ impl Estimator {
             .reference_set(&images, &pointmaps, prepared.len())
             .context(|| format!("encoding {} reference views", prepared.len()))?;
         let views = prepared.into_iter().map(|p| p.view).collect();
-        Ok(EncodedReferences {
-            proxy,
-            kind,
-            views,
-            encode_ms: clock.ms(),
-            set,
-        })
+        Ok(EncodedReferences { proxy, kind, views, encode_ms: clock.ms(), set })
     }
 
     /// References from a reference-set file (SPEC 9); only the selected images are read.
@@ -563,11 +535,7 @@ impl Estimator {
             let network_ms = clock.ms() / batch.len() as f64;
             for (j, (i, crop, _, crop_ms)) in batch.iter().enumerate() {
                 let (coords, conf) = pred.query(j);
-                let maps = Maps {
-                    size: n,
-                    coords: coords.to_vec(),
-                    conf: conf.to_vec(),
-                };
+                let maps = Maps { size: n, coords: coords.to_vec(), conf: conf.to_vec() };
                 let mut e = estimate_from_maps(&self.options, &refs.proxy, *crop, maps);
                 e.timings.crop_ms = *crop_ms;
                 e.timings.network_ms = network_ms;
@@ -616,15 +584,7 @@ pub fn prepare_references(
     let mut out = Vec::with_capacity(chosen.len());
     for i in chosen {
         let image = load(i)?;
-        out.push(prepare_reference(
-            i,
-            &image,
-            &candidates[i],
-            proxy,
-            kind,
-            opts.crop_scale,
-            n,
-        )?);
+        out.push(prepare_reference(i, &image, &candidates[i], proxy, kind, opts.crop_scale, n)?);
     }
     Ok(out)
 }
@@ -649,27 +609,14 @@ fn prepare_reference(
     let pm = proxy_pointmap(proxy, kind, &k, &view.pose, n).context(what)?;
     let crop_img = crop_image(image, &crop, n).context(what)?;
     let pointmap_pixels = pm.valid_count();
-    let view = EncodedView {
-        source_index: index,
-        crop,
-        k,
-        pose: view.pose,
-        image: crop_img,
-        pointmap_pixels,
-    };
-    Ok(PreparedReference {
-        view,
-        pointmap: pm.coords,
-    })
+    let view = EncodedView { source_index: index, crop, k, pose: view.pose, image: crop_img, pointmap_pixels };
+    Ok(PreparedReference { view, pointmap: pm.coords })
 }
 
 /// The query's crop box and crop camera (SPEC 3); an unusable box or camera is [`NoPose::InvalidQuery`].
 pub fn prepare_query(query: &Query<'_>, scale: f64, n: usize) -> std::result::Result<QueryCrop, NoPose> {
     if !query.k.is_valid() {
-        return Err(NoPose::InvalidQuery(format!(
-            "intrinsics not invertible or not finite: {:?}",
-            query.k
-        )));
+        return Err(NoPose::InvalidQuery(format!("intrinsics not invertible or not finite: {:?}", query.k)));
     }
     if query.image.width() == 0 || query.image.height() == 0 {
         return Err(NoPose::InvalidQuery("empty image".into()));
@@ -680,16 +627,9 @@ pub fn prepare_query(query: &Query<'_>, scale: f64, n: usize) -> std::result::Re
     let [x, y, w, h] = query.bbox;
     let (iw, ih) = (query.image.width() as f64, query.image.height() as f64);
     if x >= iw || y >= ih || x + w <= 0.0 || y + h <= 0.0 {
-        return Err(NoPose::InvalidQuery(format!(
-            "box {:?} does not overlap the {iw}x{ih} image",
-            query.bbox
-        )));
+        return Err(NoPose::InvalidQuery(format!("box {:?} does not overlap the {iw}x{ih} image", query.bbox)));
     }
-    Ok(QueryCrop {
-        crop,
-        k: crop.intrinsics(&query.k, n),
-        size: n,
-    })
+    Ok(QueryCrop { crop, k: crop.intrinsics(&query.k, n), size: n })
 }
 
 /// The query's crop and its normalized network input `[3, n, n]`: exactly
@@ -716,11 +656,7 @@ pub fn estimate_from_maps(opts: &EstimatorOptions, proxy: &ProxyBox, crop: Query
         crop: Some(crop),
         maps: Some(maps),
         result,
-        timings: Timings {
-            pnp_ms,
-            total_ms: pnp_ms,
-            ..Timings::default()
-        },
+        timings: Timings { pnp_ms, total_ms: pnp_ms, ..Timings::default() },
     }
 }
 
@@ -735,32 +671,19 @@ pub fn solve_from_maps(
     maps.check()?;
     let n = maps.size;
     let np = n * n;
-    let coord = |p: usize| {
-        DVec3::new(
-            maps.coords[p] as f64,
-            maps.coords[np + p] as f64,
-            maps.coords[2 * np + p] as f64,
-        )
-    };
+    let coord =
+        |p: usize| DVec3::new(maps.coords[p] as f64, maps.coords[np + p] as f64, maps.coords[2 * np + p] as f64);
     // Non-finite network outputs are treated as not confident.
-    let kept: Vec<usize> = (0..np)
-        .filter(|&p| maps.conf[p] > opts.tau_min && maps.conf[p].is_finite() && coord(p).is_finite())
-        .collect();
+    let kept: Vec<usize> =
+        (0..np).filter(|&p| maps.conf[p] > opts.tau_min && maps.conf[p].is_finite() && coord(p).is_finite()).collect();
     let needed = opts.min_points.max(4);
     if kept.len() < needed {
-        return Err(NoPose::TooFewPixels {
-            kept: kept.len(),
-            needed,
-            tau_min: opts.tau_min,
-        });
+        return Err(NoPose::TooFewPixels { kept: kept.len(), needed, tau_min: opts.tau_min });
     }
     let mean_confidence = kept.iter().map(|&p| maps.conf[p] as f64).sum::<f64>() / kept.len() as f64;
     let sampled = sample_by_weight(&kept, |p| maps.conf[p] as f64, opts.max_points, opts.seed);
     let object: Vec<DVec3> = sampled.iter().map(|&p| proxy.denormalize(coord(p))).collect();
-    let image: Vec<DVec2> = sampled
-        .iter()
-        .map(|&p| DVec2::new((p % n) as f64, (p / n) as f64))
-        .collect();
+    let image: Vec<DVec2> = sampled.iter().map(|&p| DVec2::new((p % n) as f64, (p / n) as f64)).collect();
     let weights: Vec<f64> = sampled.iter().map(|&p| maps.conf[p] as f64).collect();
     let r = solve_pnp_ransac(&object, &image, crop_k, Some(&weights), &opts.ransac()).map_err(NoPose::Pnp)?;
     Ok(PoseEstimate {
@@ -802,16 +725,8 @@ fn sample_by_weight(items: &[usize], weight: impl Fn(usize) -> f64, k: usize, se
 /// proxy and 0 elsewhere.
 pub fn oracle_maps(proxy: &ProxyBox, kind: ProxyKind, crop: &QueryCrop, gt: &Pose) -> Result<Maps, GeometryError> {
     let pm = proxy_pointmap(proxy, kind, &crop.k, gt, crop.size)?;
-    let conf = pm
-        .mask
-        .iter()
-        .map(|&m| if m { ORACLE_CONFIDENCE } else { 0.0 })
-        .collect();
-    Ok(Maps {
-        size: crop.size,
-        coords: pm.coords,
-        conf,
-    })
+    let conf = pm.mask.iter().map(|&m| if m { ORACLE_CONFIDENCE } else { 0.0 }).collect();
+    Ok(Maps { size: crop.size, coords: pm.coords, conf })
 }
 
 /// The PnP stage fed with the ground-truth proxy pointmap of the query
@@ -883,28 +798,11 @@ mod tests {
     #[test]
     fn bad_maps_are_no_pose() {
         let opts = EstimatorOptions::default();
-        let proxy = ProxyBox {
-            centre: [0.0; 3],
-            size: [0.1; 3],
-        };
+        let proxy = ProxyBox { centre: [0.0; 3], size: [0.1; 3] };
         let k = Intrinsics::new(100.0, 100.0, 16.0, 16.0);
-        let maps = Maps {
-            size: 32,
-            coords: vec![0.0; 10],
-            conf: vec![0.0; 1024],
-        };
-        assert!(matches!(
-            solve_from_maps(&opts, &proxy, &k, &maps),
-            Err(NoPose::InvalidQuery(_))
-        ));
-        let maps = Maps {
-            size: 32,
-            coords: vec![f32::NAN; 3 * 1024],
-            conf: vec![5.0; 1024],
-        };
-        assert!(matches!(
-            solve_from_maps(&opts, &proxy, &k, &maps),
-            Err(NoPose::TooFewPixels { kept: 0, .. })
-        ));
+        let maps = Maps { size: 32, coords: vec![0.0; 10], conf: vec![0.0; 1024] };
+        assert!(matches!(solve_from_maps(&opts, &proxy, &k, &maps), Err(NoPose::InvalidQuery(_))));
+        let maps = Maps { size: 32, coords: vec![f32::NAN; 3 * 1024], conf: vec![5.0; 1024] };
+        assert!(matches!(solve_from_maps(&opts, &proxy, &k, &maps), Err(NoPose::TooFewPixels { kept: 0, .. })));
     }
 }

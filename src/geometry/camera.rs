@@ -22,12 +22,7 @@ impl Intrinsics {
 
     /// From a row-major 3x3 matrix `[fx, 0, cx, 0, fy, cy, 0, 0, 1]` (skew ignored).
     pub fn from_row_major(k: &[f64; 9]) -> Self {
-        Self {
-            fx: k[0],
-            fy: k[4],
-            cx: k[2],
-            cy: k[5],
-        }
+        Self { fx: k[0], fy: k[4], cx: k[2], cy: k[5] }
     }
 
     pub fn to_row_major(&self) -> [f64; 9] {
@@ -58,10 +53,7 @@ pub struct Pose {
 }
 
 impl Pose {
-    pub const IDENTITY: Pose = Pose {
-        r: DMat3::IDENTITY,
-        t: DVec3::ZERO,
-    };
+    pub const IDENTITY: Pose = Pose { r: DMat3::IDENTITY, t: DVec3::ZERO };
 
     pub fn new(r: DMat3, t: DVec3) -> Self {
         Self { r, t }
@@ -71,10 +63,7 @@ impl Pose {
     pub fn from_row_major(r: &[f64; 9], t: [f64; 3]) -> Self {
         // glam is column-major: transpose the row-major array.
         let m = DMat3::from_cols_array(r).transpose();
-        Self {
-            r: m,
-            t: DVec3::from_array(t),
-        }
+        Self { r: m, t: DVec3::from_array(t) }
     }
 
     pub fn r_row_major(&self) -> [f64; 9] {
@@ -93,10 +82,7 @@ impl Pose {
 
     pub fn inverse(&self) -> Pose {
         let rt = self.r.transpose();
-        Pose {
-            r: rt,
-            t: -(rt * self.t),
-        }
+        Pose { r: rt, t: -(rt * self.t) }
     }
 }
 

@@ -35,12 +35,7 @@ pub enum GeometryError {
     #[error("mesh: triangle {triangle} references vertex {index}, but the mesh has {count} vertices")]
     BadTriangleIndex { triangle: usize, index: u32, count: usize },
     #[error("mesh: attribute data has {got} values, expected {expected} ({dim} per vertex x {vertices} vertices)")]
-    BadAttributeLength {
-        got: usize,
-        expected: usize,
-        dim: usize,
-        vertices: usize,
-    },
+    BadAttributeLength { got: usize, expected: usize, dim: usize, vertices: usize },
 
     #[error("pnp: need at least 4 correspondences, got {0}")]
     TooFewPoints(usize),
@@ -76,12 +71,7 @@ pub(crate) fn check_intrinsics(k: &crate::geometry::Intrinsics) -> Result<()> {
     if k.is_valid() {
         Ok(())
     } else {
-        Err(GeometryError::InvalidIntrinsics {
-            fx: k.fx,
-            fy: k.fy,
-            cx: k.cx,
-            cy: k.cy,
-        })
+        Err(GeometryError::InvalidIntrinsics { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy })
     }
 }
 
@@ -98,9 +88,6 @@ pub(crate) fn check_proxy(p: &crate::geometry::ProxyBox) -> Result<()> {
     if ok {
         Ok(())
     } else {
-        Err(GeometryError::InvalidProxy {
-            centre: p.centre,
-            size: p.size,
-        })
+        Err(GeometryError::InvalidProxy { centre: p.centre, size: p.size })
     }
 }

@@ -111,11 +111,7 @@ impl ModelIndex {
         let mut points = model.to_vec();
         let mut axis = vec![0u8; points.len()];
         build(&mut points, &mut axis);
-        Ok(Self {
-            points,
-            axis,
-            original: model.to_vec(),
-        })
+        Ok(Self { points, axis, original: model.to_vec() })
     }
 
     pub fn vertices(&self) -> &[DVec3] {

@@ -159,31 +159,18 @@ pub fn proxy_pointmap(proxy: &ProxyBox, kind: ProxyKind, k: &Intrinsics, pose: &
     if n == 0 {
         return Err(GeometryError::InvalidImageSize { width: n, height: n });
     }
-    let opts = RasterOptions {
-        near: NEAR,
-        cull_backfaces: false,
-    };
+    let opts = RasterOptions { near: NEAR, cull_backfaces: false };
     let np = n * n;
     match kind {
         ProxyKind::Cuboid => {
             let mesh = cuboid_mesh(proxy)?;
             let out = rasterize(&mesh, k, pose, n, n, &opts)?;
-            Ok(Pointmap {
-                size: n,
-                coords: out.attributes,
-                mask: out.mask,
-                depth: out.depth,
-            })
+            Ok(Pointmap { size: n, coords: out.attributes, mask: out.mask, depth: out.depth })
         }
         ProxyKind::Ellipsoid => {
             let mesh = ellipsoid_mesh(proxy, 24, 48)?;
             let out = rasterize(&mesh, k, pose, n, n, &opts)?;
-            let mut pm = Pointmap {
-                size: n,
-                coords: vec![0.0; 3 * np],
-                mask: vec![false; np],
-                depth: vec![0.0; np],
-            };
+            let mut pm = Pointmap { size: n, coords: vec![0.0; 3 * np], mask: vec![false; np], depth: vec![0.0; np] };
             // Ray origin and direction scale in normalized object coordinates.
             let rt = pose.r.transpose();
             let half = DVec3::from_array(proxy.size) * 0.5;

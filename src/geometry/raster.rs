@@ -50,20 +50,11 @@ impl Mesh {
         for (t, tri) in triangles.iter().enumerate() {
             for &idx in tri {
                 if idx as usize >= vertices.len() {
-                    return Err(GeometryError::BadTriangleIndex {
-                        triangle: t,
-                        index: idx,
-                        count: vertices.len(),
-                    });
+                    return Err(GeometryError::BadTriangleIndex { triangle: t, index: idx, count: vertices.len() });
                 }
             }
         }
-        Ok(Self {
-            vertices,
-            triangles,
-            attr_dim: 0,
-            attributes: Vec::new(),
-        })
+        Ok(Self { vertices, triangles, attr_dim: 0, attributes: Vec::new() })
     }
 
     /// Attach per-vertex attributes (`dim` values per vertex, interleaved).
@@ -85,9 +76,7 @@ impl Mesh {
 
     /// The attributes of vertex `i` (empty slice when out of range or no attributes).
     pub fn attribute(&self, i: usize) -> &[f32] {
-        self.attributes
-            .get(i * self.attr_dim..(i + 1) * self.attr_dim)
-            .unwrap_or(&[])
+        self.attributes.get(i * self.attr_dim..(i + 1) * self.attr_dim).unwrap_or(&[])
     }
 }
 
@@ -103,10 +92,7 @@ pub struct RasterOptions {
 
 impl Default for RasterOptions {
     fn default() -> Self {
-        Self {
-            near: 1e-4,
-            cull_backfaces: false,
-        }
+        Self { near: 1e-4, cull_backfaces: false }
     }
 }
 
@@ -238,10 +224,7 @@ pub fn rasterize(
                 let s = (near - pi.z) / (pj.z - pi.z);
                 let mut p = pi + (pj - pi) * s;
                 p.z = near;
-                poly.push(ClipVert {
-                    p,
-                    b: bs[i] + (bs[j] - bs[i]) * s,
-                });
+                poly.push(ClipVert { p, b: bs[i] + (bs[j] - bs[i]) * s });
             }
         }
         if poly.len() < 3 {
@@ -285,16 +268,7 @@ pub fn rasterize(
             }
         }
     }
-    Ok(RenderOutput {
-        width,
-        height,
-        attr_dim: dim,
-        attributes,
-        depth,
-        mask,
-        triangle: tri_id,
-        barycentric: bary,
-    })
+    Ok(RenderOutput { width, height, attr_dim: dim, attributes, depth, mask, triangle: tri_id, barycentric: bary })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -341,11 +315,7 @@ fn raster_sub(
             if !inside {
                 continue;
             }
-            let q = [
-                w[0] * inv_area * inv_z[0],
-                w[1] * inv_area * inv_z[1],
-                w[2] * inv_area * inv_z[2],
-            ];
+            let q = [w[0] * inv_area * inv_z[0], w[1] * inv_area * inv_z[1], w[2] * inv_area * inv_z[2]];
             let sum = q[0] + q[1] + q[2];
             if !(sum > 0.0) {
                 continue;

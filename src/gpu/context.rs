@@ -101,14 +101,10 @@ impl Gpu {
             }
         }
         let opts = wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::from_env()
-                .unwrap_or(wgpu::PowerPreference::HighPerformance),
+            power_preference: wgpu::PowerPreference::from_env().unwrap_or(wgpu::PowerPreference::HighPerformance),
             ..Default::default()
         };
-        instance
-            .request_adapter(&opts)
-            .await
-            .map_err(|e| GpuError::NoAdapter { detail: format!(" ({e})") })
+        instance.request_adapter(&opts).await.map_err(|e| GpuError::NoAdapter { detail: format!(" ({e})") })
     }
 
     async fn from_adapter(adapter: wgpu::Adapter) -> Result<Gpu> {

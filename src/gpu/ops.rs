@@ -20,7 +20,12 @@ fn rows_and_last(op: &'static str, t: &Tensor) -> Result<(usize, usize)> {
     let s = t.shape();
     match s.last() {
         Some(&last) if s.len() >= 2 => Ok((t.numel() / last, last)),
-        _ => Err(GpuError::Shape { op, tensor: t.name().into(), expected: "[..., rows, features]".into(), got: s.to_vec() }),
+        _ => Err(GpuError::Shape {
+            op,
+            tensor: t.name().into(),
+            expected: "[..., rows, features]".into(),
+            got: s.to_vec(),
+        }),
     }
 }
 
@@ -46,7 +51,14 @@ fn check_u32_range(op: &'static str, t: &Tensor) -> Result<()> {
 }
 
 /// `y = act(x W^T + b) (+ residual)`, x `[..., K]`, w `[N, K]`, b `[N]`, residual like y.
-pub fn linear(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, act: Act, residual: Option<&Tensor>) -> Result<Tensor> {
+pub fn linear(
+    rec: &mut Recorder,
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+    act: Act,
+    residual: Option<&Tensor>,
+) -> Result<Tensor> {
     const OP: &str = "linear";
     let (m, k) = rows_and_last(OP, x)?;
     w.expect_shape(OP, &[None, Some(k)])?;
@@ -68,7 +80,8 @@ pub fn linear(rec: &mut Recorder, x: &Tensor, w: &Tensor, b: &Tensor, act: Act, 
         // Row groups of 8 per tile: 4 (32 rows) amortizes the X/W loads best;
         // fewer for short inputs so a single row does not compute 32.
         let ra = u(m.div_ceil(8).clamp(1, 4));
-        let spec = KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg).with("RA", ra).subgroups();
+        let spec =
+            KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg).with("RA", ra).subgroups();
         let (tm, tn) = ((ra * 8) as usize, (4 * sg) as usize);
         rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(tn)), u(m.div_ceil(tm)), 1])?;
     } else {
@@ -108,17 +121,20 @@ pub fn add(rec: &mut Recorder, a: &Tensor, b: &Tensor) -> Result<Tensor> {
 /// Angles and cos/sin are computed in f64 on the CPU and rounded once: GPU
 /// sin/cos are only guaranteed to ~1e-3 and degrade at large angles.
 pub fn rope_table(gpu: &super::Gpu, positions: &[[i32; 2]], head_dim: usize, base: f32) -> Result<Tensor> {
-    if head_dim % 4 != 0 || head_dim == 0 {
-        return Err(GpuError::Unsupported { op: "rope", detail: format!("head_dim {head_dim} must be a positive multiple of 4") });
+    if !head_dim.is_multiple_of(4) || head_dim == 0 {
+        return Err(GpuError::Unsupported {
+            op: "rope",
+            detail: format!("head_dim {head_dim} must be a positive multiple of 4"),
+        });
     }
     let half = head_dim / 2;
     let quarter = half / 2;
     let inv_freq: Vec<f64> = (0..quarter).map(|j| (base as f64).powf(-((2 * j) as f64) / half as f64)).collect();
     let mut data = Vec::with_capacity(positions.len() * half * 2);
     for pos in positions {
-        for axis in 0..2 {
+        for p in pos {
             for f in &inv_freq {
-                let theta = pos[axis] as f64 * f;
+                let theta = *p as f64 * f;
                 data.push(theta.cos() as f32);
                 data.push(theta.sin() as f32);
             }
@@ -129,7 +145,14 @@ pub fn rope_table(gpu: &super::Gpu, positions: &[[i32; 2]], head_dim: usize, bas
 
 /// In-place 2D RoPE on columns `[col_off, col_off + heads*head_dim)` of every
 /// row of `x` `[..., width]`; row r uses entry `r % P` of `table` (see [`rope_table`]).
-pub fn rope_inplace(rec: &mut Recorder, x: &Tensor, col_off: usize, heads: usize, head_dim: usize, table: &Tensor) -> Result<()> {
+pub fn rope_inplace(
+    rec: &mut Recorder,
+    x: &Tensor,
+    col_off: usize,
+    heads: usize,
+    head_dim: usize,
+    table: &Tensor,
+) -> Result<()> {
     const OP: &str = "rope";
     let (rows, width) = rows_and_last(OP, x)?;
     table.expect_shape(OP, &[None, Some(head_dim / 2), Some(2)])?;
@@ -137,7 +160,10 @@ pub fn rope_inplace(rec: &mut Recorder, x: &Tensor, col_off: usize, heads: usize
         return Err(GpuError::Shape {
             op: OP,
             tensor: x.name().into(),
-            expected: format!("[..., >= {}] for {heads} heads x {head_dim} at column {col_off}", col_off + heads * head_dim),
+            expected: format!(
+                "[..., >= {}] for {heads} heads x {head_dim} at column {col_off}",
+                col_off + heads * head_dim
+            ),
             got: x.shape().to_vec(),
         });
     }
@@ -176,16 +202,34 @@ impl<'a> AttnView<'a> {
         let (tokens, width) = match s.len() {
             2 => (s[0], s[1]),
             3 => (s[1], s[2]),
-            _ => return Err(GpuError::Shape { op: "attention", tensor: t.name().into(), expected: "[B, T, D] or [T, D]".into(), got: s.to_vec() }),
+            _ => {
+                return Err(GpuError::Shape {
+                    op: "attention",
+                    tensor: t.name().into(),
+                    expected: "[B, T, D] or [T, D]".into(),
+                    got: s.to_vec(),
+                })
+            }
         };
-        Ok(AttnView { t, offset: 0, row_stride: width, batch_stride: if share_batch { 0 } else { tokens * width }, tokens })
+        Ok(AttnView {
+            t,
+            offset: 0,
+            row_stride: width,
+            batch_stride: if share_batch { 0 } else { tokens * width },
+            tokens,
+        })
     }
 
     /// Column block `which` (0 = q, 1 = k, 2 = v) of a fused `[B, T, 3D]` qkv tensor.
     pub fn fused_qkv(t: &'a Tensor, which: usize) -> Result<Self> {
         let s = t.shape();
-        if s.len() != 3 || s[2] % 3 != 0 {
-            return Err(GpuError::Shape { op: "attention", tensor: t.name().into(), expected: "[B, T, 3*D]".into(), got: s.to_vec() });
+        if s.len() != 3 || !s[2].is_multiple_of(3) {
+            return Err(GpuError::Shape {
+                op: "attention",
+                tensor: t.name().into(),
+                expected: "[B, T, 3*D]".into(),
+                got: s.to_vec(),
+            });
         }
         let d = s[2] / 3;
         Ok(AttnView { t, offset: which * d, row_stride: s[2], batch_stride: s[1] * s[2], tokens: s[1] })
@@ -204,16 +248,28 @@ pub fn attention(
     head_dim: usize,
 ) -> Result<Tensor> {
     const OP: &str = "attention";
-    if head_dim % 4 != 0 || head_dim == 0 || head_dim > 64 {
-        return Err(GpuError::Unsupported { op: OP, detail: format!("head_dim {head_dim}: must be a multiple of 4 and at most 64") });
+    if !head_dim.is_multiple_of(4) || head_dim == 0 || head_dim > 64 {
+        return Err(GpuError::Unsupported {
+            op: OP,
+            detail: format!("head_dim {head_dim}: must be a multiple of 4 and at most 64"),
+        });
     }
     if k.tokens != v.tokens {
-        return Err(GpuError::Shape { op: OP, tensor: v.t.name().into(), expected: format!("{} tokens like the keys", k.tokens), got: v.t.shape().to_vec() });
+        return Err(GpuError::Shape {
+            op: OP,
+            tensor: v.t.name().into(),
+            expected: format!("{} tokens like the keys", k.tokens),
+            got: v.t.shape().to_vec(),
+        });
     }
     let dim = heads * head_dim;
     for (name, view) in [("q", &q), ("k", &k), ("v", &v)] {
-        let last = view.offset + (batch - 1) * view.batch_stride + (view.tokens - 1) * view.row_stride + dim;
-        if batch == 0 || view.tokens == 0 || last > view.t.numel() {
+        // The end of the last row, computed only once the counts are known to be positive.
+        let empty = batch == 0 || view.tokens == 0;
+        if empty
+            || view.offset + (batch - 1) * view.batch_stride + (view.tokens - 1) * view.row_stride + dim
+                > view.t.numel()
+        {
             return Err(GpuError::Shape {
                 op: OP,
                 tensor: format!("{} ({name})", view.t.name()),
@@ -222,15 +278,30 @@ pub fn attention(
             });
         }
         if view.offset % 4 != 0 || view.row_stride % 4 != 0 || view.batch_stride % 4 != 0 {
-            return Err(GpuError::Unsupported { op: OP, detail: format!("{name} view offsets/strides must be multiples of 4") });
+            return Err(GpuError::Unsupported {
+                op: OP,
+                detail: format!("{name} view offsets/strides must be multiples of 4"),
+            });
         }
     }
     let out = rec.alloc(&format!("attn({})", q.t.name()), &[batch, q.tokens, dim])?;
     let params = [
-        u(q.tokens), u(k.tokens), (1.0 / (head_dim as f32).sqrt()).to_bits(), 0,
-        u(q.offset / 4), u(q.row_stride / 4), u(q.batch_stride / 4), u(k.offset / 4),
-        u(k.row_stride / 4), u(k.batch_stride / 4), u(v.offset / 4), u(v.row_stride / 4),
-        u(v.batch_stride / 4), u(dim / 4), u(q.tokens * dim / 4), 0,
+        u(q.tokens),
+        u(k.tokens),
+        (1.0 / (head_dim as f32).sqrt()).to_bits(),
+        0,
+        u(q.offset / 4),
+        u(q.row_stride / 4),
+        u(q.batch_stride / 4),
+        u(k.offset / 4),
+        u(k.row_stride / 4),
+        u(k.batch_stride / 4),
+        u(v.offset / 4),
+        u(v.row_stride / 4),
+        u(v.batch_stride / 4),
+        u(dim / 4),
+        u(q.tokens * dim / 4),
+        0,
     ];
     let tensors = [q.t, k.t, v.t, &out];
     match rec.gpu().subgroup_size().filter(|&sg| rec.gpu().variant() == Variant::Fast && sg >= 8) {
@@ -260,7 +331,12 @@ pub fn patch_embed(rec: &mut Recorder, img: &Tensor, w: &Tensor, b: &Tensor) -> 
     let p = w.shape()[2];
     w.expect_shape(OP, &[None, Some(c), Some(p), Some(p)])?;
     if p == 0 || n % p != 0 {
-        return Err(GpuError::Shape { op: OP, tensor: img.name().into(), expected: format!("side divisible by the patch size {p}"), got: s.to_vec() });
+        return Err(GpuError::Shape {
+            op: OP,
+            tensor: img.name().into(),
+            expected: format!("side divisible by the patch size {p}"),
+            got: s.to_vec(),
+        });
     }
     let g = n / p;
     let kdim = c * p * p;
@@ -282,13 +358,24 @@ pub enum LastChannel {
 
 /// tokens `[B, S, p*p*C]` -> image `[B, C, N, N]`: token `s` of a `g x g` grid
 /// holds its `p x p` pixels row-major, channel fastest; `last` maps channel `C-1`.
-pub fn unpatchify(rec: &mut Recorder, tokens: &Tensor, patch: usize, channels: usize, last: LastChannel) -> Result<Tensor> {
+pub fn unpatchify(
+    rec: &mut Recorder,
+    tokens: &Tensor,
+    patch: usize,
+    channels: usize,
+    last: LastChannel,
+) -> Result<Tensor> {
     const OP: &str = "unpatchify";
     tokens.expect_shape(OP, &[None, None, Some(patch * patch * channels)])?;
     let (bsz, s) = (tokens.shape()[0], tokens.shape()[1]);
     let g = (s as f64).sqrt().round() as usize;
     if g * g != s {
-        return Err(GpuError::Shape { op: OP, tensor: tokens.name().into(), expected: "a square number of tokens".into(), got: tokens.shape().to_vec() });
+        return Err(GpuError::Shape {
+            op: OP,
+            tensor: tokens.name().into(),
+            expected: "a square number of tokens".into(),
+            got: tokens.shape().to_vec(),
+        });
     }
     let n = g * patch;
     let out = rec.alloc("head_out", &[bsz, channels, n, n])?;
@@ -302,7 +389,12 @@ pub fn unpatchify(rec: &mut Recorder, tokens: &Tensor, patch: usize, channels: u
 pub fn slice_batch(rec: &mut Recorder, t: &Tensor, start: usize, len: usize) -> Result<Tensor> {
     let s = t.shape();
     if s.is_empty() || len == 0 || start + len > s[0] {
-        return Err(GpuError::Shape { op: "slice_batch", tensor: t.name().into(), expected: format!("at least {} batch entries", start + len), got: s.to_vec() });
+        return Err(GpuError::Shape {
+            op: "slice_batch",
+            tensor: t.name().into(),
+            expected: format!("at least {} batch entries", start + len),
+            got: s.to_vec(),
+        });
     }
     let per = t.numel() / s[0];
     let mut shape = s.to_vec();
@@ -322,7 +414,12 @@ pub fn concat_batch(rec: &mut Recorder, parts: &[Tensor], name: &str) -> Result<
     let mut total = 0;
     for p in parts {
         if &p.shape()[1..] != tail {
-            return Err(GpuError::Shape { op: "concat_batch", tensor: p.name().into(), expected: format!("[_, {tail:?}]"), got: p.shape().to_vec() });
+            return Err(GpuError::Shape {
+                op: "concat_batch",
+                tensor: p.name().into(),
+                expected: format!("[_, {tail:?}]"),
+                got: p.shape().to_vec(),
+            });
         }
         total += p.shape()[0];
     }

@@ -39,8 +39,9 @@ impl Recorder {
         if self.encoder.is_none() {
             inner.pool.recorder_started(self.id);
         }
-        self.encoder
-            .get_or_insert_with(|| inner.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("mfos") }))
+        self.encoder.get_or_insert_with(|| {
+            inner.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("mfos") })
+        })
     }
 
     pub fn gpu(&self) -> &Gpu {
@@ -57,7 +58,7 @@ impl Recorder {
         groups: [u32; 3],
     ) -> Result<()> {
         let limits = self.gpu.limits();
-        let max_binding = limits.max_storage_buffer_binding_size as u64;
+        let max_binding = limits.max_storage_buffer_binding_size;
         for t in tensors {
             if t.bytes() > max_binding {
                 return Err(GpuError::Limit {
@@ -109,7 +110,8 @@ impl Recorder {
         }
         let encoder = self.encoder();
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(op), timestamp_writes: None });
+            let mut pass =
+                encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(op), timestamp_writes: None });
             pass.set_pipeline(&compiled.pipeline);
             pass.set_bind_group(0, &bind_group, &[]);
             pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
@@ -128,7 +130,11 @@ impl Recorder {
             return Err(GpuError::Shape {
                 op: "copy",
                 tensor: format!("{} -> {}", src.name(), dst.name()),
-                expected: format!("{n} elements from {src_off} into {dst_off} (sizes {} and {})", src.numel(), dst.numel()),
+                expected: format!(
+                    "{n} elements from {src_off} into {dst_off} (sizes {} and {})",
+                    src.numel(),
+                    dst.numel()
+                ),
                 got: src.shape().to_vec(),
             });
         }

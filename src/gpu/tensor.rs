@@ -87,7 +87,13 @@ impl Gpu {
         self.check_buffer_size("alloc", name, bytes)?;
         let class = size_class(bytes);
         let buffer = self.inner.pool.take(&self.inner.device, class, recorder);
-        let storage = Storage { buffer: Some(buffer), users: Default::default(), bytes: class, pooled: true, gpu: self.inner.clone() };
+        let storage = Storage {
+            buffer: Some(buffer),
+            users: Default::default(),
+            bytes: class,
+            pooled: true,
+            gpu: self.inner.clone(),
+        };
         Ok(Tensor { storage: Arc::new(storage), shape: shape.to_vec(), dtype, name: name.into() })
     }
 
@@ -117,7 +123,8 @@ impl Gpu {
             .copy_from_slice(data);
         buffer.unmap();
         self.inner.pool.add_live(bytes);
-        let storage = Storage { buffer: Some(buffer), users: Default::default(), bytes, pooled: false, gpu: self.inner.clone() };
+        let storage =
+            Storage { buffer: Some(buffer), users: Default::default(), bytes, pooled: false, gpu: self.inner.clone() };
         Ok(Tensor { storage: Arc::new(storage), shape: shape.to_vec(), dtype, name: name.into() })
     }
 

@@ -171,7 +171,14 @@ impl CrossAttention {
 
     /// `residual + proj(attn(projq(x), mem))`. A shared memory is attended by all
     /// queries packed on the sequence axis (`[1, B*S, D]`), never copied per query.
-    pub fn forward(&self, rec: &mut Recorder, x: &Tensor, mem: &MemoryKv, rope: &Tensor, residual: &Tensor) -> Result<Tensor> {
+    pub fn forward(
+        &self,
+        rec: &mut Recorder,
+        x: &Tensor,
+        mem: &MemoryKv,
+        rope: &Tensor,
+        residual: &Tensor,
+    ) -> Result<Tensor> {
         let (b, s, dim) = (x.shape()[0], x.shape()[1], x.shape()[2]);
         let hd = dim / self.heads;
         let q = self.projq.forward(rec, x, Act::None, None)?;
@@ -189,7 +196,15 @@ impl CrossAttention {
             )?;
             o.reshape(&[b, s, dim])?
         } else {
-            ops::attention(rec, AttnView::dense(&q, false)?, AttnView::dense(&mem.k, false)?, AttnView::dense(&mem.v, false)?, b, self.heads, hd)?
+            ops::attention(
+                rec,
+                AttnView::dense(&q, false)?,
+                AttnView::dense(&mem.k, false)?,
+                AttnView::dense(&mem.v, false)?,
+                b,
+                self.heads,
+                hd,
+            )?
         };
         self.proj.forward(rec, &o, Act::None, Some(residual))
     }

@@ -100,18 +100,26 @@ impl MfosConfig {
         }
     }
 
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > 0.0)` also rejects NaN
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(ModelError::Config(m));
-        if self.patch_size == 0 || self.img_size == 0 || self.img_size % self.patch_size != 0 {
-            return bad(format!("img_size {} must be a positive multiple of patch_size {}", self.img_size, self.patch_size));
+        if self.patch_size == 0 || self.img_size == 0 || !self.img_size.is_multiple_of(self.patch_size) {
+            return bad(format!(
+                "img_size {} must be a positive multiple of patch_size {}",
+                self.img_size, self.patch_size
+            ));
         }
-        for (name, dim, heads) in [("enc", self.enc_embed_dim, self.enc_num_heads), ("dec", self.dec_embed_dim, self.dec_num_heads)] {
-            if heads == 0 || dim % heads != 0 {
+        for (name, dim, heads) in
+            [("enc", self.enc_embed_dim, self.enc_num_heads), ("dec", self.dec_embed_dim, self.dec_num_heads)]
+        {
+            if heads == 0 || !dim.is_multiple_of(heads) {
                 return bad(format!("{name}_embed_dim {dim} is not divisible by {name}_num_heads {heads}"));
             }
             let hd = dim / heads;
-            if hd % 4 != 0 || hd > 64 {
-                return bad(format!("{name} head_dim {hd} must be a multiple of 4 (2D RoPE) and at most 64 (attention kernels)"));
+            if !hd.is_multiple_of(4) || hd > 64 {
+                return bad(format!(
+                    "{name} head_dim {hd} must be a multiple of 4 (2D RoPE) and at most 64 (attention kernels)"
+                ));
             }
         }
         if !(self.mlp_ratio > 0.0) || !(self.enc_embed_dim as f64 * self.mlp_ratio).fract().eq(&0.0) {

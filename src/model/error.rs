@@ -23,8 +23,12 @@ pub enum ModelError {
     #[error("invalid model config: {0}")]
     Config(String),
 
-    #[error("checkpoint {path} does not match its config:{}{}{}",
-        list("missing", missing), list("unexpected", unexpected), list("mis-shaped", misshaped))]
+    #[error(
+        "checkpoint {path} does not match its config:{}{}{}",
+        list("missing", missing),
+        list("unexpected", unexpected),
+        list("mis-shaped", misshaped)
+    )]
     Tensors { path: String, missing: Vec<String>, unexpected: Vec<String>, misshaped: Vec<String> },
 
     #[error("checkpoint {path}: tensor `{tensor}` has dtype {dtype}; supported: F32, F16, BF16")]

@@ -21,7 +21,9 @@ mod pose_encoder;
 mod taps;
 mod weights;
 
-pub use blocks::{Attention, Block, CrossAttention, DecoderBlock, LayerNorm, Linear, MemoryKv, Mlp, PatchEmbed, VarBuilder};
+pub use blocks::{
+    Attention, Block, CrossAttention, DecoderBlock, LayerNorm, Linear, MemoryKv, Mlp, PatchEmbed, VarBuilder,
+};
 pub use config::MfosConfig;
 pub use decoder::{Decoder, ReferenceSet};
 pub use encoder::ImageEncoder;
@@ -133,12 +135,13 @@ impl Mfos {
     /// (the MLP hidden activations `[B*S, 4*dim]` are the largest tensor).
     pub fn max_batch(&self) -> usize {
         let c = &self.config;
-        let widest = [3 * c.enc_embed_dim, c.mlp_hidden(c.enc_embed_dim), 3 * c.dec_embed_dim, c.mlp_hidden(c.dec_embed_dim)]
-            .into_iter()
-            .max()
-            .unwrap_or(1);
+        let widest =
+            [3 * c.enc_embed_dim, c.mlp_hidden(c.enc_embed_dim), 3 * c.dec_embed_dim, c.mlp_hidden(c.dec_embed_dim)]
+                .into_iter()
+                .max()
+                .unwrap_or(1);
         let per_image = (c.tokens() * widest * 4) as u64;
-        let fits = (self.gpu.limits().max_storage_buffer_binding_size as u64 / per_image).max(1) as usize;
+        let fits = (self.gpu.limits().max_storage_buffer_binding_size / per_image).max(1) as usize;
         fits.min(self.batch_cap.max(1))
     }
 
@@ -176,7 +179,13 @@ impl Mfos {
         Ok(outs)
     }
 
-    fn chunked(&self, rec: &mut Recorder, t: &Tensor, name: &str, mut f: impl FnMut(&mut Recorder, &Tensor) -> Result<Tensor>) -> Result<Tensor> {
+    fn chunked(
+        &self,
+        rec: &mut Recorder,
+        t: &Tensor,
+        name: &str,
+        mut f: impl FnMut(&mut Recorder, &Tensor) -> Result<Tensor>,
+    ) -> Result<Tensor> {
         let [out] = self.chunked_many(rec, [t], [name], |rec, [x]| Ok([f(rec, &x)?]))?;
         Ok(out)
     }
@@ -189,10 +198,11 @@ impl Mfos {
     /// Pose encoder: (`P`, `F'`) for reference features and pointmaps.
     pub fn encode_pose(&self, rec: &mut Recorder, feats: &Tensor, pointmaps: &Tensor) -> Result<(Tensor, Tensor)> {
         let pe = self.pose_encoder()?;
-        let [p, f_aug] = self.chunked_many(rec, [feats, pointmaps], ["pose_tokens", "ref_augmented"], |rec, [f, pm]| {
-            let (p, f) = pe.forward(rec, &f, &pm, &self.rope_enc)?;
-            Ok([p, f])
-        })?;
+        let [p, f_aug] =
+            self.chunked_many(rec, [feats, pointmaps], ["pose_tokens", "ref_augmented"], |rec, [f, pm]| {
+                let (p, f) = pe.forward(rec, &f, &pm, &self.rope_enc)?;
+                Ok([p, f])
+            })?;
         Ok((p, f_aug))
     }
 
@@ -206,7 +216,7 @@ impl Mfos {
         let c = &self.config;
         let needed = self.reference_set_bytes(k);
         let per_tensor = (k * c.tokens() * c.dec_embed_dim * 4) as u64;
-        let max_binding = self.gpu.limits().max_storage_buffer_binding_size as u64;
+        let max_binding = self.gpu.limits().max_storage_buffer_binding_size;
         let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
         if per_tensor > max_binding {
             return Err(ModelError::Memory {
@@ -217,7 +227,12 @@ impl Mfos {
             });
         }
         if needed > self.memory_budget {
-            return Err(ModelError::Memory { refs: k, needed_mib: mib(needed), budget_mib: mib(self.memory_budget), why: "raise Mfos::memory_budget or use fewer references".into() });
+            return Err(ModelError::Memory {
+                refs: k,
+                needed_mib: mib(needed),
+                budget_mib: mib(self.memory_budget),
+                why: "raise Mfos::memory_budget or use fewer references".into(),
+            });
         }
         Ok(())
     }
@@ -244,7 +259,14 @@ impl Mfos {
     /// Decoder for `Nq` queries packed against one reference set. Large query batches are chunked.
     pub fn decode(&self, rec: &mut Recorder, fq: &Tensor, refs: &ReferenceSet) -> Result<Tensor> {
         if refs.memory.len() != self.decoder.blocks.len() {
-            return Err(ModelError::Input { what: "reference set".into(), message: format!("built for {} decoder blocks, model has {}", refs.memory.len(), self.decoder.blocks.len()) });
+            return Err(ModelError::Input {
+                what: "reference set".into(),
+                message: format!(
+                    "built for {} decoder blocks, model has {}",
+                    refs.memory.len(),
+                    self.decoder.blocks.len()
+                ),
+            });
         }
         self.chunked(rec, fq, "decoder_out", |rec, x| self.decoder.forward(rec, x, refs, &self.rope_dec))
     }

@@ -20,7 +20,9 @@ impl PoseEncoder {
         let (h, eps) = (c.enc_num_heads, c.norm_eps);
         Ok(PoseEncoder {
             pose_embed: PatchEmbed::load(&vb.pp("pose_embed"))?,
-            pose_blocks: (0..c.pose_depth).map(|i| Block::load(&vb.pp("pose_blocks").pp(i), h, eps)).collect::<Result<_>>()?,
+            pose_blocks: (0..c.pose_depth)
+                .map(|i| Block::load(&vb.pp("pose_blocks").pp(i), h, eps))
+                .collect::<Result<_>>()?,
             pose_norm: LayerNorm::load(&vb.pp("pose_norm"), eps)?,
             pose_dec_blocks: (0..c.pose_dec_depth)
                 .map(|i| DecoderBlock::load(&vb.pp("pose_dec_blocks").pp(i), h, eps))
@@ -31,7 +33,13 @@ impl PoseEncoder {
 
     /// `F` `[K, S, enc]`, pointmaps `[K, 3, N, N]` -> (`P`, `F'`), both `[K, S, enc]`.
     /// Each reference's image tokens attend to its own pointmap tokens.
-    pub fn forward(&self, rec: &mut Recorder, feats: &Tensor, pointmaps: &Tensor, rope: &Tensor) -> Result<(Tensor, Tensor)> {
+    pub fn forward(
+        &self,
+        rec: &mut Recorder,
+        feats: &Tensor,
+        pointmaps: &Tensor,
+        rope: &Tensor,
+    ) -> Result<(Tensor, Tensor)> {
         let mut p = self.pose_embed.forward(rec, pointmaps)?;
         for blk in &self.pose_blocks {
             p = blk.forward(rec, &p, rope)?;

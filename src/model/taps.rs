@@ -19,12 +19,14 @@ fn count(model: &Mfos, name: &str, t: &HostTensor) -> Result<usize> {
     let n = model.config().img_size;
     match t.shape.as_slice() {
         [b, 3, h, w] if *h == n && *w == n => Ok(*b),
-        other => Err(ModelError::Input { what: name.into(), message: format!("shape {other:?}, expected [B, 3, {n}, {n}]") }),
+        other => {
+            Err(ModelError::Input { what: name.into(), message: format!("shape {other:?}, expected [B, 3, {n}, {n}]") })
+        }
     }
 }
 
 /// Run the network on `query_images` (and, for a full checkpoint, `ref_images`
-/// + `ref_pointmaps`) and return every tap as (name, host tensor). With an
+/// and `ref_pointmaps`) and return every tap as (name, host tensor). With an
 /// encoder-only (CroCo) checkpoint, or without reference inputs, only
 /// `query_features` is produced.
 pub async fn compute_taps(model: &Mfos, inputs: &[(String, HostTensor)]) -> Result<Vec<(String, HostTensor)>> {
@@ -42,14 +44,22 @@ pub async fn compute_taps(model: &Mfos, inputs: &[(String, HostTensor)]) -> Resu
     if let (true, (Some(ri), Some(rp))) = (full, refs) {
         let k = count(model, "ref_images", ri)?;
         if count(model, "ref_pointmaps", rp)? != k {
-            return Err(ModelError::Input { what: "ref_pointmaps".into(), message: format!("{:?} does not match ref_images {:?}", rp.shape, ri.shape) });
+            return Err(ModelError::Input {
+                what: "ref_pointmaps".into(),
+                message: format!("{:?} does not match ref_images {:?}", rp.shape, ri.shape),
+            });
         }
         let fr = model.encode_images(&mut rec, &model.upload_images("ref_images", &ri.data, k)?)?;
         let (p, f_aug) = model.encode_pose(&mut rec, &fr, &model.upload_images("ref_pointmaps", &rp.data, k)?)?;
         let set = model.build_memory(&mut rec, &f_aug)?;
         let z = model.decode(&mut rec, &fq, &set)?;
         head = Some(model.run_head(&mut rec, &z)?);
-        out.extend([("ref_features".into(), fr), ("pose_tokens".into(), p), ("ref_augmented".into(), f_aug), ("decoder_out".into(), z)]);
+        out.extend([
+            ("ref_features".into(), fr),
+            ("pose_tokens".into(), p),
+            ("ref_augmented".into(), f_aug),
+            ("decoder_out".into(), z),
+        ]);
     }
     rec.submit()?;
     let mut taps = Vec::new();

@@ -129,8 +129,12 @@ fn to_f32(path: &str, name: &str, view: &safetensors::tensor::TensorView<'_>) ->
     let bytes = view.data();
     Ok(match view.dtype() {
         safetensors::Dtype::F32 => bytemuck::pod_collect_to_vec(bytes),
-        safetensors::Dtype::F16 => bytes.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
-        safetensors::Dtype::BF16 => bytes.chunks_exact(2).map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+        safetensors::Dtype::F16 => {
+            bytes.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect()
+        }
+        safetensors::Dtype::BF16 => {
+            bytes.chunks_exact(2).map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect()
+        }
         other => return Err(ModelError::Dtype { path: path.into(), tensor: name.into(), dtype: format!("{other:?}") }),
     })
 }
@@ -156,7 +160,8 @@ impl Checkpoint {
         let meta = header.metadata().clone().unwrap_or_default();
         let config_json = meta.get("mfos_config").ok_or_else(|| ModelError::Metadata {
             path: path.clone(),
-            message: "no `mfos_config` entry in __metadata__ (convert the checkpoint with weights_convert/convert.py)".into(),
+            message: "no `mfos_config` entry in __metadata__ (convert the checkpoint with weights_convert/convert.py)"
+                .into(),
         })?;
         let version = meta.get("mfos_format_version").map(String::as_str).unwrap_or("(absent)");
         if version != FORMAT_VERSION {
@@ -179,7 +184,8 @@ impl Checkpoint {
 
         // Names and shapes first, all of them, before converting any data.
         let expected: BTreeMap<String, Vec<usize>> = expected_tensors(&config, contents).into_iter().collect();
-        let present: BTreeMap<String, Vec<usize>> = st.tensors().into_iter().map(|(n, v)| (n, v.shape().to_vec())).collect();
+        let present: BTreeMap<String, Vec<usize>> =
+            st.tensors().into_iter().map(|(n, v)| (n, v.shape().to_vec())).collect();
         let missing: Vec<String> = expected.keys().filter(|k| !present.contains_key(*k)).cloned().collect();
         let unexpected: Vec<String> = present.keys().filter(|k| !expected.contains_key(*k)).cloned().collect();
         let misshaped: Vec<String> = expected
@@ -219,7 +225,12 @@ impl Checkpoint {
             };
             tensors.insert(name, HostTensor { shape, data });
         }
-        Ok(Checkpoint { config: config.clone(), contents: Contents::Full, tensors, source: format!("random(seed {seed})") })
+        Ok(Checkpoint {
+            config: config.clone(),
+            contents: Contents::Full,
+            tensors,
+            source: format!("random(seed {seed})"),
+        })
     }
 
     pub fn get(&self, name: &str) -> Result<&HostTensor> {

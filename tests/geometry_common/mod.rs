@@ -8,9 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use safetensors::SafeTensors;
 
 pub fn fixture_path(name: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/geometry")
-        .join(name)
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/geometry").join(name)
 }
 
 pub struct Fixture {
@@ -37,21 +35,15 @@ impl Fixture {
         let st = self.st();
         let t = st.tensor(name).expect(name);
         match t.dtype() {
-            safetensors::Dtype::F64 => t
-                .data()
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
-            safetensors::Dtype::F32 => t
-                .data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
-                .collect(),
-            safetensors::Dtype::I64 => t
-                .data()
-                .chunks_exact(8)
-                .map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64)
-                .collect(),
+            safetensors::Dtype::F64 => {
+                t.data().chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect()
+            }
+            safetensors::Dtype::F32 => {
+                t.data().chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64).collect()
+            }
+            safetensors::Dtype::I64 => {
+                t.data().chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64).collect()
+            }
             d => panic!("{name}: unexpected dtype {d:?}"),
         }
     }
@@ -63,11 +55,7 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
 
 pub fn random_rotation(rng: &mut ChaCha8Rng) -> DMat3 {
     loop {
-        let q = DVec3::new(
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-            rng.random_range(-1.0..1.0),
-        );
+        let q = DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
         let w: f64 = rng.random_range(-1.0..1.0);
         let n = (q.length_squared() + w * w).sqrt();
         if n > 0.1 && n <= 1.0 {
@@ -79,10 +67,6 @@ pub fn random_rotation(rng: &mut ChaCha8Rng) -> DMat3 {
 /// A random pose looking at an object ~`dist` metres ahead, roughly centred.
 pub fn random_pose(rng: &mut ChaCha8Rng, dist: f64) -> Pose {
     let r = random_rotation(rng);
-    let t = DVec3::new(
-        rng.random_range(-0.05..0.05),
-        rng.random_range(-0.05..0.05),
-        dist * rng.random_range(0.8..1.2),
-    );
+    let t = DVec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), dist * rng.random_range(0.8..1.2));
     Pose::new(r, t)
 }

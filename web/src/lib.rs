@@ -95,16 +95,8 @@ fn get_count(obj: &JsValue, key: &str, what: &str) -> Result<Option<usize>, JsEr
     }
 }
 
-const OPTION_KEYS: [&str; 8] = [
-    "numRefs",
-    "tauMin",
-    "ransacThresholdPx",
-    "ransacIterations",
-    "seed",
-    "refineLm",
-    "maxPoints",
-    "cropScale",
-];
+const OPTION_KEYS: [&str; 8] =
+    ["numRefs", "tauMin", "ransacThresholdPx", "ransacIterations", "seed", "refineLm", "maxPoints", "cropScale"];
 
 /// JS options object -> `EstimatorOptions` (unknown keys are an error: a typo
 /// would otherwise silently keep a default).
@@ -239,9 +231,8 @@ async fn load_image(v: &JsValue, what: &str) -> Result<RgbImage, String> {
         return decode_bytes(&Uint8Array::new(v).to_vec(), what);
     }
     if let Some(b) = v.dyn_ref::<web_sys::Blob>() {
-        let buf = JsFuture::from(b.array_buffer())
-            .await
-            .map_err(|e| format!("{what}: cannot read the Blob ({e:?})"))?;
+        let buf =
+            JsFuture::from(b.array_buffer()).await.map_err(|e| format!("{what}: cannot read the Blob ({e:?})"))?;
         return decode_bytes(&Uint8Array::new(&buf).to_vec(), what);
     }
     if let Some(b) = v.dyn_ref::<web_sys::ImageBitmap>() {
@@ -327,11 +318,7 @@ fn intrinsics(k: &[f64], what: &str) -> Result<Intrinsics, JsError> {
 }
 
 fn project_corners(refs: &EncodedReferences, pose: &Pose, k: &Intrinsics) -> Vec<[f64; 2]> {
-    refs.proxy
-        .corners()
-        .iter()
-        .map(|&c| k.project(pose.apply(c)).map_or([f64::NAN; 2], |(x, y)| [x, y]))
-        .collect()
+    refs.proxy.corners().iter().map(|&c| k.project(pose.apply(c)).map_or([f64::NAN; 2], |(x, y)| [x, y])).collect()
 }
 
 // ---------------------------------------------------------------- API
@@ -378,10 +365,8 @@ impl References {
             return Err(js_err("projectBox: R needs 9 numbers and t 3"));
         };
         let k = intrinsics(&k, "projectBox: K")?;
-        let flat: Vec<f64> = project_corners(&self.inner, &Pose::from_row_major(&r, t), &k)
-            .into_iter()
-            .flatten()
-            .collect();
+        let flat: Vec<f64> =
+            project_corners(&self.inner, &Pose::from_row_major(&r, t), &k).into_iter().flatten().collect();
         Ok(Float64Array::from(flat.as_slice()))
     }
 }
@@ -459,17 +444,12 @@ impl Estimator {
         let base = Path::new(&name).parent().unwrap_or(Path::new(""));
         let key = |p: &Path| p.strip_prefix(base).unwrap_or(p).to_string_lossy().into_owned();
         let poses: Vec<Pose> = set.views.iter().map(|v| v.pose).collect();
-        let picked = self
-            .inner
-            .select_references(&poses, &set.proxy)
-            .map_err(|e| js_err(error_chain(&e)))?;
+        let picked = self.inner.select_references(&poses, &set.proxy).map_err(|e| js_err(error_chain(&e)))?;
         let mut loaded: Vec<Option<RgbImage>> = vec![None; set.views.len()];
         let mut paths = Vec::new();
         for &i in &picked {
             let path = key(&set.views[i].image);
-            let img = provided_image(&images, &path, &format!("reference view {i}"))
-                .await
-                .map_err(js_err)?;
+            let img = provided_image(&images, &path, &format!("reference view {i}")).await.map_err(js_err)?;
             loaded[i] = Some(img);
             paths.push(path);
         }
@@ -478,11 +458,9 @@ impl Estimator {
         let inner = self
             .inner
             .build_references_with(&candidates, set.proxy, set.kind, |i| {
-                loaded[i].take().ok_or_else(|| {
-                    est::EstimatorError::Input {
-                        what: format!("reference view {i}"),
-                        message: "image was not loaded (selection changed)".into(),
-                    }
+                loaded[i].take().ok_or_else(|| est::EstimatorError::Input {
+                    what: format!("reference view {i}"),
+                    message: "image was not loaded (selection changed)".into(),
                 })
             })
             .map_err(|e| js_err(error_chain(&e)))?;
@@ -517,11 +495,7 @@ impl Estimator {
             false
         };
         let q = Query { image: &image, k, bbox };
-        let mut out = self
-            .inner
-            .estimate(&refs.inner, &[q])
-            .await
-            .map_err(|e| js_err(error_chain(&e)))?;
+        let mut out = self.inner.estimate(&refs.inner, &[q]).await.map_err(|e| js_err(error_chain(&e)))?;
         let e = out.pop().ok_or_else(|| js_err("internal: no estimate returned"))?;
         let t = e.timings;
         let mut v = json!({
@@ -556,8 +530,10 @@ impl Estimator {
             let coords = viz::coords_to_rgb(&m.coords, n, n, Some(&valid)).map_err(js_err)?;
             let (lo, hi) = viz::confidence_range(&m.conf, tau_min);
             let conf = viz::confidence_to_rgb(&m.conf, n, n, lo, hi).map_err(js_err)?;
-            Reflect::set(&js, &"coordsImage".into(), &image_data(&coords)?.into()).map_err(|_| js_err("internal: set"))?;
-            Reflect::set(&js, &"confidenceImage".into(), &image_data(&conf)?.into()).map_err(|_| js_err("internal: set"))?;
+            Reflect::set(&js, &"coordsImage".into(), &image_data(&coords)?.into())
+                .map_err(|_| js_err("internal: set"))?;
+            Reflect::set(&js, &"confidenceImage".into(), &image_data(&conf)?.into())
+                .map_err(|_| js_err("internal: set"))?;
         }
         Ok(js)
     }

@@ -27,7 +27,6 @@ use crate::geometry::{
     add_correct, cm_deg, proj2d, rotation_error_deg, translation_error, Intrinsics, ModelIndex, Pose, ProxyKind,
 };
 
-
 mod records;
 mod report;
 mod tables;
@@ -104,9 +103,7 @@ pub struct Shard {
 impl Shard {
     /// Parse `"i/n"` with `i < n`.
     pub fn parse(s: &str) -> std::result::Result<Shard, String> {
-        let (i, n) = s
-            .split_once('/')
-            .ok_or_else(|| format!("shard {s:?}: expected i/n, e.g. 0/4"))?;
+        let (i, n) = s.split_once('/').ok_or_else(|| format!("shard {s:?}: expected i/n, e.g. 0/4"))?;
         let index = i.trim().parse::<usize>().map_err(|e| format!("shard {s:?}: {e}"))?;
         let count = n.trim().parse::<usize>().map_err(|e| format!("shard {s:?}: {e}"))?;
         if count == 0 || index >= count {
@@ -119,7 +116,6 @@ impl Shard {
         j % self.count == self.index
     }
 }
-
 
 // ---------------------------------------------------------------- running
 
@@ -284,25 +280,18 @@ pub async fn evaluate_with(
             for (j, v) in chunk {
                 images.push(load_rgb(&v.rgb_path).context(|| format!("query {j} ({})", v.rgb_path.display()))?);
             }
-            let boxes: Vec<Option<[f64; 4]>> = chunk
-                .iter()
-                .map(|(_, v)| query_box(v, p.obj_id, &cfg.boxes, &dets))
-                .collect();
+            let boxes: Vec<Option<[f64; 4]>> =
+                chunk.iter().map(|(_, v)| query_box(v, p.obj_id, &cfg.boxes, &dets)).collect();
             let with_box: Vec<usize> = (0..chunk.len()).filter(|&i| boxes[i].is_some()).collect();
             let queries: Vec<Query<'_>> = with_box
                 .iter()
-                .map(|&i| Query {
-                    image: &images[i],
-                    k: chunk[i].1.k,
-                    bbox: boxes[i].unwrap_or_default(),
-                })
+                .map(|&i| Query { image: &images[i], k: chunk[i].1.k, bbox: boxes[i].unwrap_or_default() })
                 .collect();
             let estimates: Vec<Estimate> = match (&refs, estimator) {
                 (Some(r), Some(e)) => e.estimate(r, &queries).await?,
-                _ if matches!(method, Method::NearestRef) => with_box
-                    .iter()
-                    .map(|&i| nearest_ref_estimate(&baseline_refs, &proxy, &chunk[i].1.pose))
-                    .collect(),
+                _ if matches!(method, Method::NearestRef) => {
+                    with_box.iter().map(|&i| nearest_ref_estimate(&baseline_refs, &proxy, &chunk[i].1.pose)).collect()
+                }
                 _ => with_box
                     .iter()
                     .zip(&queries)
@@ -324,13 +313,5 @@ pub async fn evaluate_with(
         }
     }
     let summary = summarize(&records, &symmetric);
-    Ok(EvalReport {
-        config: cfg.clone(),
-        shard,
-        total_queries,
-        symmetric,
-        records,
-        summary,
-        encode_ms,
-    })
+    Ok(EvalReport { config: cfg.clone(), shard, total_queries, symmetric, records, summary, encode_ms })
 }

@@ -19,12 +19,7 @@ impl ObjectModel {
         let info = ds.model_info(obj_id).context(what)?;
         let vertices = ds.load_model_vertices(obj_id).context(what)?;
         let index = ModelIndex::new(&vertices).context(what)?;
-        Ok(ObjectModel {
-            obj_id,
-            index,
-            diameter: info.diameter,
-            symmetric: info.symmetric(),
-        })
+        Ok(ObjectModel { obj_id, index, diameter: info.diameter, symmetric: info.symmetric() })
     }
 }
 
@@ -38,10 +33,7 @@ pub struct PoseJson {
 
 impl From<&Pose> for PoseJson {
     fn from(p: &Pose) -> Self {
-        PoseJson {
-            r: p.r_row_major(),
-            t: p.t.to_array(),
-        }
+        PoseJson { r: p.r_row_major(), t: p.t.to_array() }
     }
 }
 
@@ -108,7 +100,6 @@ pub fn query_metrics(model: &ObjectModel, k: &Intrinsics, gt: &Pose, est: &Pose)
         cm_deg: [1.0, 3.0, 5.0].map(|n| cm_deg(gt, est, n)),
     })
 }
-
 
 // ---------------------------------------------------------------- records
 

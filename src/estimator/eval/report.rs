@@ -23,43 +23,27 @@ pub struct EvalReport {
 impl EvalReport {
     pub fn load(path: &Path) -> Result<Self> {
         let what = || format!("report {}", path.display());
-        let text = std::fs::read_to_string(path).map_err(|e| EstimatorError::Input {
-            what: what(),
-            message: e.to_string(),
-        })?;
-        serde_json::from_str(&text).map_err(|e| EstimatorError::Input {
-            what: what(),
-            message: e.to_string(),
-        })
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })?;
+        serde_json::from_str(&text).map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })
     }
 
     pub fn save(&self, path: &Path) -> Result<()> {
         let what = || format!("report {}", path.display());
-        let text = serde_json::to_string_pretty(self).map_err(|e| EstimatorError::Input {
-            what: what(),
-            message: e.to_string(),
-        })?;
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })?;
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)
-                .map_err(|e| DataError::Io {
-                    path: dir.to_path_buf(),
-                    source: e,
-                })
+                .map_err(|e| DataError::Io { path: dir.to_path_buf(), source: e })
                 .context(what)?;
         }
-        std::fs::write(path, text).map_err(|e| EstimatorError::Input {
-            what: what(),
-            message: e.to_string(),
-        })
+        std::fs::write(path, text).map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })
     }
 }
 
 /// Combine shard reports (same config, shards `0..n` each once) into the unsharded report.
 pub fn merge_reports(parts: Vec<EvalReport>) -> Result<EvalReport> {
-    let bad = |m: String| EstimatorError::Input {
-        what: "merge".into(),
-        message: m,
-    };
+    let bad = |m: String| EstimatorError::Input { what: "merge".into(), message: m };
     let Some(first) = parts.first() else {
         return Err(bad("no reports given".into()));
     };
@@ -90,19 +74,8 @@ pub fn merge_reports(parts: Vec<EvalReport>) -> Result<EvalReport> {
     }
     records.sort_by_key(|r| r.index);
     if records.len() != total || records.iter().enumerate().any(|(i, r)| r.index != i) {
-        return Err(bad(format!(
-            "{} records for {total} queries (duplicates or gaps)",
-            records.len()
-        )));
+        return Err(bad(format!("{} records for {total} queries (duplicates or gaps)", records.len())));
     }
     let summary = summarize(&records, &symmetric);
-    Ok(EvalReport {
-        config,
-        shard: None,
-        total_queries: total,
-        symmetric,
-        records,
-        summary,
-        encode_ms,
-    })
+    Ok(EvalReport { config, shard: None, total_queries: total, symmetric, records, summary, encode_ms })
 }

@@ -48,20 +48,13 @@ fn pct(records: &[&QueryRecord], ok: impl Fn(&QueryMetrics) -> bool) -> f64 {
 
 /// Median with failures as `+inf`; `None` when the median is infinite or there are no records.
 fn median(records: &[&QueryRecord], f: impl Fn(&QueryMetrics) -> f64) -> Option<f64> {
-    let mut v: Vec<f64> = records
-        .iter()
-        .map(|r| r.metrics.as_ref().map_or(f64::INFINITY, &f))
-        .collect();
+    let mut v: Vec<f64> = records.iter().map(|r| r.metrics.as_ref().map_or(f64::INFINITY, &f)).collect();
     if v.is_empty() {
         return None;
     }
     v.sort_by(f64::total_cmp);
     let m = v.len() / 2;
-    let med = if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    };
+    let med = if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) };
     med.is_finite().then_some(med)
 }
 
@@ -106,10 +99,7 @@ pub fn summarize(records: &[QueryRecord], symmetric: &BTreeMap<u32, bool>) -> Su
             "ADD"
         }
     };
-    let objects: Vec<Row> = by_obj
-        .iter()
-        .map(|(&id, recs)| row(Some(id), metric_of(id).into(), recs))
-        .collect();
+    let objects: Vec<Row> = by_obj.iter().map(|(&id, recs)| row(Some(id), metric_of(id).into(), recs)).collect();
     let all: Vec<&QueryRecord> = records.iter().collect();
     let metrics: Vec<&str> = by_obj.keys().map(|&id| metric_of(id)).collect();
     let metric = if metrics.iter().all(|m| *m == "ADD") {

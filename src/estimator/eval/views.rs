@@ -20,9 +20,7 @@ pub struct BopView {
 
 /// Every instance of `obj_id` in `split` (all scenes), in scene, image order.
 pub fn object_views(ds: &BopDataset, split: &str, obj_id: u32) -> Result<Vec<BopView>> {
-    let scenes = ds
-        .scenes()
-        .context(|| format!("listing the scenes of {}", ds.root().display()))?;
+    let scenes = ds.scenes().context(|| format!("listing the scenes of {}", ds.root().display()))?;
     let mut out = Vec::new();
     for sid in scenes.into_iter().filter(|s| s.split == split) {
         out.extend(scene_views(ds, split, sid.scene_id, obj_id)?);
@@ -32,9 +30,7 @@ pub fn object_views(ds: &BopDataset, split: &str, obj_id: u32) -> Result<Vec<Bop
 
 /// Every instance of `obj_id` in one scene, in image order.
 pub fn scene_views(ds: &BopDataset, split: &str, scene_id: u32, obj_id: u32) -> Result<Vec<BopView>> {
-    let scene = ds
-        .open_scene(split, scene_id)
-        .context(|| format!("scene {split}/{scene_id:06}"))?;
+    let scene = ds.open_scene(split, scene_id).context(|| format!("scene {split}/{scene_id:06}"))?;
     let mut out = Vec::new();
     for img in scene.images() {
         for (gt_id, o) in img.objects.iter().enumerate().filter(|(_, o)| o.obj_id == obj_id) {
@@ -56,14 +52,7 @@ pub fn scene_views(ds: &BopDataset, split: &str, scene_id: u32, obj_id: u32) -> 
 
 /// References (crops from the projected proxy box, SPEC 3) for a list of views.
 pub fn candidates(views: &[BopView]) -> Vec<ReferenceCandidate> {
-    views
-        .iter()
-        .map(|v| ReferenceCandidate {
-            k: v.k,
-            pose: v.pose,
-            bbox: None,
-        })
-        .collect()
+    views.iter().map(|v| ReferenceCandidate { k: v.k, pose: v.pose, bbox: None }).collect()
 }
 
 /// The references and queries of one object.
@@ -78,28 +67,20 @@ pub struct ObjectPlan {
 /// Split every object's views into references and queries, number the
 /// queries globally, apply `max_queries` and keep this shard's queries.
 pub fn plan(ds: &BopDataset, cfg: &EvalConfig, shard: Option<Shard>) -> Result<Vec<ObjectPlan>> {
-    let objects = if cfg.objects.is_empty() {
-        ds.object_ids()
-    } else {
-        cfg.objects.clone()
-    };
+    let objects = if cfg.objects.is_empty() { ds.object_ids() } else { cfg.objects.clone() };
     let mut next = 0usize;
     let mut plans = Vec::new();
     for obj_id in objects {
         ds.model_info(obj_id).context(|| format!("object {obj_id}"))?;
         let (references, queries) = match &cfg.split {
-            SplitMode::Splits { references, queries } => (
-                object_views(ds, references, obj_id)?,
-                object_views(ds, queries, obj_id)?,
-            ),
+            SplitMode::Splits { references, queries } => {
+                (object_views(ds, references, obj_id)?, object_views(ds, queries, obj_id)?)
+            }
             SplitMode::Every { split, n } => {
                 let n = (*n).max(1);
                 let all = object_views(ds, split, obj_id)?;
                 let (r, q): (Vec<_>, Vec<_>) = all.into_iter().enumerate().partition(|(j, _)| j % n == 0);
-                (
-                    r.into_iter().map(|x| x.1).collect(),
-                    q.into_iter().map(|x| x.1).collect(),
-                )
+                (r.into_iter().map(|x| x.1).collect(), q.into_iter().map(|x| x.1).collect())
             }
         };
         let mut numbered = Vec::new();
@@ -112,15 +93,10 @@ pub fn plan(ds: &BopDataset, cfg: &EvalConfig, shard: Option<Shard>) -> Result<V
             }
             next += 1;
         }
-        plans.push(ObjectPlan {
-            obj_id,
-            references,
-            queries: numbered,
-        });
+        plans.push(ObjectPlan { obj_id, references, queries: numbered });
     }
     Ok(plans)
 }
-
 
 /// Best-scoring detection per `(scene_id, image_id, obj_id)` of a BOP
 /// detections file, read by the BOP reader ([`crate::data::bop::read_detections`]).

@@ -20,32 +20,20 @@ pub use sqpnp::{sqpnp, SqpnpSolution};
 
 pub(crate) fn validate(object: &[DVec3], image: &[DVec2], weights: Option<&[f64]>) -> Result<()> {
     if object.len() != image.len() {
-        return Err(GeometryError::LengthMismatch {
-            object: object.len(),
-            image: image.len(),
-        });
+        return Err(GeometryError::LengthMismatch { object: object.len(), image: image.len() });
     }
     if object.len() < 4 {
         return Err(GeometryError::TooFewPoints(object.len()));
     }
     if let Some(i) = object.iter().position(|p| !p.is_finite()) {
-        return Err(GeometryError::NonFiniteInput {
-            what: "object point",
-            index: i,
-        });
+        return Err(GeometryError::NonFiniteInput { what: "object point", index: i });
     }
     if let Some(i) = image.iter().position(|p| !p.is_finite()) {
-        return Err(GeometryError::NonFiniteInput {
-            what: "image point",
-            index: i,
-        });
+        return Err(GeometryError::NonFiniteInput { what: "image point", index: i });
     }
     if let Some(w) = weights {
         if w.len() != object.len() {
-            return Err(GeometryError::WeightLengthMismatch {
-                got: w.len(),
-                expected: object.len(),
-            });
+            return Err(GeometryError::WeightLengthMismatch { got: w.len(), expected: object.len() });
         }
         if let Some(i) = w.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
             return Err(GeometryError::BadWeight { index: i, value: w[i] });
@@ -56,10 +44,7 @@ pub(crate) fn validate(object: &[DVec3], image: &[DVec2], weights: Option<&[f64]
 
 /// Pixel -> normalized image coordinates.
 pub fn normalize_points(k: &Intrinsics, image: &[DVec2]) -> Vec<DVec2> {
-    image
-        .iter()
-        .map(|p| DVec2::new((p.x - k.cx) / k.fx, (p.y - k.cy) / k.fy))
-        .collect()
+    image.iter().map(|p| DVec2::new((p.x - k.cx) / k.fx, (p.y - k.cy) / k.fy)).collect()
 }
 
 /// SQPnP on pixel coordinates (weighted), no RANSAC.

@@ -102,10 +102,7 @@ fn score(object: &[DVec3], image: &[DVec2], k: &Intrinsics, pose: &Pose, thr2: f
             outliers += 1;
             if outliers > max_out {
                 // Cannot reach `stop_below` inliers any more.
-                return Score {
-                    count: 0,
-                    msac: f64::INFINITY,
-                };
+                return Score { count: 0, msac: f64::INFINITY };
             }
         }
     }
@@ -152,22 +149,13 @@ pub fn solve_pnp_ransac(
     check_intrinsics(k)?;
     validate(object, image, weights)?;
     if !(opts.threshold_px.is_finite() && opts.threshold_px > 0.0) {
-        return Err(GeometryError::InvalidOption {
-            name: "threshold_px",
-            value: opts.threshold_px,
-        });
+        return Err(GeometryError::InvalidOption { name: "threshold_px", value: opts.threshold_px });
     }
     if !(opts.confidence > 0.0 && opts.confidence < 1.0) {
-        return Err(GeometryError::InvalidOption {
-            name: "confidence",
-            value: opts.confidence,
-        });
+        return Err(GeometryError::InvalidOption { name: "confidence", value: opts.confidence });
     }
     if opts.max_iterations == 0 {
-        return Err(GeometryError::InvalidOption {
-            name: "max_iterations",
-            value: 0.0,
-        });
+        return Err(GeometryError::InvalidOption { name: "max_iterations", value: 0.0 });
     }
     check_configuration(object, image)?;
     let n = object.len();
@@ -255,9 +243,5 @@ pub fn solve_pnp_ransac(
     if inliers.len() < 4 {
         return Err(GeometryError::RansacFailed(iterations));
     }
-    Ok(PnpResult {
-        pose,
-        inliers,
-        iterations,
-    })
+    Ok(PnpResult { pose, inliers, iterations })
 }

@@ -119,11 +119,7 @@ pub(crate) fn solve_with(
             continue;
         }
         let (x, y) = (image[i].x, image[i].y);
-        let q = [
-            [wi, 0.0, -wi * x],
-            [0.0, wi, -wi * y],
-            [-wi * x, -wi * y, wi * (x * x + y * y)],
-        ];
+        let q = [[wi, 0.0, -wi * x], [0.0, wi, -wi * y], [-wi * x, -wi * y, wi * (x * x + y * y)]];
         let m = [pts[i].x, pts[i].y, pts[i].z];
         let mm = [
             [m[0] * m[0], m[0] * m[1], m[0] * m[2]],
@@ -151,9 +147,7 @@ pub(crate) fn solve_with(
     if !(qmin > 1e-12 * qmax) {
         return Err(GeometryError::Degenerate("image points are identical"));
     }
-    let qinv = qsum
-        .try_inverse()
-        .ok_or(GeometryError::Degenerate("image points are identical"))?;
+    let qinv = qsum.try_inverse().ok_or(GeometryError::Degenerate("image points are identical"))?;
     let p_mat: M39 = -(qinv * qb);
     omega += qb.transpose() * p_mat;
     // Symmetrize against rounding.
@@ -220,18 +214,12 @@ pub(crate) fn solve_with(
 
     let (cost, r) = best.ok_or(GeometryError::NoSolution)?;
     let t = p_mat * r;
-    let rot = DMat3::from_cols(
-        DVec3::new(r[0], r[3], r[6]),
-        DVec3::new(r[1], r[4], r[7]),
-        DVec3::new(r[2], r[5], r[8]),
-    );
+    let rot =
+        DMat3::from_cols(DVec3::new(r[0], r[3], r[6]), DVec3::new(r[1], r[4], r[7]), DVec3::new(r[2], r[5], r[8]));
     let t_norm = DVec3::new(t[0], t[1], t[2]);
     // X_cam = R M + t = scale (R M' + t'), M' = (M - mean)/scale.
     let t_full = t_norm * scale - rot * mean;
-    Ok(SqpnpSolution {
-        pose: Pose::new(rot, t_full),
-        cost,
-    })
+    Ok(SqpnpSolution { pose: Pose::new(rot, t_full), cost })
 }
 
 /// Whether the object points (unweighted) are all identical or collinear, and
@@ -275,6 +263,7 @@ fn orthogonality_sq_error(r: &V9) -> f64 {
 /// Solve the SPD system `a x = b` by an in-place Cholesky factorization
 /// (small fixed sizes; `None` if `a` is not numerically positive definite).
 #[inline]
+#[allow(clippy::needless_range_loop)] // indices as in the textbook recurrence
 fn chol_solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
     for j in 0..N {
         let mut d = a[j][j];
@@ -369,9 +358,7 @@ pub(crate) fn nearest_rotation(r: &V9) -> Option<V9> {
         dm[(2, 2)] = -1.0;
     }
     let q = u * dm * vt;
-    Some(V9::from_iterator(
-        (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| q[(i, j)]),
-    ))
+    Some(V9::from_iterator((0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| q[(i, j)])))
 }
 
 /// Run SQP from `r0`; returns the projected rotation (row-major).
