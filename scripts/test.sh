@@ -35,7 +35,9 @@ echo "== Python package python/ (maturin into the venv, reusing the release buil
 # PYO3_PYTHON: the interpreter pyo3's build script configures for (abi3 wheel).
 export PYO3_PYTHON="$MFOS_PYTHON"
 mkdir -p out
-"$MFOS_PYTHON" -m pip install --no-build-isolation --force-reinstall --no-deps -v ./python >out/python_build.log 2>&1 ||
+# maturin's build hook runs the `maturin` program: the venv's bin/ goes on PATH.
+PATH="$(dirname "$MFOS_PYTHON"):$PATH" "$MFOS_PYTHON" -m pip install --no-build-isolation --force-reinstall \
+    --no-deps -v ./python >out/python_build.log 2>&1 ||
     { tail -40 out/python_build.log; echo "test.sh: building the Python package failed"; exit 1; }
 grep -E "Compiling|Finished|Built wheel" out/python_build.log || true
 # The root Cargo.toml aligns the shared crates' features with python/'s graph
