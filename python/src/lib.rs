@@ -15,7 +15,7 @@
 use std::path::{Path, PathBuf};
 
 use image::RgbImage;
-use mfos::data::{BopDataset, RefSet, RefView};
+use mfos::data::{refset, BopDataset, RefSet, RefView};
 use mfos::error_chain;
 use mfos::estimator::eval::object_views;
 use mfos::estimator::{self as est, EncodedReferences, Estimate, EstimatorOptions, Query, ReferenceCandidate};
@@ -30,7 +30,7 @@ use pyo3::types::PyDict;
 
 /// Largest accepted `max |R^T R - I|` for poses handed in from Python (the
 /// reference-set file's tolerance: float32 round trips pass, non-rotations do not).
-const ROTATION_TOLERANCE: f64 = mfos::data::refset::ROTATION_TOLERANCE;
+const ROTATION_TOLERANCE: f64 = refset::ROTATION_TOLERANCE;
 
 // ---------------------------------------------------------------- errors
 
@@ -106,18 +106,8 @@ fn proxy(centre: &[f64], size: &[f64], kind: &str) -> PyResult<(ProxyBox, ProxyK
 }
 
 fn parse_kind(kind: &str) -> PyResult<ProxyKind> {
-    match kind {
-        "cuboid" => Ok(ProxyKind::Cuboid),
-        "ellipsoid" => Ok(ProxyKind::Ellipsoid),
-        _ => Err(value_err("kind", format!("unknown proxy kind {kind:?} (cuboid or ellipsoid)"))),
-    }
-}
-
-fn kind_name(kind: ProxyKind) -> &'static str {
-    match kind {
-        ProxyKind::Cuboid => "cuboid",
-        ProxyKind::Ellipsoid => "ellipsoid",
-    }
+    refset::parse_kind(kind)
+        .ok_or_else(|| value_err("kind", format!("unknown proxy kind {kind:?} (cuboid or ellipsoid)")))
 }
 
 /// A C-contiguous `H x W x 3` uint8 array (the Python layer makes it so) -> RGB image.
@@ -271,7 +261,7 @@ impl References {
 
     #[getter]
     fn kind(&self) -> &'static str {
-        kind_name(self.inner.kind)
+        refset::kind_name(self.inner.kind)
     }
 
     /// The 8 proxy-box corners in the object frame, metres (8 x 3).

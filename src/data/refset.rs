@@ -31,14 +31,15 @@ use crate::geometry::{Intrinsics, Pose, ProxyBox};
 pub const ROTATION_TOLERANCE: f64 = 1e-4;
 
 /// The proxy kind's name in the file.
-fn kind_name(kind: ProxyKind) -> &'static str {
+pub fn kind_name(kind: ProxyKind) -> &'static str {
     match kind {
         ProxyKind::Cuboid => "cuboid",
         ProxyKind::Ellipsoid => "ellipsoid",
     }
 }
 
-fn parse_kind(s: &str) -> Option<ProxyKind> {
+/// A proxy kind's name as the file (and the Python binding) writes it.
+pub fn parse_kind(s: &str) -> Option<ProxyKind> {
     match s {
         "cuboid" => Some(ProxyKind::Cuboid),
         "ellipsoid" => Some(ProxyKind::Ellipsoid),
