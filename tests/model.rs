@@ -9,7 +9,8 @@ mod common;
 use common::*;
 use mfos::gpu::{Gpu, Recorder, Tensor};
 use mfos::model::{
-    compute_taps, read_f32_tensors, Checkpoint, HostTensor, Mfos, MfosConfig, ModelError, TAP_NAMES as TAPS,
+    compute_taps, expected_tensors, read_f32_tensors, Checkpoint, Contents, HostTensor, Mfos, MfosConfig, ModelError,
+    TAP_NAMES as TAPS,
 };
 
 fn read(gpu: &Gpu, t: &Tensor) -> Vec<f32> {
@@ -203,6 +204,34 @@ fn checkpoint_errors_name_every_bad_tensor() {
     ] {
         assert!(msg.contains(needle), "`{needle}` not in: {msg}");
     }
+}
+
+#[test]
+fn load_code_asks_for_exactly_the_pytorch_state_dict() {
+    // `expected_tensors` runs the modules' `load` code without a GPU; the tiny
+    // golden checkpoint is PyTorch's own state_dict, so the two lists must agree.
+    let bytes = golden_bytes();
+    let ckpt = Checkpoint::from_bytes(&bytes, "tiny.safetensors").unwrap();
+    let mut from_torch: Vec<(String, Vec<usize>)> =
+        read_f32_tensors(&bytes, "tiny.safetensors").unwrap().into_iter().map(|(n, t)| (n, t.shape)).collect();
+    let mut asked = expected_tensors(&ckpt.config, Contents::Full).unwrap();
+    eprintln!("{} tensors asked for by the load code, {} in the PyTorch file", asked.len(), from_torch.len());
+    from_torch.sort();
+    asked.sort();
+    assert_eq!(asked, from_torch);
+}
+
+#[test]
+fn upload_rejects_a_tensor_of_the_wrong_shape() {
+    // A checkpoint built in memory skips `from_bytes`' header check; the
+    // upload path checks each shape against what the module asks for.
+    let mut ckpt = Checkpoint::random(&MfosConfig::tiny(), 5).unwrap();
+    let t = ckpt.tensors.get_mut("dec_blocks.0.cross_attn.projv.weight").unwrap();
+    t.shape = vec![t.shape[1], t.shape[0] * 2];
+    t.data.extend(t.data.clone());
+    let Err(err) = Mfos::load(gpu(), &ckpt) else { panic!("must fail") };
+    let msg = err.to_string();
+    assert!(msg.contains("dec_blocks.0.cross_attn.projv.weight") && msg.contains("mis-shaped"), "{msg}");
 }
 
 #[test]

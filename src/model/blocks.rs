@@ -1,92 +1,174 @@
 //! The CroCo v2 building blocks (SPEC 5.2), one struct per PyTorch module.
-//! Weight names are built from the struct path, as in the state_dict.
+//! Weight names are built from the struct path, as in the state_dict. Each
+//! struct is generic over what holds a weight (`Tensor` by default); `forward`
+//! exists for `Tensor` only, `load` for any [`WeightSource`].
 
 use crate::gpu::ops::{self, AttnView};
 use crate::gpu::{Act, Gpu, Recorder, Tensor};
 
-use super::error::Result;
+use super::config::MfosConfig;
+use super::error::{ModelError, Result};
 use super::weights::Checkpoint;
 
-/// Hands out weights under a name prefix (`vb.pp("enc_blocks").pp(0)`).
-pub struct VarBuilder<'a> {
-    ckpt: &'a Checkpoint,
-    gpu: &'a Gpu,
+/// Where a [`VarBuilder`] gets its weights: [`GpuUpload`] uploads them from a
+/// checked checkpoint; with `T = ()` a source only records the names and
+/// shapes the network asks for (`Checkpoint` checks files against that list).
+pub trait WeightSource<T> {
+    /// The weight `name` (full state_dict name), which the network needs with this `shape`.
+    fn tensor(&self, name: &str, shape: &[usize]) -> Result<T>;
+}
+
+/// Hands out weights under a name prefix (`vb.pp("enc_blocks").pp(0)`), each
+/// asked for with the shape the module needs: the `load` functions below are
+/// the one description of the network's tensors.
+pub struct VarBuilder<'a, T = Tensor> {
+    source: &'a dyn WeightSource<T>,
     prefix: String,
 }
 
-impl<'a> VarBuilder<'a> {
-    pub fn new(ckpt: &'a Checkpoint, gpu: &'a Gpu) -> Self {
-        VarBuilder { ckpt, gpu, prefix: String::new() }
+impl<'a, T> VarBuilder<'a, T> {
+    pub fn new(source: &'a dyn WeightSource<T>) -> Self {
+        VarBuilder { source, prefix: String::new() }
     }
 
-    pub fn pp(&self, name: impl std::fmt::Display) -> VarBuilder<'a> {
-        let prefix = if self.prefix.is_empty() { name.to_string() } else { format!("{}.{name}", self.prefix) };
-        VarBuilder { ckpt: self.ckpt, gpu: self.gpu, prefix }
+    pub fn pp(&self, name: impl std::fmt::Display) -> VarBuilder<'a, T> {
+        VarBuilder { source: self.source, prefix: self.full(&name.to_string()) }
     }
 
-    pub fn get(&self, name: &str) -> Result<Tensor> {
-        let full = if self.prefix.is_empty() { name.to_string() } else { format!("{}.{name}", self.prefix) };
-        let host = self.ckpt.get(&full)?;
-        Ok(self.gpu.upload(&full, &host.shape, &host.data)?)
+    pub fn get(&self, name: &str, shape: &[usize]) -> Result<T> {
+        self.source.tensor(&self.full(name), shape)
+    }
+
+    fn full(&self, name: &str) -> String {
+        if self.prefix.is_empty() {
+            name.to_string()
+        } else {
+            format!("{}.{name}", self.prefix)
+        }
     }
 }
 
-pub struct Linear {
-    pub weight: Tensor,
-    pub bias: Tensor,
+/// Uploads the weights of a checked checkpoint to the GPU.
+pub struct GpuUpload<'a> {
+    pub ckpt: &'a Checkpoint,
+    pub gpu: &'a Gpu,
+}
+
+impl WeightSource<Tensor> for GpuUpload<'_> {
+    fn tensor(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        let host = self.ckpt.get(name)?;
+        if host.shape != shape {
+            return Err(ModelError::Tensors {
+                path: self.ckpt.source.clone(),
+                missing: vec![],
+                unexpected: vec![],
+                misshaped: vec![format!("{name} is {:?}, config needs {shape:?}", host.shape)],
+            });
+        }
+        Ok(self.gpu.upload(name, &host.shape, &host.data)?)
+    }
+}
+
+/// The sizes of one transformer block (encoder or decoder side of the config).
+#[derive(Clone, Copy, Debug)]
+pub struct BlockDims {
+    pub dim: usize,
+    pub mlp_hidden: usize,
+    pub heads: usize,
+    pub eps: f64,
+}
+
+impl BlockDims {
+    /// Image encoder, pose encoder and its injection blocks.
+    pub fn encoder(c: &MfosConfig) -> Self {
+        BlockDims {
+            dim: c.enc_embed_dim,
+            mlp_hidden: c.mlp_hidden(c.enc_embed_dim),
+            heads: c.enc_num_heads,
+            eps: c.norm_eps,
+        }
+    }
+
+    /// The decoder.
+    pub fn decoder(c: &MfosConfig) -> Self {
+        BlockDims {
+            dim: c.dec_embed_dim,
+            mlp_hidden: c.mlp_hidden(c.dec_embed_dim),
+            heads: c.dec_num_heads,
+            eps: c.norm_eps,
+        }
+    }
+}
+
+pub struct Linear<T = Tensor> {
+    pub weight: T,
+    pub bias: T,
+}
+
+impl<T> Linear<T> {
+    /// `weight [dout, din]`, `bias [dout]`.
+    pub fn load(vb: &VarBuilder<T>, din: usize, dout: usize) -> Result<Self> {
+        Ok(Linear { weight: vb.get("weight", &[dout, din])?, bias: vb.get("bias", &[dout])? })
+    }
 }
 
 impl Linear {
-    pub fn load(vb: &VarBuilder) -> Result<Self> {
-        Ok(Linear { weight: vb.get("weight")?, bias: vb.get("bias")? })
-    }
-
     pub fn forward(&self, rec: &mut Recorder, x: &Tensor, act: Act, residual: Option<&Tensor>) -> Result<Tensor> {
         Ok(ops::linear(rec, x, &self.weight, &self.bias, act, residual)?)
     }
 }
 
-pub struct LayerNorm {
-    pub weight: Tensor,
-    pub bias: Tensor,
+pub struct LayerNorm<T = Tensor> {
+    pub weight: T,
+    pub bias: T,
     pub eps: f32,
 }
 
-impl LayerNorm {
-    pub fn load(vb: &VarBuilder, eps: f64) -> Result<Self> {
-        Ok(LayerNorm { weight: vb.get("weight")?, bias: vb.get("bias")?, eps: eps as f32 })
+impl<T> LayerNorm<T> {
+    pub fn load(vb: &VarBuilder<T>, dim: usize, eps: f64) -> Result<Self> {
+        Ok(LayerNorm { weight: vb.get("weight", &[dim])?, bias: vb.get("bias", &[dim])?, eps: eps as f32 })
     }
+}
 
+impl LayerNorm {
     pub fn forward(&self, rec: &mut Recorder, x: &Tensor) -> Result<Tensor> {
         Ok(ops::layernorm(rec, x, &self.weight, &self.bias, self.eps)?)
     }
 }
 
-pub struct PatchEmbed {
-    pub proj: Linear,
+pub struct PatchEmbed<T = Tensor> {
+    pub proj: Linear<T>,
+}
+
+impl<T> PatchEmbed<T> {
+    /// A `patch x patch` convolution with stride `patch`: `proj.weight [dim, 3, patch, patch]`.
+    pub fn load(vb: &VarBuilder<T>, dim: usize, patch: usize) -> Result<Self> {
+        let vb = vb.pp("proj");
+        Ok(PatchEmbed {
+            proj: Linear { weight: vb.get("weight", &[dim, 3, patch, patch])?, bias: vb.get("bias", &[dim])? },
+        })
+    }
 }
 
 impl PatchEmbed {
-    pub fn load(vb: &VarBuilder) -> Result<Self> {
-        Ok(PatchEmbed { proj: Linear::load(&vb.pp("proj"))? })
-    }
-
     /// `[B, 3, N, N]` -> `[B, S, D]`, tokens in row-major grid order.
     pub fn forward(&self, rec: &mut Recorder, img: &Tensor) -> Result<Tensor> {
         Ok(ops::patch_embed(rec, img, &self.proj.weight, &self.proj.bias)?)
     }
 }
 
-pub struct Mlp {
-    pub fc1: Linear,
-    pub fc2: Linear,
+pub struct Mlp<T = Tensor> {
+    pub fc1: Linear<T>,
+    pub fc2: Linear<T>,
+}
+
+impl<T> Mlp<T> {
+    pub fn load(vb: &VarBuilder<T>, dim: usize, hidden: usize) -> Result<Self> {
+        Ok(Mlp { fc1: Linear::load(&vb.pp("fc1"), dim, hidden)?, fc2: Linear::load(&vb.pp("fc2"), hidden, dim)? })
+    }
 }
 
 impl Mlp {
-    pub fn load(vb: &VarBuilder) -> Result<Self> {
-        Ok(Mlp { fc1: Linear::load(&vb.pp("fc1"))?, fc2: Linear::load(&vb.pp("fc2"))? })
-    }
-
     /// `residual + fc2(gelu(fc1(x)))`, GELU and the residual fused into the matmuls.
     pub fn forward(&self, rec: &mut Recorder, x: &Tensor, residual: &Tensor) -> Result<Tensor> {
         let h = self.fc1.forward(rec, x, Act::Gelu, None)?;
@@ -95,17 +177,23 @@ impl Mlp {
 }
 
 /// Self-attention with 2D RoPE on q and k.
-pub struct Attention {
-    pub qkv: Linear,
-    pub proj: Linear,
+pub struct Attention<T = Tensor> {
+    pub qkv: Linear<T>,
+    pub proj: Linear<T>,
     pub heads: usize,
 }
 
-impl Attention {
-    pub fn load(vb: &VarBuilder, heads: usize) -> Result<Self> {
-        Ok(Attention { qkv: Linear::load(&vb.pp("qkv"))?, proj: Linear::load(&vb.pp("proj"))?, heads })
+impl<T> Attention<T> {
+    pub fn load(vb: &VarBuilder<T>, dim: usize, heads: usize) -> Result<Self> {
+        Ok(Attention {
+            qkv: Linear::load(&vb.pp("qkv"), dim, 3 * dim)?,
+            proj: Linear::load(&vb.pp("proj"), dim, dim)?,
+            heads,
+        })
     }
+}
 
+impl Attention {
     /// `residual + proj(attn(x))` for `x` `[B, S, D]`; `rope` is the table of the S grid positions.
     pub fn forward(&self, rec: &mut Recorder, x: &Tensor, rope: &Tensor, residual: &Tensor) -> Result<Tensor> {
         let (b, dim) = (x.shape()[0], x.shape()[2]);
@@ -141,25 +229,27 @@ impl MemoryKv {
     }
 }
 
-pub struct CrossAttention {
-    pub projq: Linear,
-    pub projk: Linear,
-    pub projv: Linear,
-    pub proj: Linear,
+pub struct CrossAttention<T = Tensor> {
+    pub projq: Linear<T>,
+    pub projk: Linear<T>,
+    pub projv: Linear<T>,
+    pub proj: Linear<T>,
     pub heads: usize,
 }
 
-impl CrossAttention {
-    pub fn load(vb: &VarBuilder, heads: usize) -> Result<Self> {
+impl<T> CrossAttention<T> {
+    pub fn load(vb: &VarBuilder<T>, dim: usize, heads: usize) -> Result<Self> {
         Ok(CrossAttention {
-            projq: Linear::load(&vb.pp("projq"))?,
-            projk: Linear::load(&vb.pp("projk"))?,
-            projv: Linear::load(&vb.pp("projv"))?,
-            proj: Linear::load(&vb.pp("proj"))?,
+            projq: Linear::load(&vb.pp("projq"), dim, dim)?,
+            projk: Linear::load(&vb.pp("projk"), dim, dim)?,
+            projv: Linear::load(&vb.pp("projv"), dim, dim)?,
+            proj: Linear::load(&vb.pp("proj"), dim, dim)?,
             heads,
         })
     }
+}
 
+impl CrossAttention {
     /// projk + RoPE(k) and projv of a (normalised) memory `[Bm, T, D]`.
     pub fn memory_kv(&self, rec: &mut Recorder, y: &Tensor, rope: &Tensor, shared: bool) -> Result<MemoryKv> {
         let hd = y.shape()[2] / self.heads;
@@ -211,23 +301,25 @@ impl CrossAttention {
 }
 
 /// `x = x + attn(norm1(x)); x = x + mlp(norm2(x))`.
-pub struct Block {
-    pub norm1: LayerNorm,
-    pub attn: Attention,
-    pub norm2: LayerNorm,
-    pub mlp: Mlp,
+pub struct Block<T = Tensor> {
+    pub norm1: LayerNorm<T>,
+    pub attn: Attention<T>,
+    pub norm2: LayerNorm<T>,
+    pub mlp: Mlp<T>,
+}
+
+impl<T> Block<T> {
+    pub fn load(vb: &VarBuilder<T>, d: BlockDims) -> Result<Self> {
+        Ok(Block {
+            norm1: LayerNorm::load(&vb.pp("norm1"), d.dim, d.eps)?,
+            attn: Attention::load(&vb.pp("attn"), d.dim, d.heads)?,
+            norm2: LayerNorm::load(&vb.pp("norm2"), d.dim, d.eps)?,
+            mlp: Mlp::load(&vb.pp("mlp"), d.dim, d.mlp_hidden)?,
+        })
+    }
 }
 
 impl Block {
-    pub fn load(vb: &VarBuilder, heads: usize, eps: f64) -> Result<Self> {
-        Ok(Block {
-            norm1: LayerNorm::load(&vb.pp("norm1"), eps)?,
-            attn: Attention::load(&vb.pp("attn"), heads)?,
-            norm2: LayerNorm::load(&vb.pp("norm2"), eps)?,
-            mlp: Mlp::load(&vb.pp("mlp"))?,
-        })
-    }
-
     pub fn forward(&self, rec: &mut Recorder, x: &Tensor, rope: &Tensor) -> Result<Tensor> {
         let h = self.norm1.forward(rec, x)?;
         let x = self.attn.forward(rec, &h, rope, x)?;
@@ -238,29 +330,31 @@ impl Block {
 
 /// SPEC 5.2 DecoderBlock; `y` (the memory) is not modified, so its
 /// `norm_y -> projk/projv` can be computed once ([`DecoderBlock::memory_kv`]).
-pub struct DecoderBlock {
-    pub norm1: LayerNorm,
-    pub attn: Attention,
-    pub norm_y: LayerNorm,
-    pub norm2: LayerNorm,
-    pub cross_attn: CrossAttention,
-    pub norm3: LayerNorm,
-    pub mlp: Mlp,
+pub struct DecoderBlock<T = Tensor> {
+    pub norm1: LayerNorm<T>,
+    pub attn: Attention<T>,
+    pub norm_y: LayerNorm<T>,
+    pub norm2: LayerNorm<T>,
+    pub cross_attn: CrossAttention<T>,
+    pub norm3: LayerNorm<T>,
+    pub mlp: Mlp<T>,
+}
+
+impl<T> DecoderBlock<T> {
+    pub fn load(vb: &VarBuilder<T>, d: BlockDims) -> Result<Self> {
+        Ok(DecoderBlock {
+            norm1: LayerNorm::load(&vb.pp("norm1"), d.dim, d.eps)?,
+            attn: Attention::load(&vb.pp("attn"), d.dim, d.heads)?,
+            norm_y: LayerNorm::load(&vb.pp("norm_y"), d.dim, d.eps)?,
+            norm2: LayerNorm::load(&vb.pp("norm2"), d.dim, d.eps)?,
+            cross_attn: CrossAttention::load(&vb.pp("cross_attn"), d.dim, d.heads)?,
+            norm3: LayerNorm::load(&vb.pp("norm3"), d.dim, d.eps)?,
+            mlp: Mlp::load(&vb.pp("mlp"), d.dim, d.mlp_hidden)?,
+        })
+    }
 }
 
 impl DecoderBlock {
-    pub fn load(vb: &VarBuilder, heads: usize, eps: f64) -> Result<Self> {
-        Ok(DecoderBlock {
-            norm1: LayerNorm::load(&vb.pp("norm1"), eps)?,
-            attn: Attention::load(&vb.pp("attn"), heads)?,
-            norm_y: LayerNorm::load(&vb.pp("norm_y"), eps)?,
-            norm2: LayerNorm::load(&vb.pp("norm2"), eps)?,
-            cross_attn: CrossAttention::load(&vb.pp("cross_attn"), heads)?,
-            norm3: LayerNorm::load(&vb.pp("norm3"), eps)?,
-            mlp: Mlp::load(&vb.pp("mlp"))?,
-        })
-    }
-
     pub fn memory_kv(&self, rec: &mut Recorder, y: &Tensor, rope: &Tensor, shared: bool) -> Result<MemoryKv> {
         let yn = self.norm_y.forward(rec, y)?;
         self.cross_attn.memory_kv(rec, &yn, rope, shared)

@@ -7,14 +7,14 @@
 use crate::gpu::ops;
 use crate::gpu::{Act, Recorder, Tensor};
 
-use super::blocks::{DecoderBlock, LayerNorm, Linear, MemoryKv, VarBuilder};
+use super::blocks::{BlockDims, DecoderBlock, LayerNorm, Linear, MemoryKv, VarBuilder};
 use super::config::MfosConfig;
 use super::error::Result;
 
-pub struct Decoder {
-    pub decoder_embed: Linear,
-    pub blocks: Vec<DecoderBlock>,
-    pub norm: LayerNorm,
+pub struct Decoder<T = Tensor> {
+    pub decoder_embed: Linear<T>,
+    pub blocks: Vec<DecoderBlock<T>>,
+    pub norm: LayerNorm<T>,
 }
 
 /// An encoded reference set: per decoder block, the cached keys and values of
@@ -37,17 +37,20 @@ impl ReferenceSet {
     }
 }
 
-impl Decoder {
-    pub fn load(vb: &VarBuilder, c: &MfosConfig) -> Result<Self> {
+impl<T> Decoder<T> {
+    pub fn load(vb: &VarBuilder<T>, c: &MfosConfig) -> Result<Self> {
+        let d = BlockDims::decoder(c);
         Ok(Decoder {
-            decoder_embed: Linear::load(&vb.pp("decoder_embed"))?,
+            decoder_embed: Linear::load(&vb.pp("decoder_embed"), c.enc_embed_dim, d.dim)?,
             blocks: (0..c.dec_depth)
-                .map(|i| DecoderBlock::load(&vb.pp("dec_blocks").pp(i), c.dec_num_heads, c.norm_eps))
+                .map(|i| DecoderBlock::load(&vb.pp("dec_blocks").pp(i), d))
                 .collect::<Result<_>>()?,
-            norm: LayerNorm::load(&vb.pp("dec_norm"), c.norm_eps)?,
+            norm: LayerNorm::load(&vb.pp("dec_norm"), d.dim, d.eps)?,
         })
     }
+}
 
+impl Decoder {
     /// `M = concat_i decoder_embed(F'_i)` as `[1, K*S, dec]`.
     pub fn embed_memory(&self, rec: &mut Recorder, f_aug: &Tensor) -> Result<Tensor> {
         let m = self.decoder_embed.forward(rec, f_aug, Act::None, None)?;

@@ -2,28 +2,28 @@
 
 use crate::gpu::{Recorder, Tensor};
 
-use super::blocks::{Block, LayerNorm, PatchEmbed, VarBuilder};
+use super::blocks::{Block, BlockDims, LayerNorm, PatchEmbed, VarBuilder};
 use super::config::MfosConfig;
 use super::error::Result;
 
-pub struct ImageEncoder {
-    pub patch_embed: PatchEmbed,
-    pub blocks: Vec<Block>,
-    pub norm: LayerNorm,
+pub struct ImageEncoder<T = Tensor> {
+    pub patch_embed: PatchEmbed<T>,
+    pub blocks: Vec<Block<T>>,
+    pub norm: LayerNorm<T>,
+}
+
+impl<T> ImageEncoder<T> {
+    pub fn load(vb: &VarBuilder<T>, c: &MfosConfig) -> Result<Self> {
+        let d = BlockDims::encoder(c);
+        Ok(ImageEncoder {
+            patch_embed: PatchEmbed::load(&vb.pp("patch_embed"), d.dim, c.patch_size)?,
+            blocks: (0..c.enc_depth).map(|i| Block::load(&vb.pp("enc_blocks").pp(i), d)).collect::<Result<_>>()?,
+            norm: LayerNorm::load(&vb.pp("enc_norm"), d.dim, d.eps)?,
+        })
+    }
 }
 
 impl ImageEncoder {
-    pub fn load(vb: &VarBuilder, c: &MfosConfig) -> Result<Self> {
-        let blocks = (0..c.enc_depth)
-            .map(|i| Block::load(&vb.pp("enc_blocks").pp(i), c.enc_num_heads, c.norm_eps))
-            .collect::<Result<_>>()?;
-        Ok(ImageEncoder {
-            patch_embed: PatchEmbed::load(&vb.pp("patch_embed"))?,
-            blocks,
-            norm: LayerNorm::load(&vb.pp("enc_norm"), c.norm_eps)?,
-        })
-    }
-
     /// `[B, 3, N, N]` normalised crops -> `F` `[B, S, enc_dim]`.
     pub fn forward(&self, rec: &mut Recorder, imgs: &Tensor, rope: &Tensor) -> Result<Tensor> {
         let mut x = self.patch_embed.forward(rec, imgs)?;

@@ -26,17 +26,20 @@ impl ConfMode {
     }
 }
 
-pub struct Head {
-    pub linear: Linear,
+pub struct Head<T = Tensor> {
+    pub linear: Linear<T>,
     pub patch: usize,
     pub conf_mode: ConfMode,
 }
 
-impl Head {
-    pub fn load(vb: &VarBuilder, patch: usize, conf_mode: ConfMode) -> Result<Self> {
-        Ok(Head { linear: Linear::load(vb)?, patch, conf_mode })
+impl<T> Head<T> {
+    /// `dim` decoder features -> `patch * patch * 4` values per token.
+    pub fn load(vb: &VarBuilder<T>, dim: usize, patch: usize, conf_mode: ConfMode) -> Result<Self> {
+        Ok(Head { linear: Linear::load(vb, dim, patch * patch * 4)?, patch, conf_mode })
     }
+}
 
+impl Head {
     /// `Z` `[Nq, S, dec]` -> `[Nq, 4, N, N]`: channels 0..3 coordinates, 3 confidence.
     pub fn forward(&self, rec: &mut Recorder, z: &Tensor) -> Result<Tensor> {
         let t = self.linear.forward(rec, z, Act::None, None)?;

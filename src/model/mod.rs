@@ -22,7 +22,8 @@ mod taps;
 mod weights;
 
 pub use blocks::{
-    Attention, Block, CrossAttention, DecoderBlock, LayerNorm, Linear, MemoryKv, Mlp, PatchEmbed, VarBuilder,
+    Attention, Block, BlockDims, CrossAttention, DecoderBlock, GpuUpload, LayerNorm, Linear, MemoryKv, Mlp, PatchEmbed,
+    VarBuilder, WeightSource,
 };
 pub use config::MfosConfig;
 pub use decoder::{Decoder, ReferenceSet};
@@ -58,6 +59,33 @@ impl Prediction {
     }
 }
 
+/// The network's modules in state_dict order, generic over what holds a weight
+/// (`Tensor` on the GPU; `()` when [`expected_tensors`] only collects names and
+/// shapes). The one place that says which modules a checkpoint holds.
+pub struct Modules<T = Tensor> {
+    pub encoder: ImageEncoder<T>,
+    /// Absent from a CroCo initialisation ([`Contents::CrocoInit`]), as is the head.
+    pub pose_encoder: Option<PoseEncoder<T>>,
+    pub decoder: Decoder<T>,
+    pub head: Option<Head<T>>,
+}
+
+impl<T> Modules<T> {
+    pub fn load(vb: &VarBuilder<T>, c: &MfosConfig, contents: Contents) -> Result<Self> {
+        let full = contents == Contents::Full;
+        Ok(Modules {
+            encoder: ImageEncoder::load(vb, c)?,
+            pose_encoder: if full { Some(PoseEncoder::load(vb, c)?) } else { None },
+            decoder: Decoder::load(vb, c)?,
+            head: if full {
+                Some(Head::load(&vb.pp("head"), c.dec_embed_dim, c.patch_size, c.conf_mode())?)
+            } else {
+                None
+            },
+        })
+    }
+}
+
 /// The loaded network.
 pub struct Mfos {
     gpu: Gpu,
@@ -83,16 +111,16 @@ impl Mfos {
     /// Upload a checked checkpoint. A CroCo initialisation loads too, for the image encoder alone.
     pub fn load(gpu: &Gpu, ckpt: &Checkpoint) -> Result<Mfos> {
         let c = &ckpt.config;
-        let vb = VarBuilder::new(ckpt, gpu);
-        let full = ckpt.contents == Contents::Full;
+        let Modules { encoder, pose_encoder, decoder, head } =
+            Modules::load(&VarBuilder::new(&GpuUpload { ckpt, gpu }), c, ckpt.contents)?;
         let pos = grid_positions(c.grid());
         Ok(Mfos {
             gpu: gpu.clone(),
             config: c.clone(),
-            encoder: ImageEncoder::load(&vb, c)?,
-            pose_encoder: if full { Some(PoseEncoder::load(&vb, c)?) } else { None },
-            decoder: Decoder::load(&vb, c)?,
-            head: if full { Some(Head::load(&vb.pp("head"), c.patch_size, c.conf_mode())?) } else { None },
+            encoder,
+            pose_encoder,
+            decoder,
+            head,
             rope_enc: ops::rope_table(gpu, &pos, c.enc_head_dim(), c.rope_freq as f32)?,
             rope_dec: ops::rope_table(gpu, &pos, c.dec_head_dim(), c.rope_freq as f32)?,
             memory_budget: DEFAULT_MEMORY_BUDGET,

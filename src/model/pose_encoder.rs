@@ -3,34 +3,37 @@
 
 use crate::gpu::{Recorder, Tensor};
 
-use super::blocks::{Block, DecoderBlock, LayerNorm, PatchEmbed, VarBuilder};
+use super::blocks::{Block, BlockDims, DecoderBlock, LayerNorm, PatchEmbed, VarBuilder};
 use super::config::MfosConfig;
 use super::error::Result;
 
-pub struct PoseEncoder {
-    pub pose_embed: PatchEmbed,
-    pub pose_blocks: Vec<Block>,
-    pub pose_norm: LayerNorm,
-    pub pose_dec_blocks: Vec<DecoderBlock>,
-    pub pose_dec_norm: LayerNorm,
+pub struct PoseEncoder<T = Tensor> {
+    pub pose_embed: PatchEmbed<T>,
+    pub pose_blocks: Vec<Block<T>>,
+    pub pose_norm: LayerNorm<T>,
+    pub pose_dec_blocks: Vec<DecoderBlock<T>>,
+    pub pose_dec_norm: LayerNorm<T>,
+}
+
+impl<T> PoseEncoder<T> {
+    /// Encoder-sized throughout (the pointmap patches embed like the image's).
+    pub fn load(vb: &VarBuilder<T>, c: &MfosConfig) -> Result<Self> {
+        let d = BlockDims::encoder(c);
+        Ok(PoseEncoder {
+            pose_embed: PatchEmbed::load(&vb.pp("pose_embed"), d.dim, c.patch_size)?,
+            pose_blocks: (0..c.pose_depth)
+                .map(|i| Block::load(&vb.pp("pose_blocks").pp(i), d))
+                .collect::<Result<_>>()?,
+            pose_norm: LayerNorm::load(&vb.pp("pose_norm"), d.dim, d.eps)?,
+            pose_dec_blocks: (0..c.pose_dec_depth)
+                .map(|i| DecoderBlock::load(&vb.pp("pose_dec_blocks").pp(i), d))
+                .collect::<Result<_>>()?,
+            pose_dec_norm: LayerNorm::load(&vb.pp("pose_dec_norm"), d.dim, d.eps)?,
+        })
+    }
 }
 
 impl PoseEncoder {
-    pub fn load(vb: &VarBuilder, c: &MfosConfig) -> Result<Self> {
-        let (h, eps) = (c.enc_num_heads, c.norm_eps);
-        Ok(PoseEncoder {
-            pose_embed: PatchEmbed::load(&vb.pp("pose_embed"))?,
-            pose_blocks: (0..c.pose_depth)
-                .map(|i| Block::load(&vb.pp("pose_blocks").pp(i), h, eps))
-                .collect::<Result<_>>()?,
-            pose_norm: LayerNorm::load(&vb.pp("pose_norm"), eps)?,
-            pose_dec_blocks: (0..c.pose_dec_depth)
-                .map(|i| DecoderBlock::load(&vb.pp("pose_dec_blocks").pp(i), h, eps))
-                .collect::<Result<_>>()?,
-            pose_dec_norm: LayerNorm::load(&vb.pp("pose_dec_norm"), eps)?,
-        })
-    }
-
     /// `F` `[K, S, enc]`, pointmaps `[K, 3, N, N]` -> (`P`, `F'`), both `[K, S, enc]`.
     /// Each reference's image tokens attend to its own pointmap tokens.
     pub fn forward(

@@ -2,12 +2,15 @@
 //! config (SPEC 5.4). Every expected tensor name and shape is checked before
 //! anything touches the GPU, and all problems are reported at once.
 
+use std::cell::RefCell;
 use std::collections::{BTreeMap, HashMap};
 
 use rand::{Rng, SeedableRng};
 
+use super::blocks::{VarBuilder, WeightSource};
 use super::config::MfosConfig;
 use super::error::{ModelError, Result};
+use super::Modules;
 
 /// The `mfos_format_version` this loader understands.
 pub const FORMAT_VERSION: &str = "1";
@@ -53,76 +56,26 @@ pub struct Checkpoint {
     pub source: String,
 }
 
-fn linear(out: &mut Vec<(String, Vec<usize>)>, name: &str, din: usize, dout: usize) {
-    out.push((format!("{name}.weight"), vec![dout, din]));
-    out.push((format!("{name}.bias"), vec![dout]));
+/// A [`WeightSource`] that hands out nothing and records every (name, shape)
+/// the network's `load` code asks for, in load order.
+#[derive(Default)]
+struct Collector {
+    wanted: RefCell<Vec<(String, Vec<usize>)>>,
 }
 
-fn norm(out: &mut Vec<(String, Vec<usize>)>, name: &str, d: usize) {
-    out.push((format!("{name}.weight"), vec![d]));
-    out.push((format!("{name}.bias"), vec![d]));
-}
-
-fn patch_embed(out: &mut Vec<(String, Vec<usize>)>, name: &str, d: usize, p: usize) {
-    out.push((format!("{name}.proj.weight"), vec![d, 3, p, p]));
-    out.push((format!("{name}.proj.bias"), vec![d]));
-}
-
-fn mlp(out: &mut Vec<(String, Vec<usize>)>, name: &str, d: usize, hidden: usize) {
-    linear(out, &format!("{name}.fc1"), d, hidden);
-    linear(out, &format!("{name}.fc2"), hidden, d);
-}
-
-fn block(out: &mut Vec<(String, Vec<usize>)>, name: &str, d: usize, hidden: usize) {
-    norm(out, &format!("{name}.norm1"), d);
-    linear(out, &format!("{name}.attn.qkv"), d, 3 * d);
-    linear(out, &format!("{name}.attn.proj"), d, d);
-    norm(out, &format!("{name}.norm2"), d);
-    mlp(out, &format!("{name}.mlp"), d, hidden);
-}
-
-fn decoder_block(out: &mut Vec<(String, Vec<usize>)>, name: &str, d: usize, hidden: usize) {
-    norm(out, &format!("{name}.norm1"), d);
-    linear(out, &format!("{name}.attn.qkv"), d, 3 * d);
-    linear(out, &format!("{name}.attn.proj"), d, d);
-    norm(out, &format!("{name}.norm_y"), d);
-    norm(out, &format!("{name}.norm2"), d);
-    for p in ["projq", "projk", "projv", "proj"] {
-        linear(out, &format!("{name}.cross_attn.{p}"), d, d);
+impl WeightSource<()> for Collector {
+    fn tensor(&self, name: &str, shape: &[usize]) -> Result<()> {
+        self.wanted.borrow_mut().push((name.to_string(), shape.to_vec()));
+        Ok(())
     }
-    norm(out, &format!("{name}.norm3"), d);
-    mlp(out, &format!("{name}.mlp"), d, hidden);
 }
 
-/// Every tensor (name, shape) a checkpoint with this config and contents must hold.
-pub fn expected_tensors(c: &MfosConfig, contents: Contents) -> Vec<(String, Vec<usize>)> {
-    let (e, d, p) = (c.enc_embed_dim, c.dec_embed_dim, c.patch_size);
-    let mut out = Vec::new();
-    patch_embed(&mut out, "patch_embed", e, p);
-    for i in 0..c.enc_depth {
-        block(&mut out, &format!("enc_blocks.{i}"), e, c.mlp_hidden(e));
-    }
-    norm(&mut out, "enc_norm", e);
-    if contents == Contents::Full {
-        patch_embed(&mut out, "pose_embed", e, p);
-        for i in 0..c.pose_depth {
-            block(&mut out, &format!("pose_blocks.{i}"), e, c.mlp_hidden(e));
-        }
-        norm(&mut out, "pose_norm", e);
-        for i in 0..c.pose_dec_depth {
-            decoder_block(&mut out, &format!("pose_dec_blocks.{i}"), e, c.mlp_hidden(e));
-        }
-        norm(&mut out, "pose_dec_norm", e);
-    }
-    linear(&mut out, "decoder_embed", e, d);
-    for i in 0..c.dec_depth {
-        decoder_block(&mut out, &format!("dec_blocks.{i}"), d, c.mlp_hidden(d));
-    }
-    norm(&mut out, "dec_norm", d);
-    if contents == Contents::Full {
-        linear(&mut out, "head", d, p * p * 4);
-    }
-    out
+/// Every tensor (name, shape) a checkpoint with this config and contents must
+/// hold, in state_dict order: the modules' own `load` code run without a GPU.
+pub fn expected_tensors(c: &MfosConfig, contents: Contents) -> Result<Vec<(String, Vec<usize>)>> {
+    let collector = Collector::default();
+    Modules::<()>::load(&VarBuilder::new(&collector), c, contents)?;
+    Ok(collector.wanted.into_inner())
 }
 
 fn to_f32(path: &str, name: &str, view: &safetensors::tensor::TensorView<'_>) -> Result<Vec<f32>> {
@@ -183,7 +136,7 @@ impl Checkpoint {
             .map_err(|e| ModelError::Format { path: path.clone(), message: e.to_string() })?;
 
         // Names and shapes first, all of them, before converting any data.
-        let expected: BTreeMap<String, Vec<usize>> = expected_tensors(&config, contents).into_iter().collect();
+        let expected: BTreeMap<String, Vec<usize>> = expected_tensors(&config, contents)?.into_iter().collect();
         let present: BTreeMap<String, Vec<usize>> =
             st.tensors().into_iter().map(|(n, v)| (n, v.shape().to_vec())).collect();
         let missing: Vec<String> = expected.keys().filter(|k| !present.contains_key(*k)).cloned().collect();
@@ -211,7 +164,7 @@ impl Checkpoint {
         config.validate()?;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut tensors = HashMap::new();
-        for (name, shape) in expected_tensors(config, Contents::Full) {
+        for (name, shape) in expected_tensors(config, Contents::Full)? {
             let n: usize = shape.iter().product();
             let is_norm = shape.len() == 1 && (name.contains("norm"));
             let data: Vec<f32> = if is_norm && name.ends_with("weight") {
@@ -240,5 +193,24 @@ impl Checkpoint {
             unexpected: vec![],
             misshaped: vec![],
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn croco_init_is_the_full_list_without_pose_encoder_and_head() {
+        let c = MfosConfig::tiny();
+        let full = expected_tensors(&c, Contents::Full).unwrap();
+        let croco = expected_tensors(&c, Contents::CrocoInit).unwrap();
+        let kept: Vec<_> =
+            full.iter().filter(|(n, _)| !n.starts_with("pose_") && !n.starts_with("head.")).cloned().collect();
+        assert_eq!(croco, kept);
+        assert!(full.len() > croco.len());
+        // Names are unique: two modules asking for one name would silently share it.
+        let names: std::collections::BTreeSet<_> = full.iter().map(|(n, _)| n).collect();
+        assert_eq!(names.len(), full.len());
     }
 }
