@@ -158,11 +158,13 @@ fn writer_then_reader_round_trip() {
     assert_eq!(scene.annotations_of(1).count(), 4);
     assert_eq!(scene.annotations_of(2).map(|(im, _)| im).collect::<Vec<_>>(), vec![10]);
 
-    // Millimetres in scene_gt.json, integer boxes and -1 for "not visible".
+    // Millimetres in scene_gt.json, integer boxes in bop_toolkit's convention
+    // (w = xmax - xmin of the inclusive pixel indices: the in-memory edge-coordinate
+    // width 50 is written as 49) and -1 for "not visible".
     let gt = std::fs::read_to_string(root.join("test/000002/scene_gt.json")).unwrap();
     assert!(gt.contains("\"cam_t_m2c\":[100.0,-50.0,800.0]"), "{gt}");
     let gi = std::fs::read_to_string(root.join("test/000002/scene_gt_info.json")).unwrap();
-    assert!(gi.contains("\"bbox_obj\":[100,120,50,60]") && gi.contains("[-1,-1,-1,-1]"), "{gi}");
+    assert!(gi.contains("\"bbox_obj\":[100,120,49,59]") && gi.contains("[-1,-1,-1,-1]"), "{gi}");
 
     assert!(matches!(scene.image(5), Err(mfos::data::DataError::NotFound { id: 5, .. })));
     let e = ds.model_info(9).unwrap_err().to_string();
@@ -178,6 +180,20 @@ fn jpg_images_are_found() {
     let scene = BopDataset::open(&root).unwrap().open_scene("test", 2).unwrap();
     assert_eq!(scene.image(1).unwrap().rgb_path, dir.join("000001.jpg"));
     assert_eq!(scene.image(0).unwrap().rgb_path, dir.join("000000.png"));
+}
+
+#[test]
+fn boxes_follow_bop_toolkit_in_files_and_edge_coordinates_in_memory() {
+    // bop_toolkit's calc_2d_bbox gives a one-pixel silhouette w = h = 0; in
+    // memory that pixel is the edge-coordinate box [x, x + 1).
+    let root = tmp_dir("toolkit_boxes");
+    write_dataset(&root);
+    let info = root.join("test/000002/scene_gt_info.json");
+    replace_in(&info, "\"bbox_obj\":[100,120,49,59]", "\"bbox_obj\":[7,9,0,0]");
+    let scene = BopDataset::open(&root).unwrap().open_scene("test", 2).unwrap();
+    let first = scene.images().next().unwrap();
+    assert_eq!(first.objects[0].bbox_obj, Some([7.0, 9.0, 1.0, 1.0]));
+    let _ = std::fs::remove_dir_all(&root);
 }
 
 fn replace_in(path: &Path, from: &str, to: &str) {
@@ -233,7 +249,7 @@ fn malformed_models_info_and_gt_info() {
     let root = tmp_dir("bad_info2");
     write_dataset(&root);
     let info = root.join("test/000002/scene_gt_info.json");
-    replace_in(&info, "\"bbox_obj\":[100,120,50,60]", "\"bbox_obj\":[100,120,50]");
+    replace_in(&info, "\"bbox_obj\":[100,120,49,59]", "\"bbox_obj\":[100,120,49]");
     let e = BopDataset::open(&root).unwrap().open_scene("test", 2).unwrap_err().to_string();
     assert_eq!(e, format!("{}:2: 0[0].bbox_obj: expected 4 numbers, got 3 (image 0, object 1)", info.display()));
 

@@ -108,6 +108,12 @@ fn every_nth_split_and_detection_boxes() {
     // 6 test images per object, indices 0 and 3 are references: 4 queries each.
     assert_eq!(r.records.len(), 12);
     assert!(r.records.iter().all(|q| q.im_id % 3 != 0));
+    // Each record names the intrinsics it used: its image's scene_camera.json.
+    let ds = mfos::data::bop::BopDataset::open(&root).unwrap();
+    for q in &r.records {
+        let scene = ds.open_scene(&q.split, q.scene_id).unwrap();
+        assert_eq!(q.k, scene.image(q.im_id).unwrap().camera.k, "query {}", q.index);
+    }
 
     // Detections for object 1 only (one decoy with a lower score): the others fail with "no_box".
     let dets: Vec<serde_json::Value> = r

@@ -231,7 +231,8 @@ async function demoInputs() {
     query: {
       image: await fetchBytes(new URL("rgb/000000.png", scene)),
       K: cam[id].cam_K,
-      box: info[id][0].bbox_obj,
+      // bop_toolkit box (w = xmax - xmin) -> the estimator's edge coordinates.
+      box: info[id][0].bbox_obj.map((v, i) => (i >= 2 ? v + 1 : v)),
       gt: { R: gt[id][0].cam_R_m2c, t: gt[id][0].cam_t_m2c.map((x) => x / 1000) },
       label: "demo query test/000001/000000",
     },

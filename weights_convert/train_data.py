@@ -216,7 +216,9 @@ def load_bop(root, splits: Sequence[str] = ("train", "test"),
             acc["K"].append([kk[0], kk[4], kk[2], kk[5]])
             acc["R"].append(np.array(g["cam_R_m2c"], np.float64).reshape(3, 3))
             acc["t"].append(np.array(g["cam_t_m2c"], np.float64) / 1000.0)
-            acc["bbox"].append(infos_gt[im][0]["bbox_obj"])
+            # bop_toolkit boxes (w = xmax - xmin) -> edge coordinates, as src/data/bop.rs reads them.
+            bx, by, bw, bh = infos_gt[im][0]["bbox_obj"]
+            acc["bbox"].append([bx, by, bw + 1, bh + 1])
             acc["split"].append(split)
         if progress:
             progress(obj)

@@ -53,7 +53,8 @@ class Dataset:
 
     def views(self, split: str, obj_id: int) -> List[Dict[str, Any]]:
         """Every annotated instance of ``obj_id`` in ``split``: split, scene_id, im_id, gt_id,
-        K (3x3), R (3x3), t (3,), bbox_obj, bbox_visib (x, y, w, h or None), rgb_path."""
+        K (3x3), R (3x3), t (3,), bbox_obj, bbox_visib (x, y, w, h in edge coordinates, the
+        estimator's convention: the file's bop_toolkit w and h plus one; or None), rgb_path."""
         return self._native.views(str(split), int(obj_id))
 
     def __repr__(self) -> str:

@@ -11,6 +11,10 @@
 //! ```
 //!
 //! Files are in millimetres; everything handed out is in metres (SPEC 2).
+//! Boxes in files follow bop_toolkit (`w = xmax - xmin` of inclusive pixel
+//! indices); everything handed out is in edge coordinates (`w` + 1), the
+//! estimator's convention. Detection files are taken as given (a detector's
+//! x, y, w, h is already an extent).
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -87,7 +91,8 @@ pub struct ObjectAnnotation {
     pub obj_id: u32,
     /// Object-to-camera, metres.
     pub pose: Pose,
-    /// Box of the whole silhouette (may extend past the image), x, y, w, h px.
+    /// Box of the whole silhouette (may extend past the image), x, y, w, h px in
+    /// edge coordinates (the file's w and h plus one; see the module docs).
     pub bbox_obj: Option<[f64; 4]>,
     /// Box of the visible pixels; `None` when not visible or not annotated.
     pub bbox_visib: Option<[f64; 4]>,
@@ -472,10 +477,16 @@ fn parse_pose(o: Node<'_>) -> Result<Pose> {
     Ok(Pose::from_row_major(&r, t.map(|x| x * MM)))
 }
 
-/// A BOP box, or `None` for the `[-1, -1, -1, -1]` / zero-size "not visible".
+/// A BOP box in edge coordinates, or `None` for `[-1, -1, -1, -1]` (not visible).
+///
+/// BOP files store boxes as bop_toolkit's `calc_2d_bbox` computes them: the
+/// top-left pixel and `xmax - xmin`, `ymax - ymin` of the inclusive pixel
+/// indices, so a one-pixel silhouette has w = h = 0. In memory (and in the
+/// estimator's API) a box covers `[x, x + w)` in edge coordinates, so the
+/// reader adds one pixel to w and h and [`bbox_json`] takes it off again.
 fn parse_bbox(n: Node<'_>) -> Result<Option<[f64; 4]>> {
     let b = n.nums::<4>()?;
-    Ok((b[2] > 0.0 && b[3] > 0.0).then_some(b))
+    Ok((b[2] >= 0.0 && b[3] >= 0.0).then_some([b[0], b[1], b[2] + 1.0, b[3] + 1.0]))
 }
 
 fn merge_gt_info(path: &Path, gt: &mut BTreeMap<u32, Vec<ObjectAnnotation>>) -> Result<()> {
@@ -682,11 +693,12 @@ fn model_info_json(m: &ModelInfo) -> Result<Json> {
     Ok(v)
 }
 
-/// Boxes as integers when they are (BOP's style), `-1`s when absent.
+/// Boxes in bop_toolkit's convention (see [`parse_bbox`]): as integers when
+/// they are (BOP's style), `-1`s when absent.
 fn bbox_json(b: Option<[f64; 4]>, what: &str) -> Result<Json> {
     let Some(b) = b else { return Ok(json!([-1, -1, -1, -1])) };
     let mut out = Vec::new();
-    for x in b {
+    for x in [b[0], b[1], (b[2] - 1.0).max(0.0), (b[3] - 1.0).max(0.0)] {
         if x.fract() == 0.0 && x.abs() < 1e15 {
             out.push(json!(x as i64));
         } else {

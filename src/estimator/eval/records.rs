@@ -115,6 +115,8 @@ pub struct QueryRecord {
     pub gt_id: usize,
     /// The box the query was cropped around (`None`: no box available).
     pub bbox: Option<[f64; 4]>,
+    /// The query image's intrinsics (`scene_camera.json`), as used for the crop and the metrics.
+    pub k: Intrinsics,
     pub gt: PoseJson,
     /// The estimate; `None` on failure.
     pub pose: Option<PoseJson>,
@@ -142,6 +144,7 @@ impl QueryRecord {
             im_id: view.im_id,
             gt_id: view.gt_id,
             bbox,
+            k: view.k,
             gt: (&view.pose).into(),
             pose: None,
             failure: None,
