@@ -7,7 +7,7 @@
 mod common;
 
 use common::*;
-use mfos::gpu::{Gpu, Recorder, Tensor};
+use mfos::gpu::{ops, Gpu, Recorder, Tensor};
 use mfos::model::{
     compute_taps, expected_tensors, read_f32_tensors, Checkpoint, Contents, HostTensor, Mfos, MfosConfig, ModelError,
     TAP_NAMES as TAPS,
@@ -386,4 +386,26 @@ fn chunked_batches_equal_one_batch() {
     let d = max_diff(&whole.coords, &chunked.coords).max(max_diff(&whole.conf, &chunked.conf));
     eprintln!("|one batch - chunks of 2| = {d:.2e}");
     assert!(d <= 1e-5, "chunked differs by {d}");
+}
+
+#[test]
+fn every_kernel_a_forward_pass_compiles_is_a_validated_specialization() {
+    // tests/shaders_validate.rs validates `ops::specializations()`; here the
+    // kernels really compiled by a forward pass (both variants) must be among them.
+    let cfg = MfosConfig::tiny();
+    let ckpt = Checkpoint::random(&cfg, 13).unwrap();
+    let n = cfg.img_size;
+    for (_, gpu) in variants() {
+        let model = Mfos::load(&gpu, &ckpt).unwrap();
+        let refs = model.reference_set(&random_inputs(n, 3, 2), &random_inputs(n, 3, 3), 3).unwrap();
+        pollster::block_on(model.predict(&random_inputs(n, 2, 1), 2, &refs)).unwrap();
+    }
+    let known: std::collections::HashSet<String> = ops::specializations().iter().map(|s| s.key()).collect();
+    let compiled = gpu().compiled_kernels();
+    let specialized: Vec<&String> = compiled.iter().filter(|k| k.contains('=')).collect();
+    eprintln!("{} kernels compiled, {} specialized: {specialized:?}", compiled.len(), specialized.len());
+    assert!(!specialized.is_empty(), "the attention kernels are always specialized (HD)");
+    for k in specialized {
+        assert!(known.contains(k), "{k} was compiled but is not in ops::specializations()");
+    }
 }

@@ -1,9 +1,9 @@
 //! Every kernel file parses and validates with naga, and stays within WebGPU's
 //! default limits: <= 256 invocations per workgroup, <= 16 KiB of workgroup
-//! memory, <= 8 storage buffers per stage. Also checks the specializations the
-//! launchers use (every head dim up to 64, subgroup sizes 4..64).
+//! memory, <= 8 storage buffers per stage. Also checks every specialization
+//! the launchers can build (`gpu::ops::specializations`).
 
-use mfos::gpu::{shaders, validate_wgsl, KernelSpec};
+use mfos::gpu::{ops, shaders, validate_wgsl, KernelSpec};
 
 const MAX_INVOCATIONS: u32 = 256;
 const MAX_WORKGROUP_BYTES: u32 = 16384;
@@ -51,20 +51,15 @@ fn every_wgsl_file_validates_within_default_limits() {
 
 #[test]
 fn specializations_used_by_the_launchers_validate() {
-    for hd in (4..=64).step_by(4) {
-        for (file, src) in [("attention.wgsl", shaders::ATTENTION), ("attention_sg.wgsl", shaders::ATTENTION_SG)] {
-            let spec = KernelSpec::new(file, src, "main").with("HD", hd);
-            let m = validate_wgsl(&spec.key(), &spec.specialized_source().unwrap()).unwrap_or_else(|e| panic!("{e}"));
-            check_limits(&spec.key(), &m);
-        }
-    }
-    for sg in [4, 8, 16, 32, 64] {
-        let spec = KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg);
+    // Exactly the variants the launchers can build (tests/model.rs checks that
+    // every kernel a real forward pass compiles is among them).
+    let specs = ops::specializations();
+    for spec in &specs {
         let m = validate_wgsl(&spec.key(), &spec.specialized_source().unwrap()).unwrap_or_else(|e| panic!("{e}"));
         check_limits(&spec.key(), &m);
-        let spec = KernelSpec::new("attention_sg.wgsl", shaders::ATTENTION_SG, "main").with("HD", 64).with("SG", sg);
-        validate_wgsl(&spec.key(), &spec.specialized_source().unwrap()).unwrap_or_else(|e| panic!("{e}"));
     }
+    eprintln!("{} specializations validated (subgroup sizes {:?})", specs.len(), ops::SUBGROUP_SIZES);
+    assert!(specs.iter().all(|s| !s.key().contains(":SG=4")), "no SG = 4 variant is ever dispatched");
 }
 
 #[test]

@@ -185,6 +185,11 @@ impl Gpu {
         self.inner.subgroup_size
     }
 
+    /// Keys of the kernels (file, entry, constants) compiled on this device so far.
+    pub fn compiled_kernels(&self) -> Vec<String> {
+        self.inner.pipelines.keys()
+    }
+
     pub fn limits(&self) -> &wgpu::Limits {
         &self.inner.limits
     }

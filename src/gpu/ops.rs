@@ -50,6 +50,55 @@ fn check_u32_range(op: &'static str, t: &Tensor) -> Result<()> {
     Ok(())
 }
 
+// ---------------------------------------------------------------- specializations
+
+/// Subgroup sizes the subgroup kernels are specialized for; an adapter with
+/// another size runs the portable kernels. [`specializations`] lists every
+/// variant these launchers can build, so validation covers exactly those.
+pub const SUBGROUP_SIZES: [u32; 4] = [8, 16, 32, 64];
+
+/// Largest attention head dim (multiples of 4): both attention kernels keep a
+/// query row of `HD` floats per invocation.
+pub const MAX_HEAD_DIM: usize = 64;
+
+/// Most row groups of 8 in one `linear_sg` tile (`RA`).
+const LINEAR_ROW_GROUPS: u32 = 4;
+
+/// The subgroup size to specialize for, when the fast kernels run at all.
+fn fast_subgroup(rec: &Recorder) -> Option<u32> {
+    let gpu = rec.gpu();
+    gpu.subgroup_size().filter(|sg| gpu.variant() == Variant::Fast && SUBGROUP_SIZES.contains(sg))
+}
+
+fn linear_sg_spec(sg: u32, row_groups: u32) -> KernelSpec {
+    KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg).with("RA", row_groups).subgroups()
+}
+
+fn attention_spec(head_dim: u32) -> KernelSpec {
+    KernelSpec::new("attention.wgsl", shaders::ATTENTION, "main").with("HD", head_dim)
+}
+
+fn attention_sg_spec(head_dim: u32, sg: u32) -> KernelSpec {
+    KernelSpec::new("attention_sg.wgsl", shaders::ATTENTION_SG, "main").with("HD", head_dim).with("SG", sg).subgroups()
+}
+
+/// Every specialized kernel (constants substituted) the launchers here can
+/// dispatch, built by the same functions they call; kernels without
+/// constants run as their files are.
+pub fn specializations() -> Vec<KernelSpec> {
+    let mut out = Vec::new();
+    for sg in SUBGROUP_SIZES {
+        out.extend((1..=LINEAR_ROW_GROUPS).map(|ra| linear_sg_spec(sg, ra)));
+    }
+    for hd in (4..=MAX_HEAD_DIM as u32).step_by(4) {
+        out.push(attention_spec(hd));
+        out.extend(SUBGROUP_SIZES.map(|sg| attention_sg_spec(hd, sg)));
+    }
+    out
+}
+
+// ---------------------------------------------------------------- launchers
+
 /// `y = act(x W^T + b) (+ residual)`, x `[..., K]`, w `[N, K]`, b `[N]`, residual like y.
 pub fn linear(
     rec: &mut Recorder,
@@ -75,13 +124,12 @@ pub fn linear(
     let flags = (act == Act::Gelu) as u32 | (residual.is_some() as u32) << 1;
     let params = [u(m), u(n), u(k), flags];
     let res = residual.unwrap_or(b);
-    let sg = rec.gpu().subgroup_size().filter(|&sg| rec.gpu().variant() == Variant::Fast && k % 4 == 0 && sg >= 8);
+    let sg = fast_subgroup(rec).filter(|_| k % 4 == 0);
     if let Some(sg) = sg {
         // Row groups of 8 per tile: 4 (32 rows) amortizes the X/W loads best;
         // fewer for short inputs so a single row does not compute 32.
-        let ra = u(m.div_ceil(8).clamp(1, 4));
-        let spec =
-            KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg).with("RA", ra).subgroups();
+        let ra = u(m.div_ceil(8)).clamp(1, LINEAR_ROW_GROUPS);
+        let spec = linear_sg_spec(sg, ra);
         let (tm, tn) = ((ra * 8) as usize, (4 * sg) as usize);
         rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(tn)), u(m.div_ceil(tm)), 1])?;
     } else {
@@ -248,10 +296,10 @@ pub fn attention(
     head_dim: usize,
 ) -> Result<Tensor> {
     const OP: &str = "attention";
-    if !head_dim.is_multiple_of(4) || head_dim == 0 || head_dim > 64 {
+    if !head_dim.is_multiple_of(4) || head_dim == 0 || head_dim > MAX_HEAD_DIM {
         return Err(GpuError::Unsupported {
             op: OP,
-            detail: format!("head_dim {head_dim}: must be a multiple of 4 and at most 64"),
+            detail: format!("head_dim {head_dim}: must be a multiple of 4 and at most {MAX_HEAD_DIM}"),
         });
     }
     if k.tokens != v.tokens {
@@ -304,16 +352,13 @@ pub fn attention(
         0,
     ];
     let tensors = [q.t, k.t, v.t, &out];
-    match rec.gpu().subgroup_size().filter(|&sg| rec.gpu().variant() == Variant::Fast && sg >= 8) {
+    match fast_subgroup(rec) {
         Some(sg) => {
-            let spec = KernelSpec::new("attention_sg.wgsl", shaders::ATTENTION_SG, "main")
-                .with("HD", u(head_dim))
-                .with("SG", sg)
-                .subgroups();
+            let spec = attention_sg_spec(u(head_dim), sg);
             rec.dispatch(OP, &spec, &params, &tensors, [u(q.tokens.div_ceil(2 * sg as usize)), u(heads), u(batch)])?;
         }
         None => {
-            let spec = KernelSpec::new("attention.wgsl", shaders::ATTENTION, "main").with("HD", u(head_dim));
+            let spec = attention_spec(u(head_dim));
             rec.dispatch(OP, &spec, &params, &tensors, [u(q.tokens.div_ceil(64)), u(heads), u(batch)])?;
         }
     }

@@ -79,6 +79,13 @@ pub(crate) struct PipelineCache {
 }
 
 impl PipelineCache {
+    /// Keys ([`KernelSpec::key`]) of every pipeline compiled so far, sorted.
+    pub fn keys(&self) -> Vec<String> {
+        let mut keys: Vec<String> = self.map.lock().map(|m| m.keys().cloned().collect()).unwrap_or_default();
+        keys.sort();
+        keys
+    }
+
     pub fn get(&self, device: &wgpu::Device, is_browser: bool, spec: &KernelSpec) -> Result<Arc<Compiled>> {
         let key = spec.key();
         if let Some(c) = self.map.lock().ok().and_then(|m| m.get(&key).cloned()) {
