@@ -37,6 +37,17 @@ pub enum DataError {
         source: image::ImageError,
     },
 
+    /// An image whose header claims more pixels than [`crate::data::MAX_IMAGE_PIXELS`]
+    /// or a side over [`crate::data::MAX_IMAGE_SIDE`]; refused before decoding.
+    #[error(
+        "{}: {width} x {height} pixels is over the image limit ({} px per side, {} Mpx); a decompression bomb or a \
+         corrupt header, or downscale the image",
+        path.display(),
+        crate::data::MAX_IMAGE_SIDE,
+        crate::data::MAX_IMAGE_PIXELS / 1_000_000
+    )]
+    ImageTooLarge { path: PathBuf, width: u32, height: u32 },
+
     /// An id asked for does not exist in the file that should list it.
     #[error("{}: no {what} {id}", path.display())]
     NotFound { path: PathBuf, what: &'static str, id: u64 },

@@ -20,14 +20,37 @@ use std::path::Path;
 
 use image::RgbImage;
 
-/// Load an image file as 8-bit RGB (grey and RGBA are converted).
+/// Most pixels an image file may hold (the header is read first; 100 Mpx is
+/// 300 MB as RGB).
+pub const MAX_IMAGE_PIXELS: u64 = 100_000_000;
+/// Longest image side accepted.
+pub const MAX_IMAGE_SIDE: u32 = 20_000;
+/// Most memory the decoder may allocate for one image.
+const MAX_DECODE_BYTES: u64 = 1 << 30;
+
+/// Load an image file as 8-bit RGB (grey and RGBA are converted). The format
+/// comes from the file's first bytes (the extension only when they say
+/// nothing); the size in its header is checked against [`MAX_IMAGE_PIXELS`]
+/// and [`MAX_IMAGE_SIDE`] before any pixel is decoded.
 pub fn load_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
     let path = path.as_ref();
-    let img = image::open(path).map_err(|source| match source {
+    let image_err = |source| match source {
         image::ImageError::IoError(e) => DataError::io(path, e),
         source => DataError::Image { path: path.to_path_buf(), source },
-    })?;
-    Ok(img.to_rgb8())
+    };
+    let reader =
+        || image::ImageReader::open(path).and_then(|r| r.with_guessed_format()).map_err(|e| DataError::io(path, e));
+    let (width, height) = reader()?.into_dimensions().map_err(image_err)?;
+    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE || width as u64 * height as u64 > MAX_IMAGE_PIXELS {
+        return Err(DataError::ImageTooLarge { path: path.to_path_buf(), width, height });
+    }
+    let mut r = reader()?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(width);
+    limits.max_image_height = Some(height);
+    limits.max_alloc = Some(MAX_DECODE_BYTES);
+    r.limits(limits);
+    Ok(r.decode().map_err(image_err)?.to_rgb8())
 }
 
 /// Save an RGB image; the format follows the extension (png, jpg).
