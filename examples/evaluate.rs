@@ -10,6 +10,7 @@
 //! cargo run --release --example evaluate -- data/lm --split test --every 10 --weights mfos.safetensors
 //! cargo run --release --example evaluate -- /tmp/synth --oracle --shard 0/2 --json s0.json   # and 1/2
 //! cargo run --release --example evaluate -- --merge s0.json s1.json --md out/eval.md
+//! cargo run --release --example evaluate -- /tmp/synth --weights mfos.safetensors --json out/eval.json --resume   # after an interruption
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -18,7 +19,8 @@ use std::process::ExitCode;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use mfos::estimator::eval::{
-    evaluate_with, markdown, merge_reports, BoxSource, EvalConfig, EvalReport, Method, Row, Shard, SplitMode,
+    evaluate_journaled, markdown, merge_reports, BoxSource, EvalConfig, EvalReport, Journal, Method, Row, Shard,
+    SplitMode,
 };
 use mfos::estimator::{Estimator, EstimatorOptions, DEFAULT_TAU_MIN};
 use mfos::geometry::{ProxyKind, DEFAULT_CROP_SCALE};
@@ -87,9 +89,14 @@ struct Args {
     /// Merge shard reports into the final tables (no evaluation).
     #[arg(long, num_args = 1.., conflicts_with = "dataset")]
     merge: Vec<PathBuf>,
-    /// Write the report (config, per-query records, tables) as JSON.
+    /// Write the report (config, per-query records, tables) as JSON, atomically;
+    /// while running, every finished query is appended to `<json>.journal.jsonl`.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Continue an interrupted run from the journal next to `--json` (same
+    /// options required); without it an old journal is replaced.
+    #[arg(long, requires = "json")]
+    resume: bool,
     /// Write the Markdown table (it is also printed).
     #[arg(long)]
     md: Option<PathBuf>,
@@ -217,7 +224,25 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
         (None, Some(Baseline::NearestRef)) => Method::NearestRef,
         (None, None) => Method::Oracle,
     };
-    let report = run_method(&cfg, method, shard)?;
+    let report = match &a.json {
+        Some(json) => {
+            // The main method's run is journaled; the --compare runs are cheap and are not.
+            let path = Journal::path_for(json);
+            let mut journal = if a.resume {
+                let j = Journal::resume(&path, &cfg, shard)?;
+                eprintln!("resuming: {} queries already in {}", j.done().len(), path.display());
+                j
+            } else {
+                Journal::create(&path, &cfg, shard)?
+            };
+            let r = run_method_journaled(&cfg, method, shard, Some(&mut journal))?;
+            // Saved before the journal goes, so one of the two always holds the work.
+            r.save(json)?;
+            journal.finish()?;
+            r
+        }
+        None => run_method(&cfg, method, shard)?,
+    };
     if a.compare {
         let mut rows = vec![("network".to_string(), report.summary.mean.clone())];
         for (name, m) in [("nearest-ref baseline", Method::NearestRef), ("oracle", Method::Oracle)] {
@@ -234,13 +259,22 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
 }
 
 fn run_method(cfg: &EvalConfig, method: Method<'_>, shard: Option<Shard>) -> AnyResult<EvalReport> {
+    run_method_journaled(cfg, method, shard, None)
+}
+
+fn run_method_journaled(
+    cfg: &EvalConfig,
+    method: Method<'_>,
+    shard: Option<Shard>,
+    journal: Option<&mut Journal>,
+) -> AnyResult<EvalReport> {
     let bar = ProgressBar::new(0);
     if let Ok(style) =
         ProgressStyle::with_template("{bar:40} {pos}/{len} queries {elapsed_precise} eta {eta} {per_sec}")
     {
         bar.set_style(style);
     }
-    let report = pollster::block_on(evaluate_with(cfg, method, shard, |done, total| {
+    let report = pollster::block_on(evaluate_journaled(cfg, method, shard, journal, |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     }))?;
@@ -277,10 +311,7 @@ fn compare_table(rows: &[(String, Row)]) -> String {
 }
 
 fn write_text(p: &Path, text: &str) -> AnyResult<()> {
-    if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
-    }
-    std::fs::write(p, text).map_err(|e| format!("{}: {e}", p.display()).into())
+    Ok(mfos::data::write_atomic(p, text.as_bytes())?)
 }
 
 /// Failure counts by reason on stderr.

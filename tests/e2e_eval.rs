@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use mfos::estimator::eval::{
-    evaluate, merge_reports, BoxSource, EvalConfig, EvalReport, QueryRecord, Shard, SplitMode,
+    evaluate, evaluate_journaled, merge_reports, BoxSource, EvalConfig, EvalReport, Journal, Method, QueryRecord,
+    Shard, SplitMode,
 };
 use mfos::estimator::{Estimator, EstimatorOptions};
 use mfos::geometry::ProxyKind;
@@ -96,6 +97,63 @@ fn merged_shards_equal_the_unsharded_evaluation() {
     // A missing or repeated shard is refused.
     assert!(merge_reports(parts[..2].to_vec()).is_err());
     assert!(merge_reports(vec![parts[0].clone(), parts[0].clone(), parts[1].clone()]).is_err());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn an_interrupted_evaluation_resumes_to_the_same_report() {
+    let root = dataset("e2e_eval_resume");
+    let cfg = config(&root, "oracle");
+    let full = run(&cfg, None, None);
+    let path = Journal::path_for(&root.join("eval.json"));
+
+    // A crash after 7 of the 18 queries (the progress callback panics mid-run,
+    // leaving the journal as a kill would), then a torn line from a write cut short.
+    let mut journal = Journal::create(&path, &cfg, None).unwrap();
+    let crashed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        pollster::block_on(evaluate_journaled(&cfg, Method::Oracle, None, Some(&mut journal), |done, _| {
+            assert!(done < 7, "simulated crash");
+        }))
+    }));
+    assert!(crashed.is_err());
+    drop(journal);
+    let text = std::fs::read_to_string(&path).unwrap();
+    let last = text.lines().last().unwrap().to_string();
+    std::fs::write(&path, format!("{text}{}", &last[..last.len() / 2])).unwrap();
+
+    let mut other = cfg.clone();
+    other.tau_min += 0.5;
+    let e = Journal::resume(&path, &other, None).unwrap_err().to_string();
+    assert!(e.contains("another configuration"), "{e}");
+
+    let mut journal = Journal::resume(&path, &cfg, None).unwrap();
+    assert_eq!(journal.done().len(), 7, "the torn line is dropped, the 7 whole records kept");
+    let mut evaluated = 0;
+    let resumed = pollster::block_on(evaluate_journaled(&cfg, Method::Oracle, None, Some(&mut journal), |done, _| {
+        evaluated = done;
+    }))
+    .unwrap();
+    assert_eq!(evaluated, 18);
+    assert_eq!(journal.done().len(), 18);
+    journal.finish().unwrap();
+    assert!(!path.exists());
+    assert_eq!(
+        resumed.records.iter().map(untimed).collect::<Vec<_>>(),
+        full.records.iter().map(untimed).collect::<Vec<_>>()
+    );
+    assert_eq!(untimed_summary(&resumed), untimed_summary(&full));
+    eprintln!("resumed after 7 of 18 queries: records and tables equal the uninterrupted run's");
+
+    // The report is written atomically: no temporary file is left beside it.
+    let report = root.join("eval.json");
+    resumed.save(&report).unwrap();
+    assert_eq!(EvalReport::load(&report).unwrap().records.len(), 18);
+    let leftovers: Vec<_> = std::fs::read_dir(&root)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
     let _ = std::fs::remove_dir_all(&root);
 }
 

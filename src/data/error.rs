@@ -83,11 +83,24 @@ pub(crate) fn read_text(path: &std::path::Path) -> Result<String> {
 }
 
 /// Write a file, creating its parent folders, naming the file on failure.
-pub(crate) fn write_bytes(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+/// Write a file atomically: the bytes go to a temporary file in the same
+/// folder, which then replaces `path` by a rename, so a crash leaves the old
+/// file or the new one, never a torn one. Missing folders are created.
+pub fn write_bytes(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     if let Some(dir) = path.parent() {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
         }
     }
-    std::fs::write(path, bytes).map_err(|e| DataError::io(path, e))
+    let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let mut name = std::ffi::OsString::from(".");
+    name.push(path.file_name().unwrap_or_default());
+    name.push(format!(".tmp-{}-{n}", std::process::id()));
+    let tmp = path.with_file_name(name);
+    std::fs::write(&tmp, bytes).map_err(|e| DataError::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        DataError::io(path, e)
+    })
 }

@@ -12,7 +12,7 @@ pub mod synth;
 pub use bop::{
     BopCamera, BopDataset, BopWriter, ImageEntry, ModelInfo, ObjectAnnotation, Scene, SceneCamera, SceneWriter,
 };
-pub use error::{DataError, Result};
+pub use error::{write_bytes as write_atomic, DataError, Result};
 pub use ply::{PlyFormat, PlyMesh};
 pub use refset::{RefSet, RefView};
 

@@ -22,16 +22,18 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::{estimate_oracle, Context, Estimate, EstimatorError, EstimatorOptions, Query, ReferenceCandidate, Result};
-use crate::data::{load_rgb, BopDataset, DataError};
+use crate::data::{load_rgb, BopDataset};
 use crate::geometry::{
     add_correct, cm_deg, proj2d, rotation_error_deg, translation_error, Intrinsics, ModelIndex, Pose, ProxyKind,
 };
 
+mod journal;
 mod records;
 mod report;
 mod tables;
 mod views;
 
+pub use journal::Journal;
 pub use records::*;
 pub use report::*;
 pub use tables::*;
@@ -212,6 +214,19 @@ pub async fn evaluate_with(
     cfg: &EvalConfig,
     method: Method<'_>,
     shard: Option<Shard>,
+    progress: impl FnMut(usize, usize),
+) -> Result<EvalReport> {
+    evaluate_journaled(cfg, method, shard, None, progress).await
+}
+
+/// [`evaluate_with`], appending every finished query to `journal` and
+/// skipping the queries it already holds (see [`Journal::resume`]): the
+/// report equals an uninterrupted run's.
+pub async fn evaluate_journaled(
+    cfg: &EvalConfig,
+    method: Method<'_>,
+    shard: Option<Shard>,
+    mut journal: Option<&mut Journal>,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<EvalReport> {
     let estimator = match method {
@@ -244,10 +259,23 @@ pub async fn evaluate_with(
     let mut records = Vec::with_capacity(todo);
     let mut symmetric = BTreeMap::new();
     let mut encode_ms = BTreeMap::new();
+    let done = journal.as_ref().map(|j| j.done().clone()).unwrap_or_default();
+    if let Some(j) = &journal {
+        encode_ms.extend(j.encode_ms().iter().map(|(k, v)| (*k, *v)));
+    }
     for p in &plans {
         let info = ds.model_info(p.obj_id).context(|| format!("object {}", p.obj_id))?;
         symmetric.insert(p.obj_id, info.symmetric());
-        if p.queries.is_empty() {
+        // Queries a resumed journal already holds keep their records.
+        let mut queries = Vec::with_capacity(p.queries.len());
+        for q in &p.queries {
+            match done.get(&q.0) {
+                Some(r) => records.push(r.clone()),
+                None => queries.push(q.clone()),
+            }
+        }
+        progress(records.len(), todo);
+        if queries.is_empty() {
             continue;
         }
         let model = ObjectModel::load(&ds, p.obj_id)?;
@@ -258,7 +286,11 @@ pub async fn evaluate_with(
                 let r = e.build_references_with(&cands, proxy, cfg.proxy_kind, |i| {
                     load_rgb(&p.references[i].rgb_path).context(|| format!("object {} reference {i}", p.obj_id))
                 })?;
+                // A resumed object is encoded again: the journal's time is replaced.
                 encode_ms.insert(p.obj_id, r.encode_ms);
+                if let Some(j) = journal.as_deref_mut() {
+                    j.encoded(p.obj_id, r.encode_ms)?;
+                }
                 Some(r)
             }
             None => None,
@@ -275,7 +307,7 @@ pub async fn evaluate_with(
             }
             _ => Vec::new(),
         };
-        for chunk in p.queries.chunks(opts.query_batch) {
+        for chunk in queries.chunks(opts.query_batch) {
             let mut images = Vec::with_capacity(chunk.len());
             for (j, v) in chunk {
                 images.push(load_rgb(&v.rgb_path).context(|| format!("query {j} ({})", v.rgb_path.display()))?);
@@ -307,11 +339,15 @@ pub async fn evaluate_with(
                     Some(e) => record(*j, v, p.obj_id, boxes[slot], e, &model)?,
                     None => no_box_record(*j, v, p.obj_id, &cfg.boxes),
                 };
+                if let Some(jn) = journal.as_deref_mut() {
+                    jn.record(&rec)?;
+                }
                 records.push(rec);
                 progress(records.len(), todo);
             }
         }
     }
+    records.sort_by_key(|r| r.index);
     let summary = summarize(&records, &symmetric);
     Ok(EvalReport { config: cfg.clone(), shard, total_queries, symmetric, records, summary, encode_ms })
 }

@@ -32,12 +32,8 @@ impl EvalReport {
         let what = || format!("report {}", path.display());
         let text = serde_json::to_string_pretty(self)
             .map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })?;
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .map_err(|e| DataError::Io { path: dir.to_path_buf(), source: e })
-                .context(what)?;
-        }
-        std::fs::write(path, text).map_err(|e| EstimatorError::Input { what: what(), message: e.to_string() })
+        // Atomic (temporary file + rename): an interrupted save never leaves a torn report.
+        crate::data::write_atomic(path, text.as_bytes()).context(what)
     }
 }
 
