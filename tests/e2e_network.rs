@@ -47,7 +47,8 @@ fn check_valid(i: usize, e: &Estimate, n: usize) {
 fn tiny_network_gives_a_pose_or_a_reason_for_every_query() {
     let dir = dataset();
     let set = RefSet::load(dir.join("refsets/obj_000001.json")).unwrap_or_else(|e| panic!("{e}"));
-    // query_batch 3 with 8 queries + 1 bad one: chunks of 3, 3, 2 packed queries.
+    // query_batch 3 with 8 queries + 1 bad one at index 2: chunks of 3, 3, 3 queries,
+    // the first packing 2 for the network.
     let est = estimator(EstimatorOptions { num_refs: 4, query_batch: 3, ..EstimatorOptions::default() });
     let refs = est.references_from_refset(&set).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(refs.views.len(), 4, "FPS keeps num_refs views");

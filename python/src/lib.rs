@@ -198,10 +198,11 @@ fn options(
     let d = EstimatorOptions::default();
     let ransac = RansacOptions { threshold_px: ransac_px, max_iterations: ransac_iterations, refine_lm, ..d.ransac };
     let o = EstimatorOptions { num_refs, tau_min, ransac, seed, max_points, crop_scale, ..d };
-    o.validate().map_err(|e| to_py_err(&e))?;
+    // Named as the Python argument first; EstimatorOptions::validate checks it again.
     if !(ransac_px.is_finite() && ransac_px > 0.0) {
         return Err(value_err("ransac_px", format!("must be finite and > 0, got {ransac_px}")));
     }
+    o.validate().map_err(|e| to_py_err(&e))?;
     Ok(o)
 }
 

@@ -238,6 +238,13 @@ impl EstimatorOptions {
         if self.query_batch == 0 {
             return bad("query_batch", "must be at least 1".into());
         }
+        let px = self.ransac.threshold_px;
+        if !(px.is_finite() && px > 0.0) {
+            return bad("ransac threshold_px", format!("must be finite and > 0, got {px}"));
+        }
+        if self.ransac.max_iterations == 0 {
+            return bad("ransac max_iterations", "must be at least 1".into());
+        }
         Ok(())
     }
 
@@ -513,16 +520,23 @@ impl Estimator {
     pub async fn estimate(&self, refs: &EncodedReferences, queries: &[Query<'_>]) -> Result<Vec<Estimate>> {
         let n = self.img_size();
         let mut out: Vec<Option<Estimate>> = vec![None; queries.len()];
-        // (query index, crop, normalized crop, crop time)
-        let mut ready = Vec::new();
-        for (i, q) in queries.iter().enumerate() {
-            let clock = Clock::start();
-            match prepare_query(q, self.options.crop_scale, n).and_then(|c| crop_query(i, q, c)) {
-                Ok((crop, pixels)) => ready.push((i, crop, pixels, clock.ms())),
-                Err(why) => out[i] = Some(Estimate::invalid(why, clock.ms())),
+        // `query_batch` queries at a time, cropped just before their network
+        // pass: host memory stays at one batch of crops however many queries
+        // come in (the GPU side is chunked again by `Mfos::predict`).
+        for start in (0..queries.len()).step_by(self.options.query_batch.max(1)) {
+            let end = (start + self.options.query_batch.max(1)).min(queries.len());
+            // (query index, crop, normalized crop, crop time)
+            let mut batch = Vec::with_capacity(end - start);
+            for (i, q) in queries.iter().enumerate().take(end).skip(start) {
+                let clock = Clock::start();
+                match prepare_query(q, self.options.crop_scale, n).and_then(|c| crop_query(i, q, c)) {
+                    Ok((crop, pixels)) => batch.push((i, crop, pixels, clock.ms())),
+                    Err(why) => out[i] = Some(Estimate::invalid(why, clock.ms())),
+                }
             }
-        }
-        for batch in ready.chunks(self.options.query_batch) {
+            if batch.is_empty() {
+                continue;
+            }
             let clock = Clock::start();
             let input: Vec<f32> = batch.iter().flat_map(|b| b.2.iter().copied()).collect();
             let first = batch.first().map_or(0, |b| b.0);
