@@ -636,6 +636,10 @@ pub fn prepare_query(query: &Query<'_>, scale: f64, n: usize) -> std::result::Re
         return Err(NoPose::InvalidQuery("empty image".into()));
     }
     let crop = CropBox::from_bbox(query.bbox, scale).map_err(|e| NoPose::InvalidQuery(e.to_string()))?;
+    // A box without area locates nothing (a line or a point).
+    if !(query.bbox[2] > 0.0 && query.bbox[3] > 0.0) {
+        return Err(NoPose::InvalidQuery(format!("box {:?} has zero area", query.bbox)));
+    }
     // A box that misses the image would crop only padding: the network would
     // still answer, with a pose of nothing.
     let [x, y, w, h] = query.bbox;
@@ -674,6 +678,10 @@ pub fn estimate_from_maps(opts: &EstimatorOptions, proxy: &ProxyBox, crop: Query
     }
 }
 
+/// Largest normalized proxy coordinate the PnP stage uses: the proxy spans
+/// [-1, 1], so anything beyond 100 is a broken prediction, not a surface point.
+pub const MAX_PROXY_COORD: f64 = 100.0;
+
 /// Threshold, sample, and solve PnP in the crop camera `crop_k` (SPEC 6).
 /// 2D points are crop pixel centres `(u', v')`, 3D points `proxy.denormalize(n)`.
 pub fn solve_from_maps(
@@ -687,9 +695,11 @@ pub fn solve_from_maps(
     let np = n * n;
     let coord =
         |p: usize| DVec3::new(maps.coords[p] as f64, maps.coords[np + p] as f64, maps.coords[2 * np + p] as f64);
-    // Non-finite network outputs are treated as not confident.
+    // Non-finite network outputs, and coordinates far off the proxy box
+    // (which spans [-1, 1]), are treated as not confident.
+    let on_proxy = |c: DVec3| c.is_finite() && c.abs().max_element() <= MAX_PROXY_COORD;
     let kept: Vec<usize> =
-        (0..np).filter(|&p| maps.conf[p] > opts.tau_min && maps.conf[p].is_finite() && coord(p).is_finite()).collect();
+        (0..np).filter(|&p| maps.conf[p] > opts.tau_min && maps.conf[p].is_finite() && on_proxy(coord(p))).collect();
     let needed = opts.min_points.max(4);
     if kept.len() < needed {
         return Err(NoPose::TooFewPixels { kept: kept.len(), needed, tau_min: opts.tau_min });

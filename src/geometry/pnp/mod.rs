@@ -38,6 +38,10 @@ pub(crate) fn validate(object: &[DVec3], image: &[DVec2], weights: Option<&[f64]
         if let Some(i) = w.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
             return Err(GeometryError::BadWeight { index: i, value: w[i] });
         }
+        // No point carries information: refuse rather than fall back to equal weights.
+        if w.iter().all(|v| *v == 0.0) {
+            return Err(GeometryError::Degenerate("all weights are zero"));
+        }
     }
     Ok(())
 }
