@@ -27,6 +27,9 @@ use rand::{RngCore, SeedableRng};
 
 /// Largest single allocation a reader may make on any input here.
 const MAX_ALLOC: usize = 1 << 30;
+/// What the readers may allocate at once on these seeds (at most ~640 KB
+/// each) and their mutations: headers claiming more must be refused or capped.
+const MAX_TARGET_ALLOC: usize = 16 << 20;
 
 struct Counting;
 
@@ -460,6 +463,8 @@ fn fuzz_every_reader() {
         for (why, path) in &s.failures {
             eprintln!("  FAILURE {why}\n    input: {}", path.display());
         }
+        let largest = LARGEST.load(Ordering::Relaxed);
+        assert!(largest <= MAX_TARGET_ALLOC, "{}: an input made a {largest}-byte allocation", t.name);
         report.push((t.name, s));
     }
     eprintln!("fuzz: {} targets, seed {seed}, {:.1} s", TARGETS.len(), t_all.elapsed().as_secs_f64());
@@ -479,8 +484,11 @@ fn fuzz_regressions_stay_fixed() {
         let mut stats = Stats::default();
         for e in entries.flatten() {
             let input = std::fs::read(e.path()).unwrap();
+            LARGEST.store(0, Ordering::Relaxed);
             let res = run_one(t, &input, &scratch, &mut stats);
             assert!(res.is_ok(), "{}: regression {} fails again: {res:?}", t.name, e.path().display());
+            let largest = LARGEST.load(Ordering::Relaxed);
+            assert!(largest <= MAX_TARGET_ALLOC, "{}: {largest}-byte allocation on {}", t.name, e.path().display());
             n += 1;
         }
         let _ = std::fs::remove_dir_all(&scratch.dir);

@@ -248,16 +248,17 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<PlyMesh> {
     let h = parse_header(bytes, path)?;
     let data = &bytes[h.body..];
     match h.encoding {
-        Encoding::Ascii => read_body(&h, &mut AsciiBody { text: data, pos: 0, line: h.body_line }, path),
-        Encoding::Le => read_body(&h, &mut BinBody { data, pos: 0, big_endian: false }, path),
-        Encoding::Be => read_body(&h, &mut BinBody { data, pos: 0, big_endian: true }, path),
+        Encoding::Ascii => read_body(&h, &mut AsciiBody { text: data, pos: 0, line: h.body_line }, data.len(), path),
+        Encoding::Le => read_body(&h, &mut BinBody { data, pos: 0, big_endian: false }, data.len(), path),
+        Encoding::Be => read_body(&h, &mut BinBody { data, pos: 0, big_endian: true }, data.len(), path),
     }
 }
 
-fn read_body(h: &Header, body: &mut dyn Body, path: &Path) -> Result<PlyMesh> {
+fn read_body(h: &Header, body: &mut dyn Body, body_len: usize, path: &Path) -> Result<PlyMesh> {
     let mut mesh = PlyMesh::default();
-    // Never trust a count in the header for an allocation size.
-    let cap = |n: usize| n.min(1 << 20);
+    // Never trust a count in the header for an allocation size: an element
+    // takes at least 3 bytes of body (x, y, z), so the file bounds it too.
+    let cap = |n: usize| n.min(body_len / 3 + 1).min(1 << 20);
     for el in &h.elements {
         let idx = |n: &str| el.props.iter().position(|p| p.name == n);
         let xyz = [idx("x"), idx("y"), idx("z")];
