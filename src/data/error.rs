@@ -96,7 +96,12 @@ pub fn write_bytes(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
     let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let mut name = std::ffi::OsString::from(".");
     name.push(path.file_name().unwrap_or_default());
-    name.push(format!(".tmp-{}-{n}", std::process::id()));
+    // No process ids on wasm32-unknown-unknown (std panics there).
+    #[cfg(not(target_arch = "wasm32"))]
+    let pid = std::process::id();
+    #[cfg(target_arch = "wasm32")]
+    let pid = 0;
+    name.push(format!(".tmp-{pid}-{n}"));
     let tmp = path.with_file_name(name);
     std::fs::write(&tmp, bytes).map_err(|e| DataError::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| {

@@ -135,7 +135,8 @@ impl Journal {
 
     /// The run is complete (its report saved): remove the journal.
     pub fn finish(self) -> Result<()> {
-        drop(self.file);
-        std::fs::remove_file(&self.path).map_err(|e| io_err(&self.path, e))
+        let path = self.path.clone();
+        drop(self); // closes the file first (Windows will not remove an open one)
+        std::fs::remove_file(&path).map_err(|e| io_err(&path, e))
     }
 }
