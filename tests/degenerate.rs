@@ -67,6 +67,14 @@ fn pnp(object: Vec<DVec3>, image: Vec<DVec2>, k: Intrinsics, weights: Option<Vec
         .map_err(|e| e.to_string())
 }
 
+/// A query box around the object of [`truth`] in a 640 x 480 image.
+const BOX: [f64; 4] = [280.0, 200.0, 80.0, 80.0];
+
+/// The oracle on a valid 640 x 480 query with ground truth `gt`.
+fn oracle_gt(gt: Pose) -> Outcome {
+    oracle(&image(640, 480), k(), BOX, gt)
+}
+
 fn proxy() -> ProxyBox {
     ProxyBox { centre: [0.0, 0.0, 0.0], size: [0.1, 0.1, 0.1] }
 }
@@ -91,7 +99,7 @@ fn oracle(img: &RgbImage, k: Intrinsics, bbox: [f64; 4], gt: Pose) -> Outcome {
 /// The PnP stage on injected "network" maps for a valid query crop.
 fn injected(coords: impl Fn(usize) -> f32, conf: impl Fn(usize) -> f32) -> Outcome {
     let img = image(640, 480);
-    let q = Query { image: &img, k: k(), bbox: [280.0, 200.0, 80.0, 80.0] };
+    let q = Query { image: &img, k: k(), bbox: BOX };
     let opts = EstimatorOptions::default();
     let crop = prepare_query(&q, opts.crop_scale, 32).map_err(|e| e.to_string())?;
     let n2 = 32 * 32;
@@ -217,16 +225,12 @@ fn degenerate_inputs_give_named_failures_never_panics_or_nan_poses() {
         (
             "query: NaN in K",
             Expect::Refused,
-            Box::new(|| {
-                oracle(&image(640, 480), Intrinsics::new(600.0, nan, 320.0, 240.0), [280.0, 200.0, 80.0, 80.0], truth())
-            }),
+            Box::new(|| oracle(&image(640, 480), Intrinsics::new(600.0, nan, 320.0, 240.0), BOX, truth())),
         ),
         (
             "query: singular K",
             Expect::Refused,
-            Box::new(|| {
-                oracle(&image(640, 480), Intrinsics::new(600.0, 0.0, 320.0, 240.0), [280.0, 200.0, 80.0, 80.0], truth())
-            }),
+            Box::new(|| oracle(&image(640, 480), Intrinsics::new(600.0, 0.0, 320.0, 240.0), BOX, truth())),
         ),
         (
             "query: NaN box",
@@ -253,34 +257,16 @@ fn degenerate_inputs_give_named_failures_never_panics_or_nan_poses() {
             Expect::Refused,
             Box::new(|| oracle(&image(640, 480), k(), [-1e6, -1e6, 2e6, 2e6], truth())),
         ),
-        (
-            "query: zero-size image",
-            Expect::Refused,
-            Box::new(|| oracle(&image(0, 0), k(), [280.0, 200.0, 80.0, 80.0], truth())),
-        ),
+        ("query: zero-size image", Expect::Refused, Box::new(|| oracle(&image(0, 0), k(), BOX, truth()))),
         (
             "oracle: NaN ground-truth pose",
             Expect::Refused,
-            Box::new(|| {
-                oracle(
-                    &image(640, 480),
-                    k(),
-                    [280.0, 200.0, 80.0, 80.0],
-                    Pose::new(truth().r, DVec3::new(nan, 0.0, 0.6)),
-                )
-            }),
+            Box::new(|| oracle_gt(Pose::new(truth().r, DVec3::new(nan, 0.0, 0.6)))),
         ),
         (
             "oracle: object behind the camera",
             Expect::Refused,
-            Box::new(|| {
-                oracle(
-                    &image(640, 480),
-                    k(),
-                    [280.0, 200.0, 80.0, 80.0],
-                    Pose::new(truth().r, DVec3::new(0.0, 0.0, -0.6)),
-                )
-            }),
+            Box::new(|| oracle_gt(Pose::new(truth().r, DVec3::new(0.0, 0.0, -0.6)))),
         ),
         ("network: all-NaN output", Expect::Refused, Box::new(|| injected(|_| f32::NAN, |_| f32::NAN))),
         ("network: NaN coords, confident", Expect::Refused, Box::new(|| injected(|_| f32::NAN, |_| 5.0))),

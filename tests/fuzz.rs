@@ -397,9 +397,12 @@ fn fuzz_target(t: &Target, iterations: usize, seed: u64) -> Stats {
     let mut stats = Stats::default();
     // The seeds themselves are valid inputs and must be accepted.
     for (s, p) in seeds.iter().zip(t.seeds) {
+        let accepted = stats.accepted;
         run_one(t, s, &scratch, &mut stats).unwrap_or_else(|e| panic!("{}: seed {p}: {e}", t.name));
-        let res = (t.run)(s, &scratch);
-        assert!(res.is_ok(), "{}: seed {p} refused: {res:?}", t.name);
+        if stats.accepted == accepted {
+            // Run again only to name the refusal.
+            panic!("{}: seed {p} refused: {:?}", t.name, (t.run)(s, &scratch));
+        }
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ fxhash(t.name));
     let mut entropy = vec![0u8; 4096];
