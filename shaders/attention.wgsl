@@ -1,16 +1,20 @@
+// GENERATED from shaders/templates/attention.wgsl.in by src/gpu/kernelgen.rs (HD=64); edit the template.
 // Fused multi-head attention with online softmax (portable).
 // out[b, i, h] = sum_j softmax_j(q_i . k_j * scale) v_j, per head h, without ever
 // storing the Tq x Tk score matrix.
-// Layout: q, k, v, out are strided row views of f32 buffers bound as vec4
-// arrays; every offset/stride below is in vec4 units: element (b, t, h, d) of q
-// is q[q_off + b*q_bs + t*q_rs + h*HD/4 + d/4]. This reads q/k/v straight out of
-// a fused qkv buffer, and k/v with batch stride 0 share one memory across a batch.
+// Layout: see attention_io.wgsl. Reading q/k/v as strided views takes them
+// straight out of a fused qkv buffer, and k/v with batch stride 0 share one
+// memory across a batch.
 // Tiling: a 64-invocation workgroup takes 64 queries of one (batch, head)
 // (grid: ceil(Tq/64) x heads x batch); keys and values pass through shared memory
 // KT = 1024/HD at a time (2 x 1024 floats = 8 KiB). HD (head dim, multiple of 4,
-// <= 64) is specialized at pipeline creation so per-query vectors stay in
-// registers. RoPE, when needed, is applied beforehand by rope.wgsl.
+// <= 256) is a generator parameter so per-query vectors stay in registers.
+// RoPE, when needed, is applied beforehand by rope.wgsl.
 
+// Attention contract (shared by attention.wgsl and attention_sg.wgsl): q, k, v,
+// out are strided row views of f32 buffers bound as vec4 arrays; every
+// offset/stride is in vec4 units: element (b, t, h, d) of q is
+// q[q_off + b*q_bs + t*q_rs + h*HD/4 + d/4].
 struct Params {
     tq: u32, tk: u32, scale: f32, _pad: u32,
     q_off: u32, q_rs: u32, q_bs: u32, k_off: u32,
@@ -31,7 +35,6 @@ const WG: u32 = 64u;
 
 var<workgroup> ks: array<vec4<f32>, 256>;
 var<workgroup> vs: array<vec4<f32>, 256>;
-
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let b = wg.z;

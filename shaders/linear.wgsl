@@ -1,30 +1,28 @@
+// GENERATED from shaders/templates/linear.wgsl.in by src/gpu/kernelgen.rs (WF16=0); edit the template.
 // Linear layer (portable): Y[M,N] = act(X[M,K] . W[N,K]^T + b[N]) (+ R[M,N]).
-// Layout: row-major f32. W is in PyTorch [out, in] order, so X rows and W rows
-// are both K-contiguous.
+// Layout: row-major. W is in PyTorch [out, in] order, so X rows and W rows are
+// both K-contiguous; W is f32, or f16 when WF16 (needs SHADER_F16; accumulation
+// stays f32).
 // Tiling: a 16x16 workgroup computes a 64x64 tile of Y; invocation (tx, ty) owns
 // the 4x4 block rows ty + 16i, cols tx + 16j (strided so that shared-memory reads
 // of a warp hit consecutive words). K is walked TK = 16 at a time through shared
 // memory: 2 tiles of [TK][64] floats = 8 KiB, within WebGPU's 16 KiB default.
 // Everything inside the K loop (tile loads, the TK steps, the 4x4 block) and the
-// epilogue is unrolled by hand with constant indices, so the accumulators stay
-// in registers (CPU drivers such as lavapipe otherwise mask every update and
-// keep loop-indexed arrays in per-lane scratch memory).
+// epilogue is unrolled by the generator with constant indices, so the
+// accumulators stay in registers (CPU drivers such as lavapipe otherwise mask
+// every update and keep loop-indexed arrays in per-lane scratch memory).
 // Any M, N, K (edges are zero-padded on load and masked on store).
-// flags: bit 0 = exact-erf GELU, bit 1 = add residual R (after the activation).
 
+// Linear layer contract (shared by linear.wgsl and linear_sg.wgsl): binding 1 = X,
+// 2 = W (declared by each kernel: element type and vec width differ), 3 = bias,
+// 4 = residual, 5 = Y. flags: bit 0 = exact-erf GELU, bit 1 = add the residual
+// (after the activation).
 struct Params { m: u32, n: u32, k: u32, flags: u32 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read> w: array<f32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> y: array<f32>;
-
-const T: u32 = 64u;
-const TK: u32 = 16u;
-var<workgroup> xs: array<f32, 1024>; // [TK][T]
-var<workgroup> ws: array<f32, 1024>; // [TK][T]
 
 // erf by Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7), odd extension.
 fn erf_approx(v: f32) -> f32 {
@@ -35,22 +33,36 @@ fn erf_approx(v: f32) -> f32 {
     return select(-r, r, v >= 0.0);
 }
 
+// Exact (erf) GELU, as torch.nn.GELU().
 fn gelu(v: f32) -> f32 {
     return 0.5 * v * (1.0 + erf_approx(v * 0.70710678118654752));
 }
 
-fn finish(r: u32, c: u32, v0: f32) {
-    if (r < p.m && c < p.n) {
+// Epilogue of one output element: bias, activation, residual, masked store.
+fn finish(row: u32, c: u32, v0: f32) {
+    if (row < p.m && c < p.n) {
         var v = v0 + bias[c];
         if ((p.flags & 1u) != 0u) {
             v = gelu(v);
         }
         if ((p.flags & 2u) != 0u) {
-            v = v + res[r * p.n + c];
+            v = v + res[row * p.n + c];
         }
-        y[r * p.n + c] = v;
+        y[row * p.n + c] = v;
     }
 }
+
+@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(2) var<storage, read> w: array<f32>;
+
+fn wload(i: u32) -> f32 {
+    return w[i];
+}
+
+const T: u32 = 64u;
+const TK: u32 = 16u;
+var<workgroup> xs: array<f32, 1024>; // [TK][T]
+var<workgroup> ws: array<f32, 1024>; // [TK][T]
 
 @compute @workgroup_size(16, 16)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>,
@@ -73,7 +85,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
             xv0 = x[(row0 + r0) * p.k + gk];
         }
         if (col0 + r0 < p.n && gk < p.k) {
-            wv0 = w[(col0 + r0) * p.k + gk];
+            wv0 = wload((col0 + r0) * p.k + gk);
         }
         xs[kk * T + r0] = xv0;
         ws[kk * T + r0] = wv0;
@@ -84,7 +96,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
             xv1 = x[(row0 + r1) * p.k + gk];
         }
         if (col0 + r1 < p.n && gk < p.k) {
-            wv1 = w[(col0 + r1) * p.k + gk];
+            wv1 = wload((col0 + r1) * p.k + gk);
         }
         xs[kk * T + r1] = xv1;
         ws[kk * T + r1] = wv1;
@@ -95,7 +107,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
             xv2 = x[(row0 + r2) * p.k + gk];
         }
         if (col0 + r2 < p.n && gk < p.k) {
-            wv2 = w[(col0 + r2) * p.k + gk];
+            wv2 = wload((col0 + r2) * p.k + gk);
         }
         xs[kk * T + r2] = xv2;
         ws[kk * T + r2] = wv2;
@@ -106,7 +118,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
             xv3 = x[(row0 + r3) * p.k + gk];
         }
         if (col0 + r3 < p.n && gk < p.k) {
-            wv3 = w[(col0 + r3) * p.k + gk];
+            wv3 = wload((col0 + r3) * p.k + gk);
         }
         xs[kk * T + r3] = xv3;
         ws[kk * T + r3] = wv3;

@@ -246,6 +246,12 @@ def small_kernel_cases(w: CaseWriter):
     # (appended last so the earlier cases keep their random values)
     w.attention("attention_no_rope_hd8", 2, 6, 11, 2, 8,
                 w.random_pos(2, 6, 14), w.random_pos(2, 11, 14), rope_q=False, rope_k=False)
+    # head dims of the generated attention kernels (any multiple of 4 up to 256;
+    # attention_sg takes 1 query per lane past 64), awkward token counts
+    w.attention("attention_hd32", 2, 21, 27, 2, 32, w.random_pos(2, 21, 14), w.random_pos(2, 27, 14))
+    w.attention("attention_hd80", 1, 37, 45, 2, 80, w.random_pos(1, 37, 14), w.random_pos(1, 45, 14))
+    w.attention("attention_hd128", 1, 33, 70, 2, 128, w.random_pos(1, 33, 14), w.random_pos(1, 70, 14))
+    w.attention("attention_hd256", 1, 9, 20, 1, 256, w.random_pos(1, 9, 14), w.random_pos(1, 20, 14))
 
 
 def large_kernel_cases(w: CaseWriter):

@@ -181,6 +181,11 @@ impl Gpu {
         &self.inner.info
     }
 
+    /// The device has `SHADER_F16` (f16 storage and arithmetic in kernels).
+    pub fn has_f16(&self) -> bool {
+        self.inner.device.features().contains(wgpu::Features::SHADER_F16)
+    }
+
     pub fn subgroup_size(&self) -> Option<u32> {
         self.inner.subgroup_size
     }

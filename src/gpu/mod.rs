@@ -3,6 +3,7 @@
 
 mod context;
 mod error;
+pub mod kernelgen;
 pub mod ops;
 mod pipelines;
 mod pool;

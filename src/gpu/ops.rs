@@ -3,10 +3,11 @@
 
 use super::context::Variant;
 use super::error::{GpuError, Result};
+use super::kernelgen;
 use super::pipelines::KernelSpec;
 use super::recorder::{split_groups, Recorder};
 use super::shaders;
-use super::tensor::Tensor;
+use super::tensor::{DType, Tensor};
 
 /// Activation fused into the linear epilogue.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -58,11 +59,21 @@ fn check_u32_range(op: &'static str, t: &Tensor) -> Result<()> {
 pub const SUBGROUP_SIZES: [u32; 4] = [8, 16, 32, 64];
 
 /// Largest attention head dim (multiples of 4): both attention kernels keep a
-/// query row of `HD` floats per invocation.
-pub const MAX_HEAD_DIM: usize = 64;
+/// query row of `HD` floats per invocation (generated for the exact `HD`).
+pub const MAX_HEAD_DIM: usize = 256;
 
 /// Most row groups of 8 in one `linear_sg` tile (`RA`).
 const LINEAR_ROW_GROUPS: u32 = 4;
+
+/// Queries per lane of `attention_sg`: 2 share each key/value load, but their
+/// registers grow with the head dim, so 1 past 64.
+fn attention_queries_per_lane(head_dim: u32) -> u32 {
+    if head_dim <= 64 {
+        2
+    } else {
+        1
+    }
+}
 
 /// The subgroup size to specialize for, when the fast kernels run at all.
 fn fast_subgroup(rec: &Recorder) -> Option<u32> {
@@ -70,16 +81,28 @@ fn fast_subgroup(rec: &Recorder) -> Option<u32> {
     gpu.subgroup_size().filter(|sg| gpu.variant() == Variant::Fast && SUBGROUP_SIZES.contains(sg))
 }
 
-fn linear_sg_spec(sg: u32, row_groups: u32) -> KernelSpec {
-    KernelSpec::new("linear_sg.wgsl", shaders::LINEAR_SG, "main").with("SG", sg).with("RA", row_groups).subgroups()
+fn linear_spec(f16_weights: bool) -> KernelSpec {
+    KernelSpec::generated(kernelgen::LINEAR, shaders::LINEAR).with("WF16", f16_weights as u32)
+}
+
+fn linear_sg_spec(sg: u32, row_groups: u32, f16_weights: bool) -> KernelSpec {
+    KernelSpec::generated(kernelgen::LINEAR_SG, shaders::LINEAR_SG)
+        .with("SG", sg)
+        .with("RA", row_groups)
+        .with("WF16", f16_weights as u32)
+        .subgroups()
 }
 
 fn attention_spec(head_dim: u32) -> KernelSpec {
-    KernelSpec::new("attention.wgsl", shaders::ATTENTION, "main").with("HD", head_dim)
+    KernelSpec::generated(kernelgen::ATTENTION, shaders::ATTENTION).with("HD", head_dim)
 }
 
 fn attention_sg_spec(head_dim: u32, sg: u32) -> KernelSpec {
-    KernelSpec::new("attention_sg.wgsl", shaders::ATTENTION_SG, "main").with("HD", head_dim).with("SG", sg).subgroups()
+    KernelSpec::generated(kernelgen::ATTENTION_SG, shaders::ATTENTION_SG)
+        .with("HD", head_dim)
+        .with("SG", sg)
+        .with("QPL", attention_queries_per_lane(head_dim))
+        .subgroups()
 }
 
 /// Every specialized kernel (constants substituted) the launchers here can
@@ -87,8 +110,11 @@ fn attention_sg_spec(head_dim: u32, sg: u32) -> KernelSpec {
 /// constants run as their files are.
 pub fn specializations() -> Vec<KernelSpec> {
     let mut out = Vec::new();
-    for sg in SUBGROUP_SIZES {
-        out.extend((1..=LINEAR_ROW_GROUPS).map(|ra| linear_sg_spec(sg, ra)));
+    for f16 in [false, true] {
+        out.push(linear_spec(f16));
+        for sg in SUBGROUP_SIZES {
+            out.extend((1..=LINEAR_ROW_GROUPS).map(|ra| linear_sg_spec(sg, ra, f16)));
+        }
     }
     for hd in (4..=MAX_HEAD_DIM as u32).step_by(4) {
         out.push(attention_spec(hd));
@@ -124,16 +150,21 @@ pub fn linear(
     let flags = (act == Act::Gelu) as u32 | (residual.is_some() as u32) << 1;
     let params = [u(m), u(n), u(k), flags];
     let res = residual.unwrap_or(b);
+    let f16 = match w.dtype() {
+        DType::F32 => false,
+        DType::F16 => true,
+        other => return Err(GpuError::Unsupported { op: OP, detail: format!("weight `{}` is {other:?}", w.name()) }),
+    };
     let sg = fast_subgroup(rec).filter(|_| k % 4 == 0);
     if let Some(sg) = sg {
         // Row groups of 8 per tile: 4 (32 rows) amortizes the X/W loads best;
         // fewer for short inputs so a single row does not compute 32.
         let ra = u(m.div_ceil(8)).clamp(1, LINEAR_ROW_GROUPS);
-        let spec = linear_sg_spec(sg, ra);
+        let spec = linear_sg_spec(sg, ra, f16);
         let (tm, tn) = ((ra * 8) as usize, (4 * sg) as usize);
         rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(tn)), u(m.div_ceil(tm)), 1])?;
     } else {
-        let spec = KernelSpec::new("linear.wgsl", shaders::LINEAR, "main");
+        let spec = linear_spec(f16);
         rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(64)), u(m.div_ceil(64)), 1])?;
     }
     Ok(y)
@@ -355,7 +386,8 @@ pub fn attention(
     match fast_subgroup(rec) {
         Some(sg) => {
             let spec = attention_sg_spec(u(head_dim), sg);
-            rec.dispatch(OP, &spec, &params, &tensors, [u(q.tokens.div_ceil(2 * sg as usize)), u(heads), u(batch)])?;
+            let per_group = (attention_queries_per_lane(u(head_dim)) * sg) as usize;
+            rec.dispatch(OP, &spec, &params, &tensors, [u(q.tokens.div_ceil(per_group)), u(heads), u(batch)])?;
         }
         None => {
             let spec = attention_spec(u(head_dim));

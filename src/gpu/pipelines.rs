@@ -1,13 +1,16 @@
 //! Compiled compute pipelines, cached by kernel + specialization.
 //!
-//! Specialization is textual: a kernel file declares `const NAME: u32 = v;`
-//! lines, and a spec replaces their values, so every file still parses and
-//! validates on its own (see tests/shaders_validate.rs).
+//! Specialization is either textual (a kernel file declares `const NAME: u32 =
+//! v;` lines, and a spec replaces their values, so every file still parses and
+//! validates on its own: tests/shaders_validate.rs) or, for the unrolled
+//! kernels, generation from a template with the spec's constants as its
+//! parameters (`kernelgen`).
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use super::error::{GpuError, Result};
+use super::kernelgen::{self, Template};
 
 /// One kernel entry point with compile-time constants.
 #[derive(Clone, Debug)]
@@ -19,11 +22,18 @@ pub struct KernelSpec {
     pub consts: Vec<(&'static str, u32)>,
     /// Uses subgroup builtins (needs `enable subgroups;` on browsers).
     pub subgroups: bool,
+    /// Generated from this template (the constants are its parameters) instead of `source`.
+    pub template: Option<Template>,
 }
 
 impl KernelSpec {
     pub fn new(file: &'static str, source: &'static str, entry: &'static str) -> Self {
-        Self { file, source, entry, consts: Vec::new(), subgroups: false }
+        Self { file, source, entry, consts: Vec::new(), subgroups: false, template: None }
+    }
+
+    /// A kernel generated from `template` (entry point `main`); `source` is its committed default output.
+    pub fn generated(template: Template, source: &'static str) -> Self {
+        Self { template: Some(template), ..Self::new(template.name, source, "main") }
     }
 
     pub fn with(mut self, name: &'static str, value: u32) -> Self {
@@ -46,6 +56,10 @@ impl KernelSpec {
 
     /// The source with the spec's constants substituted.
     pub fn specialized_source(&self) -> Result<String> {
+        if let Some(t) = &self.template {
+            let params: Vec<(&str, i64)> = self.consts.iter().map(|(n, v)| (*n, *v as i64)).collect();
+            return kernelgen::generate(t, &params);
+        }
         let mut lines: Vec<String> = self.source.lines().map(str::to_string).collect();
         for (name, value) in &self.consts {
             let prefix = format!("const {name}: u32 =");

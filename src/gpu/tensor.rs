@@ -12,6 +12,17 @@ type MapReceiver = futures_channel::oneshot::Receiver<std::result::Result<(), wg
 pub enum DType {
     F32,
     I32,
+    /// Half-precision storage (linear weights on adapters with `SHADER_F16`).
+    F16,
+}
+
+impl DType {
+    pub fn size(self) -> usize {
+        match self {
+            DType::F32 | DType::I32 => 4,
+            DType::F16 => 2,
+        }
+    }
 }
 
 pub(crate) struct Storage {
@@ -99,20 +110,28 @@ impl Gpu {
 
     fn upload_bytes(&self, name: &str, shape: &[usize], dtype: DType, data: &[u8]) -> Result<Tensor> {
         let n = numel_checked("upload", name, shape)?;
-        if data.len() != n * 4 {
+        if data.len() != n * dtype.size() {
             return Err(GpuError::DataLength {
                 tensor: name.to_string(),
                 shape: shape.to_vec(),
                 expected: n,
-                got: data.len() / 4,
+                got: data.len() / dtype.size(),
             });
         }
-        let bytes = data.len() as u64;
+        // Bindings are whole 4-byte words (an odd f16 count is padded).
+        let bytes = (data.len() as u64).div_ceil(4) * 4;
+        let padded: std::borrow::Cow<[u8]> = if data.len() as u64 == bytes {
+            data.into()
+        } else {
+            let mut v = data.to_vec();
+            v.resize(bytes as usize, 0);
+            v.into()
+        };
         self.check_buffer_size("upload", name, bytes)?;
         // Mapped at creation: the data is in place before any later command runs.
         let buffer = self.inner.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(name),
-            size: bytes.div_ceil(4) * 4,
+            size: bytes,
             usage: USAGE,
             mapped_at_creation: true,
         });
@@ -120,7 +139,7 @@ impl Gpu {
             .slice(..)
             .get_mapped_range_mut()
             .map_err(|e| GpuError::Readback { tensor: name.to_string(), message: e.to_string() })?
-            .copy_from_slice(data);
+            .copy_from_slice(&padded);
         buffer.unmap();
         self.inner.pool.add_live(bytes);
         let storage =
@@ -131,6 +150,19 @@ impl Gpu {
     /// Upload f32 data (row-major) as a tensor.
     pub fn upload(&self, name: &str, shape: &[usize], data: &[f32]) -> Result<Tensor> {
         self.upload_bytes(name, shape, DType::F32, bytemuck::cast_slice(data))
+    }
+
+    /// Upload f16 data (row-major), for kernels that read f16 storage; needs
+    /// an adapter with `SHADER_F16` ([`Gpu::has_f16`]).
+    pub fn upload_f16(&self, name: &str, shape: &[usize], data: &[half::f16]) -> Result<Tensor> {
+        if !self.has_f16() {
+            return Err(GpuError::Unsupported {
+                op: "upload_f16",
+                detail: format!("tensor `{name}`: the adapter has no SHADER_F16"),
+            });
+        }
+        let bits: Vec<u16> = data.iter().map(|h| h.to_bits()).collect();
+        self.upload_bytes(name, shape, DType::F16, bytemuck::cast_slice(&bits))
     }
 
     /// Upload i32 data (token positions).
@@ -158,7 +190,7 @@ impl Tensor {
 
     /// Bytes of the data (not of the possibly larger pooled buffer).
     pub fn bytes(&self) -> u64 {
-        self.numel() as u64 * 4
+        (self.numel() as u64 * self.dtype.size() as u64).div_ceil(4) * 4
     }
 
     pub(crate) fn buffer(&self) -> &wgpu::Buffer {
@@ -276,6 +308,12 @@ impl Tensor {
     }
 
     fn start_read(&self, gpu: &Gpu) -> Result<(wgpu::Buffer, MapReceiver)> {
+        if self.dtype == DType::F16 {
+            return Err(GpuError::Readback {
+                tensor: self.name.to_string(),
+                message: "f16 tensors are not read back".into(),
+            });
+        }
         let size = self.bytes();
         let staging = gpu.inner.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("mfos-readback"),
