@@ -81,6 +81,10 @@ struct Args {
     /// Reference views kept by farthest-point sampling.
     #[arg(long, default_value_t = 16)]
     num_refs: usize,
+    /// Storage of the weight matrices: auto (f16 for an f16 checkpoint on an
+    /// adapter with SHADER_F16) | f32 | f16.
+    #[arg(long, default_value = "auto")]
+    weight_precision: mfos::model::WeightPrecision,
     /// Confidence threshold tau_min.
     #[arg(long, default_value_t = mfos::estimator::DEFAULT_TAU_MIN)]
     tau_min: f32,
@@ -213,7 +217,13 @@ fn bop_query(ds: &BopDataset, split: &str, scene: u32, obj: u32, im_id: u32, vis
 // ---------------------------------------------------------------- running
 
 fn options(a: &Args) -> EstimatorOptions {
-    let mut o = EstimatorOptions { num_refs: a.num_refs, tau_min: a.tau_min, seed: a.seed, ..Default::default() };
+    let mut o = EstimatorOptions {
+        num_refs: a.num_refs,
+        tau_min: a.tau_min,
+        seed: a.seed,
+        weight_precision: a.weight_precision,
+        ..Default::default()
+    };
     o.ransac.refine_lm = a.lm;
     o
 }

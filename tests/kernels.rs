@@ -220,3 +220,55 @@ fn unpatchify_matches_torch() {
 fn add_matches_torch() {
     check_kernel("add");
 }
+
+/// The f16 weight path of `linear` (both variants, every linear golden case):
+/// W stored as f16 (rounded to nearest, as `WeightPrecision::F16` uploads
+/// it) must give what the f32 kernel gives on the same rounded weights, to
+/// 1e-6 + 1e-6|y| (the f16 -> f32 widening is exact, so only the driver's
+/// instruction choice differs); and the error it adds against PyTorch's f32
+/// weights is printed.
+#[test]
+fn linear_with_f16_weights_equals_f32_on_rounded_weights() {
+    let gpu0 = common::gpu();
+    if !gpu0.has_f16() {
+        absent("adapter without SHADER_F16: f16 weight path not run");
+        return;
+    }
+    let mut failures = Vec::new();
+    let mut n = 0;
+    let mut worst_vs_torch = 0.0f32;
+    for (g, _) in golden_files() {
+        for c in cases(&g, ATOL).into_iter().filter(|c| c.kernel == "linear") {
+            for (variant, gpu) in variants() {
+                let t = |s: &str| format!("{}.{s}", c.name);
+                let w = g.get(&t("w"));
+                let w16: Vec<half::f16> = w.f32().iter().map(|&v| half::f16::from_f32(v)).collect();
+                let w_rounded: Vec<f32> = w16.iter().map(|h| h.to_f32()).collect();
+                let p = &c.params;
+                let act = if p["gelu"].as_bool().unwrap() { Act::Gelu } else { Act::None };
+                let res = p["residual"].as_bool().unwrap().then(|| up(&gpu, &g, &t("res")));
+                let (x, b) = (up(&gpu, &g, &t("x")), up(&gpu, &g, &t("b")));
+                let run = |wt: Tensor| {
+                    let mut rec = Recorder::new(&gpu);
+                    let y = ops::linear(&mut rec, &x, &wt, &b, act, res.as_ref()).unwrap();
+                    rec.submit().unwrap();
+                    y.read_blocking(&gpu).unwrap()
+                };
+                let got = run(gpu.upload_f16("w16", &w.shape, &w16).unwrap());
+                let want = run(gpu.upload("w_rounded", &w.shape, &w_rounded).unwrap());
+                let s = compare(&got, &want, 1e-6, 1e-6);
+                n += 1;
+                if !report(&format!("{} f16 weights [{variant:?}]", c.name), &s, 1e-6, 1e-6) {
+                    failures.push(format!("{} [{variant:?}]", c.name));
+                }
+                let vs_torch = compare(&got, g.get(&t("y")).f32(), 1.0, 0.0);
+                worst_vs_torch = worst_vs_torch.max(vs_torch.max_abs);
+            }
+        }
+    }
+    eprintln!(
+        "f16 weights: {n} cases; largest difference from PyTorch's f32 weights {worst_vs_torch:.3e} (weight rounding)"
+    );
+    assert!(n > 0);
+    assert!(failures.is_empty(), "f16 weight path differs from f32 on the rounded weights: {failures:?}");
+}

@@ -10,7 +10,7 @@ use common::*;
 use mfos::gpu::{ops, Gpu, Recorder, Tensor};
 use mfos::model::{
     compute_taps, expected_tensors, read_f32_tensors, Checkpoint, Contents, HostTensor, Mfos, MfosConfig, ModelError,
-    TAP_NAMES as TAPS,
+    WeightPrecision, TAP_NAMES as TAPS,
 };
 
 fn read(gpu: &Gpu, t: &Tensor) -> Vec<f32> {
@@ -408,4 +408,45 @@ fn every_kernel_a_forward_pass_compiles_is_a_validated_specialization() {
     for k in specialized {
         assert!(known.contains(k), "{k} was compiled but is not in ops::specializations()");
     }
+}
+
+/// The f16 weight path against PyTorch: the tiny checkpoint loaded with
+/// `WeightPrecision::F16` (matrices rounded to f16 on upload) against a float64
+/// PyTorch forward with the same matrices rounded (tiny_f16_io), at the f32
+/// path's tolerance; the weights take about half the device memory.
+#[test]
+fn tiny_model_with_f16_weights_matches_torch() {
+    let gpu0 = common::gpu();
+    if !gpu0.has_f16() {
+        absent("adapter without SHADER_F16: f16 weight path not run");
+        return;
+    }
+    let dir = golden_dir();
+    let io = load_golden(&dir.join("tiny_f16_io.safetensors")).expect("committed tests/golden/tiny_f16_io.safetensors");
+    let io32 = load_golden(&dir.join("tiny_io.safetensors")).expect("committed tests/golden/tiny_io.safetensors");
+    let ckpt = Checkpoint::from_file(&dir.join("tiny.safetensors")).unwrap();
+    let mut failures = Vec::new();
+    for (variant, gpu) in variants() {
+        gpu.trim_pool();
+        let before = gpu.memory_usage().0;
+        let m32 = Mfos::load_with(&gpu, &ckpt, WeightPrecision::F32).unwrap();
+        let bytes32 = gpu.memory_usage().0 - before;
+        let m16 = Mfos::load_with(&gpu, &ckpt, WeightPrecision::F16).unwrap();
+        let bytes16 = gpu.memory_usage().0 - before - bytes32;
+        assert!(m16.f16_weights() && !m32.f16_weights());
+        eprintln!("[{variant:?}] weights on the device: f32 {bytes32} B, f16 {bytes16} B");
+        assert!(bytes16 * 10 < bytes32 * 6, "f16 weights take {bytes16} B against {bytes32} B");
+        let taps = run_taps(&m16, &io);
+        for (name, got) in TAPS.iter().zip(&taps) {
+            let (atol, rtol) = if *name == "coords" { (1e-4, 0.0) } else { (1e-4, 1e-3) };
+            let s = compare(got, io.get(name).f32(), atol, rtol);
+            if !report(&format!("tiny f16 weights {name} [{variant:?}]"), &s, atol, rtol) {
+                failures.push(format!("{name} [{variant:?}]"));
+            }
+        }
+        let coords = TAPS.iter().position(|n| *n == "coords").unwrap();
+        let cost = compare(&taps[coords], io32.get("coords").f32(), 1.0, 0.0);
+        eprintln!("[{variant:?}] f16 weights move coords by {:.3e} from the f32-weight golden", cost.max_abs);
+    }
+    assert!(failures.is_empty(), "f16 weight path out of tolerance: {failures:?}");
 }

@@ -296,7 +296,7 @@ def make_inputs(cfg: ref.MfosConfig, nq: int, k: int, seed: int):
     return {"query_images": images(nq), "ref_images": images(k), "ref_pointmaps": pointmaps(k)}
 
 
-def make_model_golden(cfg, nq, k, seed, weights_path, io_path):
+def make_model_golden(cfg, nq, k, seed, weights_path, io_path, f16_io_path=None):
     model = ref.init_random_(ref.MFOS(cfg), seed=seed)
     state = {name: t.detach().float().contiguous() for name, t in model.state_dict().items()}
     meta = {"format": "pt", "mfos_config": cfg.to_json(), "mfos_format_version": FORMAT_VERSION}
@@ -312,6 +312,20 @@ def make_model_golden(cfg, nq, k, seed, weights_path, io_path):
     io_meta = {"format": "pt", "mfos_config": cfg.to_json(), "mfos_format_version": FORMAT_VERSION,
                "seed": str(seed), "weights": Path(weights_path).name}
     size += st_io.save_file(io_path, tensors, io_meta)
+    if f16_io_path is not None:
+        # The f16 weight path (WeightPrecision::F16): the matrices ops::linear
+        # reads (Linear and the patch Conv2d weights) rounded to f16, then the
+        # same float64 forward; the GPU rounds them the same way on upload.
+        model16 = copy.deepcopy(model64)
+        with torch.no_grad():
+            for m in model16.modules():
+                if isinstance(m, (torch.nn.Linear, torch.nn.Conv2d)):
+                    m.weight.copy_(m.weight.float().half().double())
+            taps16 = model16(*(torch.from_numpy(inputs[n]).double()
+                               for n in ("query_images", "ref_images", "ref_pointmaps")))
+        tensors16 = dict(inputs)
+        tensors16.update({name: t.float() for name, t in taps16.items()})
+        size += st_io.save_file(f16_io_path, tensors16, dict(io_meta, weight_storage="f16 matrices"))
     return size
 
 
@@ -338,8 +352,9 @@ def main(argv=None):
     report(out / "kernels.safetensors", w.save(out / "kernels.safetensors"), t0)
 
     t0 = time.time()
-    n = make_model_golden(ref.tiny(), 2, 3, args.seed, out / "tiny.safetensors", out / "tiny_io.safetensors")
-    report(out / "tiny{,_io}.safetensors", n, t0)
+    n = make_model_golden(ref.tiny(), 2, 3, args.seed, out / "tiny.safetensors", out / "tiny_io.safetensors",
+                          out / "tiny_f16_io.safetensors")
+    report(out / "tiny{,_io,_f16_io}.safetensors", n, t0)
 
     if args.large:
         gen = out / "generated"

@@ -81,7 +81,7 @@ use crate::geometry::{
     Intrinsics, Pose, ProxyBox, ProxyKind, RansacOptions, DEFAULT_CROP_SCALE,
 };
 use crate::gpu::Gpu;
-use crate::model::{Checkpoint, Mfos, ModelError, ReferenceSet};
+use crate::model::{Checkpoint, Mfos, ModelError, ReferenceSet, WeightPrecision};
 
 /// Default confidence threshold `tau_min` (SPEC 6.1).
 ///
@@ -202,6 +202,10 @@ pub struct EstimatorOptions {
     pub seed: u64,
     /// Queries decoded together in one packed `predict` call. Default 16.
     pub query_batch: usize,
+    /// Storage of the weight matrices when [`Estimator::from_checkpoint`]
+    /// loads them. Default [`WeightPrecision::Auto`] (f16 for f16 checkpoints
+    /// on adapters with `SHADER_F16`).
+    pub weight_precision: WeightPrecision,
 }
 
 impl Default for EstimatorOptions {
@@ -215,6 +219,7 @@ impl Default for EstimatorOptions {
             ransac: RansacOptions::default(),
             seed: 0,
             query_batch: 16,
+            weight_precision: WeightPrecision::Auto,
         }
     }
 }
@@ -446,7 +451,7 @@ impl Estimator {
     pub fn from_checkpoint(gpu: &Gpu, path: &Path, options: EstimatorOptions) -> Result<Self> {
         let what = || format!("weights {}", path.display());
         let ckpt = Checkpoint::from_file(path).context(what)?;
-        let model = Mfos::load(gpu, &ckpt).context(what)?;
+        let model = Mfos::load_with(gpu, &ckpt, options.weight_precision).context(what)?;
         Self::new(model, options)
     }
 

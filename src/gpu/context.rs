@@ -225,14 +225,15 @@ impl Gpu {
     pub fn describe(&self) -> String {
         let i = &self.inner.info;
         format!(
-            "{} ({:?}, {:?}, driver {} {}), kernels: {:?}{}",
+            "{} ({:?}, {:?}, driver {} {}), kernels: {:?}{}{}",
             i.name,
             i.backend,
             i.device_type,
             i.driver,
             i.driver_info,
             self.variant,
-            self.inner.subgroup_size.map(|s| format!(", subgroup size {s}")).unwrap_or_default()
+            self.inner.subgroup_size.map(|s| format!(", subgroup size {s}")).unwrap_or_default(),
+            if self.has_f16() { ", shader-f16" } else { "" }
         )
     }
 

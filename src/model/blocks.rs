@@ -16,6 +16,12 @@ use super::weights::Checkpoint;
 pub trait WeightSource<T> {
     /// The weight `name` (full state_dict name), which the network needs with this `shape`.
     fn tensor(&self, name: &str, shape: &[usize]) -> Result<T>;
+
+    /// A weight matrix that only `ops::linear` reads (linear and patch
+    /// projections), which may therefore be stored as f16.
+    fn matrix(&self, name: &str, shape: &[usize]) -> Result<T> {
+        self.tensor(name, shape)
+    }
 }
 
 /// Hands out weights under a name prefix (`vb.pp("enc_blocks").pp(0)`), each
@@ -39,6 +45,11 @@ impl<'a, T> VarBuilder<'a, T> {
         self.source.tensor(&self.full(name), shape)
     }
 
+    /// A weight only `ops::linear` reads (see [`WeightSource::matrix`]).
+    pub fn get_matrix(&self, name: &str, shape: &[usize]) -> Result<T> {
+        self.source.matrix(&self.full(name), shape)
+    }
+
     fn full(&self, name: &str) -> String {
         if self.prefix.is_empty() {
             name.to_string()
@@ -48,14 +59,16 @@ impl<'a, T> VarBuilder<'a, T> {
     }
 }
 
-/// Uploads the weights of a checked checkpoint to the GPU.
+/// Uploads the weights of a checked checkpoint to the GPU; with `f16_matrices`,
+/// the matrices `ops::linear` reads go up as f16 (rounded to nearest).
 pub struct GpuUpload<'a> {
     pub ckpt: &'a Checkpoint,
     pub gpu: &'a Gpu,
+    pub f16_matrices: bool,
 }
 
-impl WeightSource<Tensor> for GpuUpload<'_> {
-    fn tensor(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
+impl GpuUpload<'_> {
+    fn host(&self, name: &str, shape: &[usize]) -> Result<&super::weights::HostTensor> {
         let host = self.ckpt.get(name)?;
         if host.shape != shape {
             return Err(ModelError::Tensors {
@@ -65,7 +78,23 @@ impl WeightSource<Tensor> for GpuUpload<'_> {
                 misshaped: vec![format!("{name} is {:?}, config needs {shape:?}", host.shape)],
             });
         }
+        Ok(host)
+    }
+}
+
+impl WeightSource<Tensor> for GpuUpload<'_> {
+    fn tensor(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        let host = self.host(name, shape)?;
         Ok(self.gpu.upload(name, &host.shape, &host.data)?)
+    }
+
+    fn matrix(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        if !self.f16_matrices {
+            return self.tensor(name, shape);
+        }
+        let host = self.host(name, shape)?;
+        let half: Vec<half::f16> = host.data.iter().map(|&v| half::f16::from_f32(v)).collect();
+        Ok(self.gpu.upload_f16(name, &host.shape, &half)?)
     }
 }
 
@@ -108,7 +137,7 @@ pub struct Linear<T = Tensor> {
 impl<T> Linear<T> {
     /// `weight [dout, din]`, `bias [dout]`.
     pub fn load(vb: &VarBuilder<T>, din: usize, dout: usize) -> Result<Self> {
-        Ok(Linear { weight: vb.get("weight", &[dout, din])?, bias: vb.get("bias", &[dout])? })
+        Ok(Linear { weight: vb.get_matrix("weight", &[dout, din])?, bias: vb.get("bias", &[dout])? })
     }
 }
 
@@ -145,7 +174,7 @@ impl<T> PatchEmbed<T> {
     pub fn load(vb: &VarBuilder<T>, dim: usize, patch: usize) -> Result<Self> {
         let vb = vb.pp("proj");
         Ok(PatchEmbed {
-            proj: Linear { weight: vb.get("weight", &[dim, 3, patch, patch])?, bias: vb.get("bias", &[dim])? },
+            proj: Linear { weight: vb.get_matrix("weight", &[dim, 3, patch, patch])?, bias: vb.get("bias", &[dim])? },
         })
     }
 }

@@ -116,9 +116,10 @@ impl MfosConfig {
                 return bad(format!("{name}_embed_dim {dim} is not divisible by {name}_num_heads {heads}"));
             }
             let hd = dim / heads;
-            if !hd.is_multiple_of(4) || hd > 64 {
+            if !hd.is_multiple_of(4) || hd > crate::gpu::ops::MAX_HEAD_DIM {
                 return bad(format!(
-                    "{name} head_dim {hd} must be a multiple of 4 (2D RoPE) and at most 64 (attention kernels)"
+                    "{name} head_dim {hd} must be a multiple of 4 (2D RoPE) and at most {} (attention kernels)",
+                    crate::gpu::ops::MAX_HEAD_DIM
                 ));
             }
         }

@@ -87,6 +87,31 @@ impl<T> Modules<T> {
 }
 
 /// The loaded network.
+/// How the weight matrices (everything `ops::linear` reads: about all of the
+/// parameters) are stored on the GPU; arithmetic is f32 either way.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum WeightPrecision {
+    /// f16 when the adapter has `SHADER_F16` and the checkpoint stores its
+    /// matrices as f16 (so nothing is rounded), else f32.
+    #[default]
+    Auto,
+    F32,
+    /// f16, rounding f32 checkpoints to nearest; an error without `SHADER_F16`.
+    F16,
+}
+
+impl std::str::FromStr for WeightPrecision {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            "f32" => Ok(Self::F32),
+            "f16" => Ok(Self::F16),
+            other => Err(format!("weight precision {other:?}: auto | f32 | f16")),
+        }
+    }
+}
+
 pub struct Mfos {
     gpu: Gpu,
     config: MfosConfig,
@@ -101,6 +126,7 @@ pub struct Mfos {
     /// Most images per batch chunk (default: as many as the binding-size limit
     /// allows); lower it to trade speed for peak memory.
     pub batch_cap: usize,
+    f16_matrices: bool,
 }
 
 fn grid_positions(g: usize) -> Vec<[i32; 2]> {
@@ -108,11 +134,28 @@ fn grid_positions(g: usize) -> Vec<[i32; 2]> {
 }
 
 impl Mfos {
-    /// Upload a checked checkpoint. A CroCo initialisation loads too, for the image encoder alone.
+    /// Upload a checked checkpoint ([`WeightPrecision::Auto`]). A CroCo
+    /// initialisation loads too, for the image encoder alone.
     pub fn load(gpu: &Gpu, ckpt: &Checkpoint) -> Result<Mfos> {
+        Self::load_with(gpu, ckpt, WeightPrecision::Auto)
+    }
+
+    /// Upload a checked checkpoint with its weight matrices stored as `precision` says.
+    pub fn load_with(gpu: &Gpu, ckpt: &Checkpoint, precision: WeightPrecision) -> Result<Mfos> {
         let c = &ckpt.config;
+        let f16_matrices = match precision {
+            WeightPrecision::Auto => gpu.has_f16() && ckpt.f16_matrices,
+            WeightPrecision::F32 => false,
+            WeightPrecision::F16 if gpu.has_f16() => true,
+            WeightPrecision::F16 => {
+                return Err(ModelError::Input {
+                    what: "weight precision".into(),
+                    message: format!("f16 weights need SHADER_F16, which {} lacks", gpu.adapter_info().name),
+                })
+            }
+        };
         let Modules { encoder, pose_encoder, decoder, head } =
-            Modules::load(&VarBuilder::new(&GpuUpload { ckpt, gpu }), c, ckpt.contents)?;
+            Modules::load(&VarBuilder::new(&GpuUpload { ckpt, gpu, f16_matrices }), c, ckpt.contents)?;
         let pos = grid_positions(c.grid());
         Ok(Mfos {
             gpu: gpu.clone(),
@@ -125,7 +168,13 @@ impl Mfos {
             rope_dec: ops::rope_table(gpu, &pos, c.dec_head_dim(), c.rope_freq as f32)?,
             memory_budget: DEFAULT_MEMORY_BUDGET,
             batch_cap: usize::MAX,
+            f16_matrices,
         })
+    }
+
+    /// The weight matrices are stored as f16 on the GPU.
+    pub fn f16_weights(&self) -> bool {
+        self.f16_matrices
     }
 
     pub fn config(&self) -> &MfosConfig {

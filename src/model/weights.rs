@@ -54,6 +54,9 @@ pub struct Checkpoint {
     pub tensors: HashMap<String, HostTensor>,
     /// Where it came from (for errors).
     pub source: String,
+    /// Every matrix (tensor of 2 or more dims) is stored as f16 in the file, so
+    /// f16 weight storage on the GPU loses nothing ([`crate::model::WeightPrecision::Auto`]).
+    pub f16_matrices: bool,
 }
 
 /// A [`WeightSource`] that hands out nothing and records every (name, shape)
@@ -152,11 +155,13 @@ impl Checkpoint {
             return Err(ModelError::Tensors { path, missing, unexpected, misshaped });
         }
         let mut tensors = HashMap::new();
+        let mut f16_matrices = true;
         for (name, view) in st.tensors() {
             let data = to_f32(&path, &name, &view)?;
+            f16_matrices &= view.shape().len() < 2 || view.dtype() == safetensors::Dtype::F16;
             tensors.insert(name, HostTensor { shape: view.shape().to_vec(), data });
         }
-        Ok(Checkpoint { config, contents, tensors, source: path })
+        Ok(Checkpoint { config, contents, tensors, source: path, f16_matrices })
     }
 
     /// Random weights with sensible scales, for benchmarks and tests.
@@ -183,6 +188,7 @@ impl Checkpoint {
             contents: Contents::Full,
             tensors,
             source: format!("random(seed {seed})"),
+            f16_matrices: false,
         })
     }
 
