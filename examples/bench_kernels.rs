@@ -4,12 +4,17 @@
 //!     cargo run --release --example bench_kernels [-- --reps 5 --python PATH]
 //!
 //! GFLOP/s: matmul 2*M*N*K, attention 4*Tq*Tk*H*hd. Times are medians of
-//! `reps` runs after one warm-up (which also compiles the pipelines).
+//! `reps` runs after one warm-up (which also compiles the pipelines). Each
+//! kernel is also printed as a fraction of the adapter's arithmetic ceiling,
+//! measured in the same run by shaders/peak.wgsl (independent FMA chains, no
+//! memory traffic), against the goals of issue 10 (fast matmul >= 60 %, fast
+//! attention >= 45 %, portable >= 15 %).
 
 use std::process::Command;
 use std::time::Instant;
 
 use clap::Parser;
+use mfos::gpu::kernelgen;
 use mfos::gpu::ops::{self, AttnView};
 use mfos::gpu::{Act, Gpu, Recorder, Tensor, Variant};
 
@@ -61,6 +66,76 @@ fn time_op(gpu: &Gpu, reps: usize, mut f: impl FnMut(&mut Recorder)) -> f64 {
     median(times)
 }
 
+/// The adapter's FMA ceiling: the best GFLOP/s of the peak microkernel over
+/// 8, 16 and 32 independent chains per invocation (each the median of `reps`).
+fn ceiling_gflops(gpu: &Gpu, reps: usize) -> f64 {
+    let mut best = 0.0f64;
+    for chains in [8, 16, 32] {
+        let g = peak_gflops(gpu, reps, chains);
+        println!("  peak microkernel, {chains} chains: {g:.1} GFLOP/s");
+        best = best.max(g);
+    }
+    best
+}
+
+/// GFLOP/s of shaders/peak.wgsl with `chains` chains (median of `reps`).
+fn peak_gflops(gpu: &Gpu, reps: usize, chains: i64) -> f64 {
+    use wgpu::util::DeviceExt;
+    let device = gpu.device();
+    let source = kernelgen::generate(&kernelgen::PEAK, &[("CHAINS", chains)]).expect("peak kernel");
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("peak"),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some("peak"),
+        layout: None,
+        module: &module,
+        entry_point: Some("main"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    // Enough invocations to fill every core and SIMD lane many times over.
+    let (groups, iters) = (1024u32, 2048u32);
+    let out = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("peak-out"),
+        size: groups as u64 * 64 * 16,
+        usage: wgpu::BufferUsages::STORAGE,
+        mapped_at_creation: false,
+    });
+    let params = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("peak-params"),
+        contents: bytemuck::cast_slice(&[iters, 0, 0, 0]),
+        usage: wgpu::BufferUsages::UNIFORM,
+    });
+    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("peak"),
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &[
+            wgpu::BindGroupEntry { binding: 0, resource: params.as_entire_binding() },
+            wgpu::BindGroupEntry { binding: 1, resource: out.as_entire_binding() },
+        ],
+    });
+    let mut times = Vec::new();
+    for i in 0..=reps {
+        let t0 = Instant::now();
+        let mut enc = device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&pipeline);
+            pass.set_bind_group(0, &bind_group, &[]);
+            pass.dispatch_workgroups(groups, 1, 1);
+        }
+        gpu.queue().submit([enc.finish()]);
+        wait(gpu);
+        if i > 0 {
+            times.push(t0.elapsed().as_secs_f64());
+        }
+    }
+    let flops = 2.0 * 4.0 * chains as f64 * iters as f64 * groups as f64 * 64.0;
+    flops / median(times) / 1e9
+}
+
 fn default_python() -> String {
     std::env::var("MFOS_PYTHON").ok().unwrap_or_else(|| {
         let venv = format!("{}/.cache/mfos/venv/bin/python", std::env::var("HOME").unwrap_or_default());
@@ -101,6 +176,9 @@ fn main() {
     }
     variants.extend(gpu.with_variant(Variant::Fast));
     let wanted = |name: &str| args.only.as_deref().is_none_or(|o| name.contains(o));
+
+    let ceiling = ceiling_gflops(&gpu, args.reps);
+    println!("arithmetic ceiling (shaders/peak.wgsl, independent FMA chains): {ceiling:.1} GFLOP/s");
 
     // (name, flops, GFLOP/s per variant)
     let mut rows: Vec<(String, f64, Vec<f64>)> = Vec::new();
@@ -155,21 +233,33 @@ fn main() {
 
     let names: Vec<String> = variants.iter().map(|v| format!("{:?}", v.variant())).collect();
     println!();
-    print!("{:<34}", "GFLOP/s");
+    print!("{:<34}", "GFLOP/s (% of ceiling)");
     for n in &names {
-        print!("{n:>10}");
+        print!("{n:>18}");
     }
-    println!("{:>12}{:>18}", "torch-cpu", "best/torch");
+    println!("{:>12}{:>14}", "torch-cpu", "best/torch");
+    let mut goals = Vec::new();
     for (name, _, g) in &rows {
         print!("{name:<34}");
-        for v in g {
-            print!("{v:>10.1}");
+        for (v, variant) in g.iter().zip(&names) {
+            print!("{:>18}", format!("{v:.1} ({:.0} %)", 100.0 * v / ceiling));
+            let goal = match (variant.as_str(), name.starts_with("attention")) {
+                ("Fast", false) => 60.0,
+                ("Fast", true) => 45.0,
+                _ => 15.0,
+            };
+            goals.push((format!("{name} [{variant}]"), 100.0 * v / ceiling, goal));
         }
         let best = g.iter().cloned().fold(0.0, f64::max);
         match torch_gflops(name) {
-            Some(t) => println!("{t:>12.1}{:>18.2}", best / t),
-            None => println!("{:>12}{:>18}", "-", "-"),
+            Some(t) => println!("{t:>12.1}{:>14.2}", best / t),
+            None => println!("{:>12}{:>14}", "-", "-"),
         }
+    }
+    println!("\ngoals (fraction of the ceiling):");
+    for (what, got, goal) in &goals {
+        let verdict = if got >= goal { "met" } else { "NOT met" };
+        println!("  {what:<50} {got:>5.1} % (goal >= {goal:.0} %): {verdict}");
     }
     if let Some(t) = &torch {
         println!(

@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""PyTorch CPU latency of the MFOS base model (random weights), as one JSON object.
+"""PyTorch latency of the MFOS base model (random weights), as one JSON object.
 
     python weights_convert/bench_torch_model.py [--k 16 64] [--threads 2] [--reps 3]
                                                 [--paper-reps 2] [--ref-batch 2] [--config base]
+                                                [--packed 8] [--device cpu|cuda] [--amp none|bf16]
 
 Measures
   * reference-set encoding, per reference: image encoder, pose encoder,
@@ -10,7 +11,8 @@ Measures
     for every decoder block), on a batch of --ref-batch references;
   * for each K: building the cache of K references, then per query (Nq = 1):
     image encoder, decoder in the paper formulation (memory projections
-    recomputed for the query) and with the cache, and the head;
+    recomputed for the query) and with the cache, and the head; then --packed
+    queries encoded and decoded together (cached), reported per query;
   * peak resident memory (ru_maxrss) after each stage.
 The K-reference memory is made by tiling the encoded batch: decoder cost does
 not depend on the values. Times are medians; progress goes to stderr and
@@ -38,15 +40,28 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # KiB on Linux
 
 
+SYNC = lambda: None   # noqa: E731  (torch.cuda.synchronize on --device cuda)
+AUTOCAST = None       # a bf16 autocast context factory on --amp bf16
+
+
 def timed(fn, reps: int, warmup: int = 0):
-    """(median seconds, last result)."""
+    """(median seconds, last result); the device is idle before and after each run."""
     out = None
+
+    def run():
+        if AUTOCAST is None:
+            return fn()
+        with AUTOCAST():
+            return fn()
+
     for _ in range(warmup):
-        out = fn()
+        out = run()
     times = []
     for _ in range(max(reps, 1)):
+        SYNC()
         t0 = time.perf_counter()
-        out = fn()
+        out = run()
+        SYNC()
         times.append(time.perf_counter() - t0)
     return statistics.median(times), out
 
@@ -65,20 +80,32 @@ def main(argv=None):
     ap.add_argument("--config", default="base", choices=["base", "base_width", "tiny"])
     ap.add_argument("--attention", default="sdpa", choices=["sdpa", "plain"],
                     help="torch SDPA or the reference's explicit softmax")
+    ap.add_argument("--packed", type=int, default=8, help="queries decoded together (0: skip)")
+    ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    ap.add_argument("--amp", default="none", choices=["none", "bf16"], help="autocast (cuda)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     ref.set_attention_impl(args.attention)
+    global SYNC, AUTOCAST
+    dev = torch.device(args.device)
+    if args.device == "cuda":
+        SYNC = torch.cuda.synchronize
+    if args.amp == "bf16":
+        AUTOCAST = lambda: torch.autocast(args.device, dtype=torch.bfloat16)  # noqa: E731
 
     rss_import = peak_rss_mb()   # torch alone; the rest is the model's working set
     cfg = getattr(ref, args.config)()
-    model = ref.init_random_(ref.MFOS(cfg), seed=0).eval()
+    model = ref.init_random_(ref.MFOS(cfg), seed=0).eval().to(dev)
     n, r = cfg.img_size, args.ref_batch
     g = torch.Generator().manual_seed(0)
-    query = torch.randn(1, 3, n, n, generator=g)
-    refs = torch.randn(r, 3, n, n, generator=g)
-    pointmaps = torch.rand(r, 3, n, n, generator=g) * 2 - 1
-    result = {"backend": "pytorch-cpu", "torch_version": torch.__version__,
-              "threads": torch.get_num_threads(), "dtype": "float32",
+    query = torch.randn(1, 3, n, n, generator=g).to(dev)
+    refs = torch.randn(r, 3, n, n, generator=g).to(dev)
+    pointmaps = (torch.rand(r, 3, n, n, generator=g) * 2 - 1).to(dev)
+    queries = torch.randn(max(args.packed, 1), 3, n, n, generator=g).to(dev)
+    result = {"backend": f"pytorch-{args.device}", "torch_version": torch.__version__,
+              "device_name": torch.cuda.get_device_name() if args.device == "cuda" else "cpu",
+              "threads": torch.get_num_threads(),
+              "dtype": "float32" if args.amp == "none" else "bf16 autocast",
               "config_name": args.config, "config": cfg.to_dict(),
               "attention": args.attention, "load_avg_start": os.getloadavg()[0],
               "reps": args.reps, "paper_reps": args.paper_reps,
@@ -116,11 +143,20 @@ def main(argv=None):
                  "decoder_cached_ms": t_cached * 1e3, "head_ms": t_head * 1e3}
             q["total_paper_ms"] = q["encoder_ms"] + q["decoder_paper_ms"] + q["head_ms"]
             q["total_cached_ms"] = q["encoder_ms"] + q["decoder_cached_ms"] + q["head_ms"]
+            packed = None
+            if args.packed > 0:
+                b = args.packed
+
+                def packed_query():
+                    return model.head(model.decode_cached(model.encode_image(queries), cache))
+                t_packed, _ = timed(packed_query, args.reps, warmup=1)
+                packed = {"queries": b, "total_ms": t_packed * 1e3, "per_query_ms": t_packed / b * 1e3}
             per_k.append({
                 "k": k, "memory_tokens": k * cfg.num_tokens,
                 "cache_build_ms": t_build * 1e3,
                 "cache_mb": sum(a.numel() + b.numel() for a, b in cache.kv) * 4 / 2 ** 20,
                 "per_query": q,
+                "packed": packed,
                 "max_abs_diff_paper_vs_cached": float((z_paper - z_cached).abs().max()),
                 "peak_rss_mb": peak_rss_mb(),
             })

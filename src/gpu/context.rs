@@ -12,6 +12,7 @@ use std::sync::{Arc, Mutex};
 use super::error::{GpuError, Result};
 use super::pipelines::PipelineCache;
 use super::pool::BufferPool;
+use super::recorder::RecorderShared;
 
 /// Which implementation of the matmul and attention kernels to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -32,6 +33,7 @@ pub(crate) struct GpuInner {
     pub is_browser: bool,
     pub pipelines: PipelineCache,
     pub pool: BufferPool,
+    pub recorders: RecorderShared,
     /// First uncaptured validation error, reported by [`Gpu::check_errors`].
     pub error: Arc<Mutex<Option<String>>>,
 }
@@ -159,6 +161,7 @@ impl Gpu {
             is_browser,
             pipelines: PipelineCache::default(),
             pool: BufferPool::default(),
+            recorders: RecorderShared::default(),
             error,
         };
         Ok(Gpu { inner: Arc::new(inner), variant })
@@ -214,7 +217,14 @@ impl Gpu {
 
     /// Free the pool's cached buffers (e.g. after building a large reference set).
     pub fn trim_pool(&self) {
+        // Cached bind groups hold pooled buffers: drop them first.
+        self.inner.recorders.clear_bind_groups();
         self.inner.pool.trim();
+    }
+
+    /// Bind groups created and bind groups reused from the cache so far (benchmarks).
+    pub fn bind_group_counts(&self) -> (usize, usize) {
+        self.inner.recorders.bind_group_counts()
     }
 
     pub fn reset_peak_memory(&self) {

@@ -36,7 +36,7 @@ pub struct Template {
 pub const LINEAR: Template = Template {
     name: "linear.wgsl",
     text: include_str!("../../shaders/templates/linear.wgsl.in"),
-    defaults: &[("WF16", 0)],
+    defaults: &[("WF16", 0), ("TK", 16)],
 };
 
 pub const LINEAR_SG: Template = Template {
@@ -57,8 +57,15 @@ pub const ATTENTION_SG: Template = Template {
     defaults: &[("HD", 64), ("SG", 8), ("QPL", 2)],
 };
 
+/// The arithmetic ceiling microkernel of `bench_kernels`.
+pub const PEAK: Template = Template {
+    name: "peak.wgsl",
+    text: include_str!("../../shaders/templates/peak.wgsl.in"),
+    defaults: &[("CHAINS", 8)],
+};
+
 /// Every template, with its committed default output checked by tests/kernelgen.rs.
-pub const TEMPLATES: &[Template] = &[LINEAR, LINEAR_SG, ATTENTION, ATTENTION_SG];
+pub const TEMPLATES: &[Template] = &[LINEAR, LINEAR_SG, ATTENTION, ATTENTION_SG, PEAK];
 
 /// Shared pieces `//#include` can name.
 const COMMON: &[(&str, &str)] = &[

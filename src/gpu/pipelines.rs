@@ -74,17 +74,77 @@ impl KernelSpec {
 
 /// Parse and validate WGSL with naga, so a broken kernel is an error, not a panic.
 pub fn validate_wgsl(name: &str, source: &str) -> Result<naga::Module> {
+    Ok(validate_with_info(name, source)?.0)
+}
+
+fn validate_with_info(name: &str, source: &str) -> Result<(naga::Module, naga::valid::ModuleInfo)> {
     let module = naga::front::wgsl::parse_str(source)
         .map_err(|e| GpuError::Shader { kernel: name.to_string(), message: e.emit_to_string(source) })?;
     let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
-    v.validate(&module)
+    let info = v
+        .validate(&module)
         .map_err(|e| GpuError::Shader { kernel: name.to_string(), message: e.emit_to_string(source) })?;
-    Ok(module)
+    Ok((module, info))
+}
+
+/// The bind group layout of `entry`, from the bindings it uses: binding 0 is
+/// the uniform Params with a dynamic offset (one arena buffer per submission
+/// serves every dispatch), the others are storage buffers.
+fn layout_entries(
+    key: &str,
+    module: &naga::Module,
+    info: &naga::valid::ModuleInfo,
+    entry: &str,
+) -> Result<Vec<wgpu::BindGroupLayoutEntry>> {
+    let index = module
+        .entry_points
+        .iter()
+        .position(|e| e.name == entry)
+        .ok_or_else(|| GpuError::Shader { kernel: key.to_string(), message: format!("no entry point `{entry}`") })?;
+    let uses = info.get_entry_point(index);
+    let mut entries = Vec::new();
+    for (handle, var) in module.global_variables.iter() {
+        let (Some(rb), false) = (&var.binding, uses[handle].is_empty()) else { continue };
+        let ty = match var.space {
+            naga::AddressSpace::Uniform => wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: true,
+                min_binding_size: None,
+            },
+            naga::AddressSpace::Storage { access } => wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only: !access.contains(naga::StorageAccess::STORE) },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            _ => continue,
+        };
+        if rb.group != 0 {
+            return Err(GpuError::Shader { kernel: key.to_string(), message: "kernels bind group 0 only".into() });
+        }
+        entries.push(wgpu::BindGroupLayoutEntry {
+            binding: rb.binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty,
+            count: None,
+        });
+    }
+    entries.sort_by_key(|e| e.binding);
+    if entries.first().map(|e| e.binding) != Some(0)
+        || !matches!(entries[0].ty, wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, .. })
+    {
+        return Err(GpuError::Shader {
+            kernel: key.to_string(),
+            message: "binding 0 must be the uniform Params".into(),
+        });
+    }
+    Ok(entries)
 }
 
 pub(crate) struct Compiled {
     pub pipeline: wgpu::ComputePipeline,
     pub layout: wgpu::BindGroupLayout,
+    /// Bindings of the layout: the uniform plus this many - 1 tensors.
+    pub bindings: usize,
 }
 
 #[derive(Default)]
@@ -106,7 +166,8 @@ impl PipelineCache {
             return Ok(c);
         }
         let mut source = spec.specialized_source()?;
-        validate_wgsl(&key, &source)?;
+        let (naga_module, info) = validate_with_info(&key, &source)?;
+        let entries = layout_entries(&key, &naga_module, &info, spec.entry)?;
         if spec.subgroups && is_browser {
             // Browsers require the WGSL extension directive; naga 30 does not
             // implement it, so it is added only for the browser backend.
@@ -116,16 +177,23 @@ impl PipelineCache {
             label: Some(&key),
             source: wgpu::ShaderSource::Wgsl(source.into()),
         });
+        let layout =
+            device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: Some(&key), entries: &entries });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(&key),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(&key),
-            layout: None,
+            layout: Some(&pipeline_layout),
             module: &module,
             entry_point: Some(spec.entry),
             compilation_options: Default::default(),
             cache: None,
         });
-        let layout = pipeline.get_bind_group_layout(0);
-        let compiled = Arc::new(Compiled { pipeline, layout });
+        let bindings = entries.len();
+        let compiled = Arc::new(Compiled { pipeline, layout, bindings });
         if let Ok(mut m) = self.map.lock() {
             m.insert(key, compiled.clone());
         }

@@ -8,6 +8,8 @@ pub const ATTENTION: &str = include_str!("../../shaders/attention.wgsl");
 pub const ATTENTION_SG: &str = include_str!("../../shaders/attention_sg.wgsl");
 pub const ROPE: &str = include_str!("../../shaders/rope.wgsl");
 pub const PATCH: &str = include_str!("../../shaders/patch.wgsl");
+/// Benchmark only: the adapter's arithmetic ceiling (examples/bench_kernels.rs).
+pub const PEAK: &str = include_str!("../../shaders/peak.wgsl");
 
 /// Every kernel file: (file name, source, uses subgroups).
 pub const ALL: &[(&str, &str, bool)] = &[
@@ -19,4 +21,5 @@ pub const ALL: &[(&str, &str, bool)] = &[
     ("attention_sg.wgsl", ATTENTION_SG, true),
     ("rope.wgsl", ROPE, false),
     ("patch.wgsl", PATCH, false),
+    ("peak.wgsl", PEAK, false),
 ];

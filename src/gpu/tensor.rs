@@ -42,6 +42,7 @@ impl Drop for Storage {
                 let users = self.users.lock().map(|mut u| std::mem::take(&mut *u)).unwrap_or_default();
                 self.gpu.pool.give_back(self.bytes, b, users);
             } else {
+                self.gpu.recorders.forget_buffer(&b);
                 self.gpu.pool.sub_live(self.bytes);
             }
         }
