@@ -58,6 +58,7 @@ fi
 [ -x "$BUNDLE/bench_model" ] || { echo "no $BUNDLE/bench_model: run $0 --prepare first (where cargo is)" >&2; exit 1; }
 
 mkdir -p "$OUT"
+PY="${MFOS_PYTHON:-python3}"
 # The Vulkan loader: the system's, else the carried package unpacked into the bundle.
 if ! ldconfig -p 2>/dev/null | grep -q 'libvulkan.so.1 '; then
     for f in "$BUNDLE"/debs/*.deb; do
@@ -88,16 +89,16 @@ fi
     echo "bundle commit: $(cat "$BUNDLE/commit" 2>/dev/null || echo unknown)"
     echo "VK_DRIVER_FILES: ${VK_DRIVER_FILES:-(system default)}"
     nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2>/dev/null || echo "nvidia-smi: none"
-    python3 -c 'import torch; print("torch", torch.__version__, "cuda", torch.version.cuda, torch.cuda.is_available())' 2>&1 || true
+    "$PY" -c 'import torch; print("torch", torch.__version__, "cuda", torch.version.cuda, torch.cuda.is_available())' 2>&1 || true
 } | tee "$OUT/env.txt"
 
 echo "== bench_model ${args[*]}"
 set -o pipefail
-MFOS_PYTHON="${MFOS_PYTHON:-python3}" timeout 530 "$BUNDLE/bench_model" "${args[@]}" --json "$OUT/bench_model.json" \
+MFOS_PYTHON="$PY" timeout 530 "$BUNDLE/bench_model" "${args[@]}" --json "$OUT/bench_model.json" \
     2>&1 | tee "$OUT/bench_model.txt"
 
 # The goals, from the JSON.
-python3 - "$OUT/bench_model.json" "$mode" <<'EOF'
+"$PY" - "$OUT/bench_model.json" "$mode" <<'EOF'
 import json, sys
 r = json.load(open(sys.argv[1]))
 gpu = sys.argv[2] == "run"

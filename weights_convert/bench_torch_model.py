@@ -22,6 +22,7 @@ stdout is the JSON only (for the Rust examples that call this script).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -41,19 +42,13 @@ def peak_rss_mb() -> float:
 
 
 SYNC = lambda: None   # noqa: E731  (torch.cuda.synchronize on --device cuda)
-AUTOCAST = None       # a bf16 autocast context factory on --amp bf16
 
 
 def timed(fn, reps: int, warmup: int = 0):
     """(median seconds, last result); the device is idle before and after each run."""
     out = None
 
-    def run():
-        if AUTOCAST is None:
-            return fn()
-        with AUTOCAST():
-            return fn()
-
+    run = fn
     for _ in range(warmup):
         out = run()
     times = []
@@ -86,12 +81,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     ref.set_attention_impl(args.attention)
-    global SYNC, AUTOCAST
+    global SYNC
     dev = torch.device(args.device)
     if args.device == "cuda":
         SYNC = torch.cuda.synchronize
-    if args.amp == "bf16":
-        AUTOCAST = lambda: torch.autocast(args.device, dtype=torch.bfloat16)  # noqa: E731
+    # Everything below runs under the autocast (also the untimed set-up calls,
+    # whose bf16 outputs feed the timed ones).
+    amp = (torch.autocast(args.device, dtype=torch.bfloat16) if args.amp == "bf16"
+           else contextlib.nullcontext())
 
     rss_import = peak_rss_mb()   # torch alone; the rest is the model's working set
     cfg = getattr(ref, args.config)()
@@ -111,7 +108,7 @@ def main(argv=None):
               "reps": args.reps, "paper_reps": args.paper_reps,
               "rss_after_import_mb": rss_import}
 
-    with torch.inference_mode():
+    with torch.inference_mode(), amp:
         # -- reference encoding, per reference --------------------------------
         log(f"encoding {r} references ...")
         model.encode_image(query)   # warm-up (thread pool, allocator)
