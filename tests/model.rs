@@ -425,17 +425,20 @@ fn tiny_model_with_f16_weights_matches_torch() {
     let io = load_golden(&dir.join("tiny_f16_io.safetensors")).expect("committed tests/golden/tiny_f16_io.safetensors");
     let io32 = load_golden(&dir.join("tiny_io.safetensors")).expect("committed tests/golden/tiny_io.safetensors");
     let ckpt = Checkpoint::from_file(&dir.join("tiny.safetensors")).unwrap();
+    // Device memory on a device of its own: the shared test device's counters
+    // also see the tests running beside this one.
+    let own = pollster::block_on(Gpu::new()).unwrap();
+    let m32 = Mfos::load_with(&own, &ckpt, WeightPrecision::F32).unwrap();
+    let bytes32 = own.memory_usage().0;
+    let m16 = Mfos::load_with(&own, &ckpt, WeightPrecision::F16).unwrap();
+    let bytes16 = own.memory_usage().0 - bytes32;
+    assert!(m16.f16_weights() && !m32.f16_weights());
+    eprintln!("weights on the device: f32 {bytes32} B, f16 {bytes16} B");
+    assert!(bytes16 * 10 < bytes32 * 6, "f16 weights take {bytes16} B against {bytes32} B");
+    drop((m32, m16, own));
     let mut failures = Vec::new();
     for (variant, gpu) in variants() {
-        gpu.trim_pool();
-        let before = gpu.memory_usage().0;
-        let m32 = Mfos::load_with(&gpu, &ckpt, WeightPrecision::F32).unwrap();
-        let bytes32 = gpu.memory_usage().0 - before;
         let m16 = Mfos::load_with(&gpu, &ckpt, WeightPrecision::F16).unwrap();
-        let bytes16 = gpu.memory_usage().0 - before - bytes32;
-        assert!(m16.f16_weights() && !m32.f16_weights());
-        eprintln!("[{variant:?}] weights on the device: f32 {bytes32} B, f16 {bytes16} B");
-        assert!(bytes16 * 10 < bytes32 * 6, "f16 weights take {bytes16} B against {bytes32} B");
         let taps = run_taps(&m16, &io);
         for (name, got) in TAPS.iter().zip(&taps) {
             let (atol, rtol) = if *name == "coords" { (1e-4, 0.0) } else { (1e-4, 1e-3) };
