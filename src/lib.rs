@@ -6,6 +6,7 @@
 // Arcs that share them are still the right shape for native.
 #![cfg_attr(target_arch = "wasm32", allow(clippy::arc_with_non_send_sync))]
 
+pub mod capture;
 pub mod data;
 pub mod estimator;
 pub mod geometry;

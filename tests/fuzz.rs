@@ -21,6 +21,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use arbitrary::Unstructured;
+use mfos::data::capture::colmap;
 use rand::{RngCore, SeedableRng};
 
 // ---------------------------------------------------------------- allocator
@@ -129,6 +130,70 @@ const TARGETS: &[Target] = &[
         run: |b, _| mfos::data::ply::parse_ply(b, Path::new("fuzz.ply")).map(drop).map_err(|e| e.to_string()),
     },
     Target {
+        name: "colmap cameras.bin",
+        seeds: &["tests/fuzz/corpus/capture/cameras.bin"],
+        run: |b, _| {
+            let p = Path::new("cameras.bin");
+            for c in colmap::parse_cameras_bin(b, p).map_err(|e| e.to_string())? {
+                let _ = colmap::camera_of(&c, p);
+            }
+            Ok(())
+        },
+    },
+    Target {
+        name: "colmap images.bin",
+        seeds: &["tests/fuzz/corpus/capture/images.bin"],
+        run: |b, _| {
+            let p = Path::new("images.bin");
+            for im in colmap::parse_images_bin(b, p).map_err(|e| e.to_string())? {
+                let _ = colmap::pose_of(&im, p);
+            }
+            Ok(())
+        },
+    },
+    Target {
+        name: "colmap points3D.bin",
+        seeds: &["tests/fuzz/corpus/capture/points3D.bin"],
+        run: |b, _| colmap::parse_points_bin(b, Path::new("points3D.bin")).map(drop).map_err(|e| e.to_string()),
+    },
+    Target {
+        name: "colmap text",
+        seeds: &[
+            "tests/fuzz/corpus/capture/cameras.txt",
+            "tests/fuzz/corpus/capture/images.txt",
+            "tests/fuzz/corpus/capture/points3D.txt",
+        ],
+        run: |b, _| {
+            // Each text reader sees the input; a seed is valid for at least one.
+            let t = String::from_utf8_lossy(b);
+            let p = Path::new("model.txt");
+            let c = colmap::parse_cameras_txt(&t, p).map(|cs| cs.iter().for_each(|c| drop(colmap::camera_of(c, p))));
+            let i = colmap::parse_images_txt(&t, p).map(|is| is.iter().for_each(|i| drop(colmap::pose_of(i, p))));
+            let q = colmap::parse_points_txt(&t, p).map(drop);
+            c.or(i).or(q).map_err(|e| e.to_string())
+        },
+    },
+    Target {
+        name: "transforms.json",
+        seeds: &["tests/fuzz/corpus/capture/transforms.json"],
+        run: |b, s| {
+            let path = s.capture("transforms.json", b)?;
+            mfos::data::capture::Capture::open(path.parent().unwrap(), Some(mfos::data::capture::CaptureFormat::Nerf))
+                .map(drop)
+                .map_err(|e| e.to_string())
+        },
+    },
+    Target {
+        name: "poses_bounds.npy",
+        seeds: &["tests/fuzz/corpus/capture/poses_bounds.npy"],
+        run: |b, s| {
+            let path = s.capture("poses_bounds.npy", b)?;
+            mfos::data::capture::Capture::open(path.parent().unwrap(), Some(mfos::data::capture::CaptureFormat::Llff))
+                .map(drop)
+                .map_err(|e| e.to_string())
+        },
+    },
+    Target {
         name: "image",
         seeds: &[
             "demo/test/000001/rgb/000000.png",
@@ -170,6 +235,26 @@ impl Scratch {
         let bop_files =
             BOP_FILES.iter().map(|f| (PathBuf::from(f), std::fs::read(repo().join("demo").join(f)).unwrap())).collect();
         Scratch { dir, bop_files }
+    }
+
+    /// A capture folder with three small images (`a.png`, `b.png`, `c.png` in
+    /// `images/`, and `a.png`, `test/b.png` beside the file) and `file` = `bytes`.
+    fn capture(&self, file: &str, bytes: &[u8]) -> Result<PathBuf, String> {
+        let dir = self.dir.join("capture");
+        if !dir.join("images").is_dir() {
+            let img = image::RgbImage::from_pixel(64, 48, image::Rgb([100, 110, 120]));
+            for p in ["images/a.png", "images/b.png", "images/c.png", "a.png", "test/b.png"] {
+                let p = dir.join(p);
+                std::fs::create_dir_all(p.parent().unwrap()).map_err(|e| e.to_string())?;
+                img.save(&p).map_err(|e| e.to_string())?;
+            }
+        }
+        for f in ["transforms.json", "poses_bounds.npy"] {
+            let _ = std::fs::remove_file(dir.join(f));
+        }
+        let path = dir.join(file);
+        std::fs::write(&path, bytes).map_err(|e| format!("scratch write: {e}"))?;
+        Ok(path)
     }
 
     fn write(&self, name: &str, bytes: &[u8]) -> Result<PathBuf, String> {

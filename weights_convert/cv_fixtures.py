@@ -7,6 +7,12 @@ Writes (deterministic, seeded) under tests/fixtures/geometry/:
   flags=INTER_LINEAR, borderMode=BORDER_CONSTANT, borderValue=0)` for several
   square crops (x0, y0, L, N), with `M` the full->crop affine map of SPEC 3:
       M = [[N/L, 0, (0.5 - x0) N/L - 0.5], [0, N/L, (0.5 - y0) N/L - 0.5]]
+* undistort.safetensors: `cv2.undistort(img, K, dist)` (newCameraMatrix = K,
+  bilinear, black outside) of a synthetic image for the lens parameters of
+  two shared real captures at an eighth of their size: tensorf_mydata
+  (OPENCV k1, k2, p1, p2, off-centre principal point) and beer_can (COLMAP
+  SIMPLE_RADIAL, the capture's largest k = 0.104; COLMAP's principal point
+  converted to OpenCV's pixel convention, -0.5).
 * pnp_sqpnp.safetensors: random PnP problems (planar and non-planar, 4..200
   points, Gaussian pixel noise) and `cv2.solvePnP(..., flags=SOLVEPNP_SQPNP)`.
 * pnp_ransac.safetensors: random problems with 0..60 % outliers and
@@ -67,6 +73,26 @@ def crops(rng):
         tensors[f"crop_{i}"] = np.ascontiguousarray(out)
         params.append([x0, y0, side, n])
     tensors["boxes"] = np.array(params, np.float64)
+    return tensors
+
+
+def undistort(rng):
+    cases = [
+        # tensorf_mydata transforms.json (800 x 800) at 1/8: fl, c in NeRF convention -> OpenCV (-0.5) -> scaled.
+        (100, 100, 838.67, 827.336, 380.216, 434.467, [-0.00102027, -0.0164208, 0.000125091, 0.00124399]),
+        # beer_can cameras.bin SIMPLE_RADIAL (720 x 1280) at 1/8, k = 0.104.
+        (90, 160, 1155.3, 1155.3, 360.0, 640.0, [0.104, 0.0, 0.0, 0.0]),
+    ]
+    tensors = {}
+    for i, (w, h, fx, fy, cx, cy, dist) in enumerate(cases):
+        s = w / (800 if i == 0 else 720)
+        k = np.array([[fx * s, 0, (cx - 0.5 + 0.5) * s - 0.5], [0, fy * s, (cy - 0.5 + 0.5) * s - 0.5], [0, 0, 1]])
+        img = synthetic_image(rng, h, w)
+        out = cv2.undistort(img, k, np.array(dist, np.float64))
+        tensors[f"image_{i}"] = img
+        tensors[f"undistorted_{i}"] = np.ascontiguousarray(out)
+        tensors[f"k_{i}"] = k.reshape(9)
+        tensors[f"dist_{i}"] = np.array(dist, np.float64)
     return tensors
 
 
@@ -152,9 +178,13 @@ def pnp_set(rng, count, ransac):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "tests", "fixtures", "geometry"))
+    ap.add_argument("--only", choices=["undistort"], help="write only this fixture (the others stay as committed)")
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
     meta = {"info": json.dumps({"generator": "weights_convert/cv_fixtures.py", "opencv": cv2.__version__, "numpy": np.__version__}, sort_keys=True)}
+    save_file(undistort(np.random.default_rng(4)), os.path.join(args.out, "undistort.safetensors"), metadata=meta)
+    if args.only:
+        return
     save_file(crops(np.random.default_rng(1)), os.path.join(args.out, "crops.safetensors"), metadata=meta)
     save_file(pnp_set(np.random.default_rng(2), 120, False), os.path.join(args.out, "pnp_sqpnp.safetensors"), metadata=meta)
     save_file(pnp_set(np.random.default_rng(3), 100, True), os.path.join(args.out, "pnp_ransac.safetensors"), metadata=meta)

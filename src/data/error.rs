@@ -29,6 +29,11 @@ pub enum DataError {
     #[error("{}: {at}: {msg}", path.display())]
     Ply { path: PathBuf, at: String, msg: String },
 
+    /// A malformed capture file (COLMAP text or binary, LLFF `.npy`); `at` is
+    /// "line N", "line N, field F" or "byte N".
+    #[error("{}: {at}: {msg}", path.display())]
+    Format { path: PathBuf, at: String, msg: String },
+
     /// An image file could not be decoded or encoded.
     #[error("{}: {source}", path.display())]
     Image {

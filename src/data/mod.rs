@@ -3,6 +3,7 @@
 //! Units are metres in memory; the BOP boundary converts from/to millimetres.
 
 pub mod bop;
+pub mod capture;
 pub mod error;
 mod json;
 pub mod ply;
@@ -51,6 +52,19 @@ pub fn load_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
     limits.max_alloc = Some(MAX_DECODE_BYTES);
     r.limits(limits);
     Ok(r.decode().map_err(image_err)?.to_rgb8())
+}
+
+/// The size of an image file from its header (nothing decoded).
+pub fn image_size(path: impl AsRef<Path>) -> Result<(u32, u32)> {
+    let path = path.as_ref();
+    image::ImageReader::open(path)
+        .and_then(|r| r.with_guessed_format())
+        .map_err(|e| DataError::io(path, e))?
+        .into_dimensions()
+        .map_err(|source| match source {
+            image::ImageError::IoError(e) => DataError::io(path, e),
+            source => DataError::Image { path: path.to_path_buf(), source },
+        })
 }
 
 /// Save an RGB image; the format follows the extension (png, jpg).

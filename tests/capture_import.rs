@@ -1,0 +1,267 @@
+//! The capture import on the four real captures of `../shared/data/captures/`
+//! (LLFF with masks, LLFF with RGBA preview masks, NeRF with distortion,
+//! COLMAP binary + LLFF), and its refusals of malformed files.
+//!
+//! Every number checked comes from running the import and the evaluation:
+//! the held-out frames' oracle poses must equal the capture's poses
+//! (5cm-5deg 100 %), the mask-based boxes must cover the masks (IoU bounds
+//! from the measurement), and beer_can's COLMAP and LLFF files must give the
+//! same camera centres.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use mfos::capture::{import, BoxSource, ImportOptions, ImportReport, Role};
+use mfos::data::capture::{Capture, CaptureFormat};
+use mfos::estimator::eval::{evaluate, BoxSource as EvalBox, EvalConfig, SplitMode};
+use mfos::geometry::ProxyKind;
+
+fn captures() -> Option<PathBuf> {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/captures");
+    if d.is_dir() {
+        Some(d)
+    } else {
+        common::absent("../shared/data/captures is not there");
+        None
+    }
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("capture_import").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Import with every 4th frame held out into a BOP folder (images at most
+/// 400 px: the test's time), and run the oracle on the held-out frames.
+fn import_and_oracle(name: &str, opts: ImportOptions) -> (ImportReport, f64, f64, usize) {
+    let root = captures().unwrap();
+    let out = out_dir(name);
+    let bop = out.join("bop");
+    let opts = ImportOptions { every: Some(4), max_side: Some(400), bop: Some(bop.clone()), ..opts };
+    let t0 = std::time::Instant::now();
+    let report = import(&root.join(name), &out.join("refset.json"), &opts, &mut |_, _, _| {})
+        .unwrap_or_else(|e| panic!("{name}: {}", mfos::error_chain(&e)));
+    let b = report.object_box;
+    eprintln!(
+        "{name}: {} frames, {} in {:.1} s; box {} size {:.4} x {:.4} x {:.4}; mask IoU {:?}, coverage {:?}; notes {:?}",
+        report.frames.len(),
+        report.format.name(),
+        t0.elapsed().as_secs_f64(),
+        report.box_source.name(),
+        b.size.x,
+        b.size.y,
+        b.size.z,
+        report.mask_iou(),
+        report.mask_coverage(),
+        report.notes
+    );
+    let cfg = EvalConfig {
+        dataset: bop,
+        split: SplitMode::Splits { references: "train".into(), queries: "test".into() },
+        objects: Vec::new(),
+        boxes: EvalBox::Obj,
+        method: "oracle".into(),
+        num_refs: 16,
+        tau_min: mfos::estimator::DEFAULT_TAU_MIN,
+        ransac_px: 5.0,
+        crop_scale: mfos::geometry::DEFAULT_CROP_SCALE,
+        seed: 0,
+        img_size: 64,
+        proxy_kind: ProxyKind::Cuboid,
+        max_queries: None,
+    };
+    let r = pollster::block_on(evaluate(&cfg, None, None, |_, _| {})).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let m = &r.summary.mean;
+    eprintln!(
+        "{name}: oracle on {} held-out frames: 5cm-5deg {:.1} %, ADD(S)-0.1d {:.1} %, median rot {:?} deg",
+        m.queries, m.cm_deg_5, m.add_01d, m.median_rotation_deg
+    );
+    let _ = std::fs::remove_dir_all(&out);
+    (report, m.cm_deg_5, m.add_01d, m.queries)
+}
+
+fn check_common(name: &str, report: &ImportReport, frames: usize, cm5: f64, add: f64, queries: usize) {
+    assert_eq!(report.frames.len(), frames, "{name}: frames");
+    let held_out = report.frames.iter().filter(|f| f.role == Role::Query).count();
+    assert_eq!(queries, held_out, "{name}: every held-out frame is a query");
+    assert_eq!(held_out, (frames + 1) / 4, "{name}: every 4th frame from the 3rd");
+    assert_eq!(cm5, 100.0, "{name}: oracle 5cm-5deg");
+    assert_eq!(add, 100.0, "{name}: oracle ADD(S)-0.1d");
+}
+
+#[test]
+fn ethiopian_head_llff_with_masks() {
+    if captures().is_none() {
+        return;
+    }
+    let (r, cm5, add, q) = import_and_oracle("ethiopian_head", ImportOptions::default());
+    check_common("ethiopian_head", &r, 66, cm5, add, q);
+    assert_eq!(r.box_source, BoxSource::Masks);
+    assert_eq!(r.masks, 66);
+    assert!(r.notes.iter().any(|n| n.contains("scaled by 0.2500")), "{:?}", r.notes);
+    // Measured (512 px and 400 px imports): IoU mean 0.53-0.54, min 0.43; a
+    // round head in a box: the box's projected corners stick out of the
+    // silhouette's rectangle however tight the box is. Coverage: 99.95 % min.
+    let (mean, min) = r.mask_iou().unwrap();
+    assert!(mean >= 0.50 && min >= 0.40, "mask IoU mean {mean:.3} min {min:.3}");
+    let (cmean, cmin) = r.mask_coverage().unwrap();
+    assert!(cmin >= 0.995, "mask pixels inside the box: mean {cmean:.4} min {cmin:.4}");
+}
+
+#[test]
+fn milk_llff_with_preview_masks() {
+    if captures().is_none() {
+        return;
+    }
+    let (r, cm5, add, q) = import_and_oracle("milk", ImportOptions::default());
+    check_common("milk", &r, 43, cm5, add, q);
+    assert_eq!(r.box_source, BoxSource::Masks);
+    assert_eq!(r.masks, 43);
+    // LLFF order is lexicographic: 1, 10, 11, ...
+    assert_eq!(r.frames[0].name, "1.jpg");
+    assert_eq!(r.frames[1].name, "10.jpg");
+    // Measured: IoU mean 0.64-0.65, min 0.53-0.54 (the views cover one side
+    // of the carton more than the other: the hull is deeper than the carton);
+    // coverage 100 %.
+    let (mean, min) = r.mask_iou().unwrap();
+    assert!(mean >= 0.60 && min >= 0.50, "mask IoU mean {mean:.3} min {min:.3}");
+    let (cmean, cmin) = r.mask_coverage().unwrap();
+    assert!(cmin >= 0.995, "mask pixels inside the box: mean {cmean:.4} min {cmin:.4}");
+}
+
+#[test]
+fn tensorf_nerf_with_distortion_and_a_given_box() {
+    let Some(root) = captures() else { return };
+    let cap = Capture::open(root.join("tensorf_mydata"), None).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(cap.format, CaptureFormat::Nerf);
+    assert_eq!(cap.frames.len(), 110, "88 train + 22 val frames");
+    assert!(!cap.frames[0].camera.distortion.is_zero());
+    assert!(cap.notes.iter().any(|n| n.contains("another split folder")), "{:?}", cap.notes);
+    // The figurine around the look-at point (no masks, no sparse points here).
+    let (r, cm5, add, q) = import_and_oracle(
+        "tensorf_mydata",
+        ImportOptions { object_box: Some(vec![0.0, 0.0, 0.25, 1.4, 1.4, 1.75]), ..Default::default() },
+    );
+    check_common("tensorf_mydata", &r, 110, cm5, add, q);
+    assert_eq!(r.box_source, BoxSource::Given);
+}
+
+#[test]
+fn beer_can_colmap_binary_with_sparse_points() {
+    if captures().is_none() {
+        return;
+    }
+    let (r, cm5, add, q) = import_and_oracle("beer_can", ImportOptions::default());
+    check_common("beer_can", &r, 71, cm5, add, q);
+    assert_eq!(r.format, CaptureFormat::ColmapBinary);
+    assert_eq!(r.box_source, BoxSource::Points);
+}
+
+#[test]
+fn beer_can_colmap_and_llff_give_the_same_cameras() {
+    let Some(root) = captures() else { return };
+    let dir = root.join("beer_can");
+    let colmap = Capture::open(&dir, Some(CaptureFormat::ColmapBinary)).unwrap_or_else(|e| panic!("{e}"));
+    let llff = Capture::open(&dir, Some(CaptureFormat::Llff)).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(colmap.frames.len(), 71);
+    assert_eq!(llff.frames.len(), 71);
+    assert_eq!(colmap.points.len(), 4414);
+    let centres: Vec<_> = colmap.frames.iter().map(|f| f.centre()).collect();
+    let lo = centres.iter().fold(glam::DVec3::splat(f64::MAX), |a, c| a.min(*c));
+    let hi = centres.iter().fold(glam::DVec3::splat(f64::MIN), |a, c| a.max(*c));
+    let scene = (hi - lo).length();
+    let (mut worst_c, mut worst_axis) = (0.0f64, 0.0f64);
+    for (a, b) in colmap.frames.iter().zip(&llff.frames) {
+        assert_eq!(a.name, b.name);
+        worst_c = worst_c.max((a.centre() - b.centre()).length());
+        worst_axis = worst_axis.max((a.axis() - b.axis()).length());
+    }
+    eprintln!("beer_can COLMAP vs LLFF: centres {worst_c:.2e} (scene {scene:.2}), axes {worst_axis:.2e}");
+    assert!(worst_c <= 1e-6 * scene, "camera centres differ by {worst_c:e} (scene {scene})");
+    assert!(worst_axis <= 1e-6, "viewing directions differ by {worst_axis:e}");
+    // COLMAP's principal point (360, 640) in its pixel convention is (359.5, 639.5) in ours, as LLFF's centre.
+    assert_eq!(colmap.frames[0].camera.k.cx, 359.5);
+    assert_eq!(llff.frames[0].camera.k.cx, 359.5);
+}
+
+// ---------------------------------------------------------------- refusals
+
+/// A writable copy of beer_can's COLMAP model with a few images.
+fn colmap_copy(name: &str) -> PathBuf {
+    let root = captures().unwrap().join("beer_can");
+    let d = out_dir(name);
+    std::fs::create_dir_all(d.join("sparse/0")).unwrap();
+    std::fs::create_dir_all(d.join("images")).unwrap();
+    for f in ["cameras.bin", "images.bin", "points3D.bin"] {
+        std::fs::copy(root.join("sparse/0").join(f), d.join("sparse/0").join(f)).unwrap();
+    }
+    for e in std::fs::read_dir(root.join("images")).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, d.join("images").join(p.file_name().unwrap())).unwrap();
+    }
+    d
+}
+
+/// Import must fail with a message containing `want`, writing nothing.
+fn refused(capture: &Path, want: &str) {
+    let out = capture.join("out");
+    let err = import(capture, &out.join("refset.json"), &ImportOptions::default(), &mut |_, _, _| {})
+        .err()
+        .unwrap_or_else(|| panic!("{}: accepted, expected an error about {want:?}", capture.display()));
+    let msg = mfos::error_chain(&err);
+    eprintln!("refused: {msg}");
+    assert!(msg.contains(want), "{msg:?} does not name {want:?}");
+    let left: Vec<_> = std::fs::read_dir(&out).map(|r| r.map(|e| e.unwrap().path()).collect()).unwrap_or_default();
+    assert!(left.is_empty(), "written half: {left:?}");
+}
+
+#[test]
+fn malformed_captures_are_refused_by_name() {
+    if captures().is_none() {
+        return;
+    }
+    // Truncated binary.
+    let d = colmap_copy("truncated");
+    let p = d.join("sparse/0/images.bin");
+    let b = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &b[..b.len() / 2]).unwrap();
+    refused(&d, "images.bin: byte");
+
+    // A camera model not in the list (SIMPLE_RADIAL -> OPENCV_FISHEYE id 5 would need 8
+    // params; use the text model for a clean case).
+    let d = out_dir("fisheye");
+    std::fs::create_dir_all(d.join("images")).unwrap();
+    let img = image::RgbImage::from_pixel(64, 48, image::Rgb([90, 90, 90]));
+    for n in ["a.png", "b.png"] {
+        img.save(d.join("images").join(n)).unwrap();
+    }
+    std::fs::write(d.join("cameras.txt"), "# c\n1 OPENCV_FISHEYE 64 48 50 50 32 24 0.1 0 0 0\n").unwrap();
+    std::fs::write(d.join("images.txt"), "1 1 0 0 0 0 0 1 1 a.png\n\n2 1 0 0 0 0.1 0 1 1 b.png\n\n").unwrap();
+    refused(&d, "camera model OPENCV_FISHEYE is not supported");
+
+    // A pose without an image.
+    std::fs::write(d.join("cameras.txt"), "1 PINHOLE 64 48 50 50 32 24\n").unwrap();
+    std::fs::write(d.join("images.txt"), "1 1 0 0 0 0 0 1 1 a.png\n\n2 1 0 0 0 0.1 0 1 1 missing.png\n\n").unwrap();
+    refused(&d, "no image file");
+
+    // NaN in a pose (text: the field is named).
+    std::fs::write(d.join("images.txt"), "1 1 0 0 0 0 0 1 1 a.png\n\n2 1 0 0 0 nan 0 1 1 b.png\n\n").unwrap();
+    refused(&d, "line 3, TX");
+
+    // NaN in an LLFF row.
+    let src = captures().unwrap().join("milk");
+    let d = out_dir("llff_nan");
+    std::fs::create_dir_all(d.join("images")).unwrap();
+    for e in std::fs::read_dir(src.join("images")).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, d.join("images").join(p.file_name().unwrap())).unwrap();
+    }
+    let mut b = std::fs::read(src.join("poses_bounds.npy")).unwrap();
+    let at = b.len() - 17 * 8 * 3; // row 40, first value
+    b[at..at + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+    std::fs::write(d.join("poses_bounds.npy"), &b).unwrap();
+    refused(&d, "row 40");
+}
