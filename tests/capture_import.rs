@@ -133,20 +133,49 @@ fn milk_llff_with_preview_masks() {
 }
 
 #[test]
-fn tensorf_nerf_with_distortion_and_a_given_box() {
+fn tensorf_nerf_with_distortion_triangulated_and_reproducible_with_box() {
     let Some(root) = captures() else { return };
     let cap = Capture::open(root.join("tensorf_mydata"), None).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(cap.format, CaptureFormat::Nerf);
     assert_eq!(cap.frames.len(), 110, "88 train + 22 val frames");
     assert!(!cap.frames[0].camera.distortion.is_zero());
+    assert!(cap.points.is_empty());
     assert!(cap.notes.iter().any(|n| n.contains("another split folder")), "{:?}", cap.notes);
-    // The figurine around the look-at point (no masks, no sparse points here).
-    let (r, cm5, add, q) = import_and_oracle(
-        "tensorf_mydata",
-        ImportOptions { object_box: Some(vec![0.0, 0.0, 0.25, 1.4, 1.4, 1.75]), ..Default::default() },
-    );
+    // No masks, no sparse points: the box comes from triangulated corners.
+    let (r, cm5, add, q) = import_and_oracle("tensorf_mydata", ImportOptions::default());
     check_common("tensorf_mydata", &r, 110, cm5, add, q);
-    assert_eq!(r.box_source, BoxSource::Given);
+    assert_eq!(r.box_source, BoxSource::Triangulated);
+    // The figurine (checked by eye on the figure): about 1.6 x 0.95 x 1.85 capture units, standing on the table.
+    let s = r.object_box.size;
+    assert!(s.max_element() < 2.5 && s.min_element() > 0.5, "box size {s}");
+    // The printed --box numbers give back the same object frame.
+    let out = out_dir("tensorf_again");
+    let again = ImportOptions {
+        object_box: Some(r.object_box.params().to_vec()),
+        max_side: Some(400),
+        every: Some(4),
+        ..Default::default()
+    };
+    let r2 = import(&root.join("tensorf_mydata"), &out.join("refset.json"), &again, &mut |_, _, _| {})
+        .unwrap_or_else(|e| panic!("{}", mfos::error_chain(&e)));
+    assert_eq!(r2.box_source, BoxSource::Given);
+    let worst = r
+        .frames
+        .iter()
+        .zip(&r2.frames)
+        .map(|(a, b)| {
+            (a.pose.r - b.pose.r)
+                .abs()
+                .to_cols_array()
+                .iter()
+                .copied()
+                .fold(0.0, f64::max)
+                .max((a.pose.t - b.pose.t).abs().max_element())
+        })
+        .fold(0.0, f64::max);
+    eprintln!("tensorf_mydata: pose difference after --box round trip {worst:.2e}");
+    assert!(worst < 1e-6, "the --box round trip moved the object frame by {worst:e}");
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]

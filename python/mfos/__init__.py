@@ -32,10 +32,10 @@ from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Uni
 import numpy as np
 
 from . import _native
-from . import bop, metrics
+from . import bop, capture, metrics
 from ._convert import as_box, as_image, as_k, as_pose, as_vec3
 
-__all__ = ["Estimator", "References", "EstimateResult", "Adapter", "estimate_oracle", "load_rgb", "metrics", "bop",
+__all__ = ["Estimator", "References", "EstimateResult", "Adapter", "estimate_oracle", "load_rgb", "metrics", "bop", "capture",
            "BOX_EDGES", "DEFAULTS", "__version__"]
 __version__ = _native.__version__
 

@@ -634,6 +634,46 @@ fn load_rgb<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, numpy::P
     Ok(Array3::from_shape_vec((h, w, 3), img.into_raw()).expect("H x W x 3").into_pyarray(py))
 }
 
+/// Import a real capture as a reference set (`mfos::capture::import`); the
+/// summary is returned as the JSON text the import writes beside the refset.
+#[pyfunction]
+#[pyo3(signature = (folder, out, *, format=None, masks=None, no_masks=false, object_box=None, max_side=None,
+                    every=None, offset=None, bop=None, copy_task=None, scale=1.0, figure=true))]
+#[allow(clippy::too_many_arguments)]
+fn capture_import(
+    py: Python<'_>,
+    folder: PathBuf,
+    out: PathBuf,
+    format: Option<String>,
+    masks: Option<PathBuf>,
+    no_masks: bool,
+    object_box: Option<Vec<f64>>,
+    max_side: Option<u32>,
+    every: Option<usize>,
+    offset: Option<usize>,
+    bop: Option<PathBuf>,
+    copy_task: Option<usize>,
+    scale: f64,
+    figure: bool,
+) -> PyResult<String> {
+    use mfos::capture::{import, ImportOptions, MaskSource};
+    let format = match format.as_deref() {
+        None => None,
+        Some(f) => Some(
+            mfos::data::capture::CaptureFormat::parse(f)
+                .ok_or_else(|| value_err("format", format!("{f:?} (colmap, colmap-text, nerf, llff)")))?,
+        ),
+    };
+    let masks = match (no_masks, masks) {
+        (true, _) => MaskSource::None,
+        (false, Some(d)) => MaskSource::Dir(d),
+        (false, None) => MaskSource::Auto,
+    };
+    let opts = ImportOptions { format, masks, object_box, max_side, every, offset, bop, copy_task, scale, figure };
+    let report = py.detach(|| import(&folder, &out, &opts, &mut |_, _, _| {})).map_err(|e| to_py_err(&e))?;
+    std::fs::read_to_string(&report.summary).map_err(|e| to_py_err(&e))
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Estimator>()?;
@@ -646,6 +686,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(metric_proj2d, m)?)?;
     m.add_function(wrap_pyfunction!(metric_re_te, m)?)?;
     m.add_function(wrap_pyfunction!(load_rgb, m)?)?;
+    m.add_function(wrap_pyfunction!(capture_import, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("BOX_EDGES", mfos::viz::BOX_EDGES.to_vec())?;
     Ok(())

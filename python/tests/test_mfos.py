@@ -307,3 +307,28 @@ def test_the_readme_example_runs_as_written():
     assert out.returncode == 0, out.stderr
     print("\nREADME example:", out.stdout.strip())
     assert out.stdout.startswith("R = ") and "deg" in out.stdout
+
+
+CAPTURES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "captures"
+
+
+@pytest.mark.skipif(not CAPTURES.is_dir() and not os.environ.get("CI"), reason="no shared captures here")
+def test_capture_import_equals_the_rust_example(tmp_path):
+    """mfos.capture.import_ writes the same reference set as the capture example."""
+    src = CAPTURES / "milk"
+    ours = tmp_path / "py" / "refset.json"
+    summary = mfos.capture.import_(src, ours, max_side=256, every=4)
+    subprocess.run([str(example("capture")), "import", str(src), "--out", str(tmp_path / "rs" / "refset.json"),
+                    "--max-side", "256", "--every", "4"], check=True, capture_output=True)
+    a = json.loads(ours.read_text())
+    b = json.loads((tmp_path / "rs" / "refset.json").read_text())
+    assert a["proxy"] == b["proxy"]
+    assert [(v["K"], v["R"], v["t"]) for v in a["views"]] == [(v["K"], v["R"], v["t"]) for v in b["views"]]
+    assert len(a["views"]) == 32 and summary["box"]["source"].startswith("visual hull")
+    assert summary["mask_coverage"]["min"] >= 0.995
+    roles = [f["role"] for f in summary["frames"]]
+    assert roles.count("query") == 11
+    with pytest.raises(ValueError, match="--box"):
+        mfos.capture.import_(src, tmp_path / "bad" / "r.json", box=[0, 0, 0, -1, 1, 1])
+    with pytest.raises(FileNotFoundError):
+        mfos.capture.import_(tmp_path / "missing", tmp_path / "r.json")

@@ -30,6 +30,7 @@ use crate::data::{DataError, PlyFormat, PlyMesh, RefSet, RefView};
 use crate::geometry::{select_views, FpsStart, Intrinsics, Pose, ProxyBox, ProxyKind};
 
 pub mod object_box;
+pub mod triangulate;
 pub mod undistort;
 
 pub use object_box::{Mask, ObjectBox};
@@ -118,6 +119,8 @@ pub enum BoxSource {
     Given,
     Masks,
     Points,
+    /// Points triangulated from the images with the known poses.
+    Triangulated,
 }
 
 impl BoxSource {
@@ -126,6 +129,7 @@ impl BoxSource {
             BoxSource::Given => "given (--box)",
             BoxSource::Masks => "visual hull of the masks",
             BoxSource::Points => "sparse points, dominant plane removed",
+            BoxSource::Triangulated => "points triangulated from the images, dominant plane removed",
         }
     }
 }
@@ -328,11 +332,30 @@ pub fn import(folder: &Path, out: &Path, opts: &ImportOptions, progress: Progres
         let (b, fit) = object_box::from_points(&capture, &capture.points)?;
         (b, BoxSource::Points, fit.object_points)
     } else {
-        return Err(CaptureError::NoBox(
-            "the capture has neither masks nor sparse points: give the box with --box cx,cy,cz,sx,sy,sz[,rx,ry,rz] \
-             (capture coordinates), or masks with --masks DIR"
-                .into(),
-        ));
+        // Neither masks nor points: triangulate corners with the known poses.
+        let (c0, h0) = object_box::view_region(&capture)?;
+        let mut grey = Vec::with_capacity(n);
+        for (i, f) in capture.frames.iter().enumerate() {
+            progress("triangulating points", i, n);
+            let img = image::open(&staged[i]).map_err(|source| DataError::Image { path: staged[i].clone(), source })?;
+            let (w, h) = (img.width(), img.height());
+            let s = (triangulate::SIDE as f64 / w.max(h) as f64).min(1.0);
+            let (nw, nh) = (((w as f64 * s).round() as u32).max(1), ((h as f64 * s).round() as u32).max(1));
+            let img = imageops::resize(&img.to_luma8(), nw, nh, imageops::FilterType::Triangle);
+            grey.push(triangulate::GreyFrame { img, camera: cams[i].resized(nw, nh), pose: f.pose });
+        }
+        let points = triangulate::triangulate(&grey, c0, h0, 40);
+        progress("triangulating points", n, n);
+        if points.len() < 10 {
+            return Err(CaptureError::NoBox(format!(
+                "the capture has neither masks nor sparse points, and only {} points could be triangulated from its \
+                 images: give the box with --box cx,cy,cz,sx,sy,sz[,rx,ry,rz] (capture coordinates), or masks with \
+                 --masks DIR",
+                points.len()
+            )));
+        }
+        let (b, fit) = object_box::from_points(&capture, &points)?;
+        (b, BoxSource::Triangulated, fit.object_points)
     };
     progress("finding the box", 1, 1);
 
@@ -374,31 +397,41 @@ pub fn import(folder: &Path, out: &Path, opts: &ImportOptions, progress: Progres
 
     // BOP folder (images move there) or the images folder beside the JSON.
     let image_dir = out_dir.join("images");
-    let final_image = |i: usize, f: &ImportedFrame| -> PathBuf {
-        match &opts.bop {
-            Some(b) => {
-                let split = if f.role == Role::Query { "test" } else { "train" };
-                b.join(split).join("000001").join("rgb").join(format!("{i:06}.jpg"))
-            }
-            None => image_dir.join(format!("{i:06}.jpg")),
-        }
-    };
+    let mut final_images: Vec<PathBuf> = (0..n).map(|i| image_dir.join(format!("{i:06}.jpg"))).collect();
     if let Some(bop) = &opts.bop {
         progress("writing the BOP folder", 0, 1);
-        write_bop(&stage.dir.join("bop"), &frames, &proxy, &model, opts.copy_task)?;
+        let staged_bop = stage.dir.join("bop");
+        let splits = write_bop(&staged_bop, &frames, &proxy, &model, opts.copy_task)?;
+        let rgb = |root: &Path, split: &str, i: usize| {
+            root.join(split).join("000001").join("rgb").join(format!("{i:06}.jpg"))
+        };
         for (i, f) in frames.iter().enumerate() {
-            let split = if f.role == Role::Query { "test" } else { "train" };
-            let to = stage.dir.join("bop").join(split).join("000001").join("rgb").join(format!("{i:06}.jpg"));
-            std::fs::create_dir_all(to.parent().unwrap()).map_err(io(&to))?;
-            std::fs::rename(&f.image, &to).map_err(io(&to))?;
+            // Frames in neither split (the copy task's other references) keep
+            // their image in train/ too, so the reference set stays whole.
+            let (train, test) = splits[i];
+            let train = train || !test;
+            let mut first: Option<PathBuf> = None;
+            for (split, on) in [("train", train), ("test", test)] {
+                if !on {
+                    continue;
+                }
+                let to = rgb(&staged_bop, split, i);
+                std::fs::create_dir_all(to.parent().unwrap()).map_err(io(&to))?;
+                match &first {
+                    None => std::fs::rename(&f.image, &to).map_err(io(&to))?,
+                    Some(from) => drop(std::fs::copy(from, &to).map_err(io(&to))?),
+                }
+                first.get_or_insert(to);
+            }
+            final_images[i] = rgb(bop, if train { "train" } else { "test" }, i);
         }
-        stage.place(&stage.dir.join("bop"), bop)?;
+        stage.place(&staged_bop, bop)?;
         progress("writing the BOP folder", 1, 1);
     } else {
         stage.place(&stage.dir.join("images"), &image_dir)?;
     }
-    for (i, f) in frames.iter_mut().enumerate() {
-        f.image = final_image(i, f);
+    for (f, p) in frames.iter_mut().zip(final_images) {
+        f.image = p;
     }
 
     let refset = RefSet {
@@ -624,13 +657,15 @@ pub fn projected_rect(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox) -> Option<[
     Some(r)
 }
 
+/// Write the BOP files (not the images); returns per frame whether it is in
+/// train and in test.
 fn write_bop(
     root: &Path,
     frames: &[ImportedFrame],
     proxy: &ProxyBox,
     model: &[DVec3],
     copy: Option<usize>,
-) -> Result<()> {
+) -> Result<Vec<(bool, bool)>> {
     let w = BopWriter::create(root)?;
     let first = &frames[0];
     w.write_camera(&BopCamera { k: first.k, width: first.width, height: first.height, depth_scale: None })?;
@@ -679,12 +714,14 @@ fn write_bop(
         }
         None => None,
     };
+    let mut splits = Vec::with_capacity(frames.len());
     for (i, f) in frames.iter().enumerate() {
         let cam = SceneCamera { k: f.k, depth_scale: None };
         let (is_train, is_test) = match &copy_set {
             Some(set) => (set.contains(&i), set.contains(&i)),
             None => (f.role == Role::Reference, f.role == Role::Query),
         };
+        splits.push((is_train, is_test));
         if is_train {
             train.add_image(i as u32, cam, None, vec![annotation(f)])?;
         }
@@ -694,7 +731,7 @@ fn write_bop(
     }
     train.finish()?;
     test.finish()?;
-    Ok(())
+    Ok(splits)
 }
 
 /// The box on 8 frames spread around the capture (FPS of the viewing
