@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use mfos::data::synth::{generate, NpyImages, SynthConfig, SynthStyle};
+use mfos::data::synth::{generate_with, NpyImages, PhotoAssets, SynthConfig, SynthStyle};
 use mfos::data::PlyFormat;
 
 #[derive(Parser, Debug)]
@@ -49,6 +49,9 @@ struct Args {
     /// (training data for machines without an image decoder; not a BOP set).
     #[arg(long)]
     npy: bool,
+    /// The shared data folder for --style photo (textures/dtd, textures/polyhaven, objects/ycb, backgrounds/bsds500).
+    #[arg(long, default_value = "../shared/data")]
+    photo_data: std::path::PathBuf,
     /// Print only the summary line, not one line per object.
     #[arg(long)]
     quiet: bool,
@@ -58,6 +61,8 @@ struct Args {
 enum Style {
     Classic,
     Rich,
+    /// Rich shapes with photo textures, real photo backgrounds and camera defects (needs --photo-data).
+    Photo,
 }
 
 fn main() {
@@ -75,6 +80,7 @@ fn main() {
         style: match a.style {
             Style::Classic => SynthStyle::Classic,
             Style::Rich => SynthStyle::Rich,
+            Style::Photo => SynthStyle::Photo,
         },
         npy: if a.npy { NpyImages::Only } else { NpyImages::No },
     };
@@ -83,7 +89,17 @@ fn main() {
         bar.set_style(style);
     }
     let start = Instant::now();
-    let result = generate(&a.out, &cfg, |done, _| bar.set_position(done as u64));
+    let assets = match cfg.style {
+        SynthStyle::Photo => match PhotoAssets::from_shared(&a.photo_data) {
+            Ok(x) => Some(x),
+            Err(e) => {
+                eprintln!("synth: photo assets from {}: {}", a.photo_data.display(), mfos::error_chain(&e));
+                std::process::exit(1);
+            }
+        },
+        _ => None,
+    };
+    let result = generate_with(&a.out, &cfg, assets.as_ref(), |done, _| bar.set_position(done as u64));
     bar.finish_and_clear();
     match result {
         Ok(s) => {

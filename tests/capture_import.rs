@@ -211,6 +211,34 @@ fn beer_can_colmap_and_llff_give_the_same_cameras() {
     eprintln!("beer_can COLMAP vs LLFF: centres {worst_c:.2e} (scene {scene:.2}), axes {worst_axis:.2e}");
     assert!(worst_c <= 1e-6 * scene, "camera centres differ by {worst_c:e} (scene {scene})");
     assert!(worst_axis <= 1e-6, "viewing directions differ by {worst_axis:e}");
+    // The same model as COLMAP text files (model_converter's layout) reads the same.
+    let model = mfos::data::capture::colmap::ColmapModel::read(&dir.join("sparse/0"), true).unwrap();
+    let text = out_dir("beer_can_text");
+    std::fs::create_dir_all(text.join("sparse/0")).unwrap();
+    let mut cams = String::from("# Camera list with one line of data per camera:\n");
+    for c in &model.cameras {
+        let p: Vec<String> = c.params.iter().map(|x| format!("{x:.17e}")).collect();
+        cams.push_str(&format!("{} {} {} {} {}\n", c.id, c.model, c.width, c.height, p.join(" ")));
+    }
+    let mut ims = String::from("# Image list with two lines of data per image:\n");
+    for im in &model.images {
+        let q = im.qvec.map(|x| format!("{x:.17e}")).join(" ");
+        let t = im.tvec.map(|x| format!("{x:.17e}")).join(" ");
+        ims.push_str(&format!("{} {q} {t} {} {}\n1.5 2.5 -1\n", im.id, im.camera_id, im.name));
+    }
+    let pts: String =
+        model.points.iter().enumerate().map(|(i, p)| format!("{i} {} {} {} 1 2 3 0.5 1 0\n", p.x, p.y, p.z)).collect();
+    std::fs::write(text.join("sparse/0/cameras.txt"), cams).unwrap();
+    std::fs::write(text.join("sparse/0/images.txt"), ims).unwrap();
+    std::fs::write(text.join("sparse/0/points3D.txt"), pts).unwrap();
+    std::os::unix::fs::symlink(dir.join("images"), text.join("images")).unwrap();
+    let txt = Capture::open(&text, None).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(txt.format, CaptureFormat::ColmapText);
+    assert_eq!(txt.points.len(), 4414);
+    for (a, b) in colmap.frames.iter().zip(&txt.frames) {
+        assert_eq!((&a.name, a.camera), (&b.name, b.camera));
+        assert!((a.centre() - b.centre()).length() <= 1e-9 * scene, "{}: text and binary centres differ", a.name);
+    }
     // COLMAP's principal point (360, 640) in its pixel convention is (359.5, 639.5) in ours, as LLFF's centre.
     assert_eq!(colmap.frames[0].camera.k.cx, 359.5);
     assert_eq!(llff.frames[0].camera.k.cx, 359.5);

@@ -222,3 +222,38 @@ fn npy_images_are_the_png_images() {
         assert!(!npy.join(split).join("000001/rgb").exists(), "npy mode writes no PNGs");
     }
 }
+
+#[test]
+fn photo_style_draws_real_photos_deterministically() {
+    use mfos::data::synth::{generate_with, PhotoAssets, SynthStyle};
+    let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    let cfg = SynthConfig { style: SynthStyle::Photo, objects: 3, views: 4, refs: 2, ..small(12) };
+    // Without the photographs the style refuses to run.
+    let e = generate(&tmp_dir("photo_none"), &cfg, |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("photo assets"), "{e}");
+    if !shared.join("backgrounds/bsds500").is_dir() {
+        assert!(std::env::var_os("CI").is_none(), "../shared/data missing (CI is set: nothing may be skipped)");
+        return;
+    }
+    let assets = PhotoAssets::from_shared(&shared).unwrap_or_else(|e| panic!("{e}"));
+    eprintln!("photo assets: {assets:?}");
+    assert!(assets.textures.len() >= 300 && assets.backgrounds.len() == 500, "{assets:?}");
+    let (a, b) = (tmp_dir("photo_a"), tmp_dir("photo_b"));
+    generate_with(&a, &cfg, Some(&assets), |_, _| {}).unwrap();
+    generate_with(&b, &cfg, Some(&assets), |_, _| {}).unwrap();
+    let ds = BopDataset::open(&a).unwrap();
+    let mut distinct_backgrounds = std::collections::HashSet::new();
+    for obj in ds.object_ids() {
+        for split in ["train", "test"] {
+            let scene = ds.open_scene(split, obj).unwrap();
+            for e in scene.images() {
+                let img = load_rgb(&e.rgb_path).unwrap();
+                let other = load_rgb(b.join(e.rgb_path.strip_prefix(&a).unwrap())).unwrap();
+                assert!(img == other, "same seed, same image: {}", e.rgb_path.display());
+                // The corner pixel is background: a photo, so it varies from view to view.
+                distinct_backgrounds.insert(img.get_pixel(0, 0).0);
+            }
+        }
+    }
+    assert!(distinct_backgrounds.len() >= 8, "backgrounds: {distinct_backgrounds:?}");
+}

@@ -75,6 +75,84 @@ pub enum SynthStyle {
     /// patch's colours say where on the object it is), coloured-noise
     /// backgrounds with distractor shapes, and varied light strength and tint.
     Rich,
+    /// Rich's shapes, light and cameras with real photographs: photo textures
+    /// (triplanar in object coordinates) on most objects, real photos as
+    /// backgrounds, and a camera's defects (blur, sensor noise, JPEG). Needs
+    /// [`PhotoAssets`] ([`generate_with`]).
+    Photo,
+}
+
+/// The real photographs the [`SynthStyle::Photo`] style draws from.
+#[derive(Clone, PartialEq)]
+pub struct PhotoAssets {
+    pub textures: Vec<RgbImage>,
+    pub backgrounds: Vec<RgbImage>,
+}
+
+impl std::fmt::Debug for PhotoAssets {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "PhotoAssets {{ {} textures, {} backgrounds }}", self.textures.len(), self.backgrounds.len())
+    }
+}
+
+impl PhotoAssets {
+    /// Every jpg/png under the texture folders and the background folders
+    /// (recursively, in name order). Textures are cut to at most 256 px
+    /// squares, backgrounds kept whole.
+    pub fn from_dirs(textures: &[PathBuf], backgrounds: &[PathBuf]) -> Result<PhotoAssets> {
+        let list = |dirs: &[PathBuf]| -> Result<Vec<PathBuf>> {
+            let mut out = Vec::new();
+            for d in dirs {
+                collect_images(d, &mut out)?;
+            }
+            out.sort();
+            Ok(out)
+        };
+        let mut tex = Vec::new();
+        for p in list(textures)? {
+            let img = super::load_rgb(&p)?;
+            let side = img.width().min(img.height());
+            let sq = image::imageops::crop_imm(&img, (img.width() - side) / 2, (img.height() - side) / 2, side, side)
+                .to_image();
+            tex.push(if side > 256 {
+                image::imageops::resize(&sq, 256, 256, image::imageops::FilterType::Triangle)
+            } else {
+                sq
+            });
+        }
+        let bgs = list(backgrounds)?.iter().map(super::load_rgb).collect::<Result<Vec<_>>>()?;
+        if tex.is_empty() || bgs.is_empty() {
+            return Err(DataError::invalid(
+                "photo assets",
+                format!("{} textures and {} backgrounds found: the photo style needs both", tex.len(), bgs.len()),
+            ));
+        }
+        Ok(PhotoAssets { textures: tex, backgrounds: bgs })
+    }
+
+    /// The shared data folder's layout: textures from `textures/dtd`,
+    /// `textures/polyhaven` and the YCB scans' photo textures
+    /// (`objects/ycb`), backgrounds from `backgrounds/bsds500`.
+    pub fn from_shared(root: &Path) -> Result<PhotoAssets> {
+        let t = ["textures/dtd", "textures/polyhaven", "objects/ycb"].map(|d| root.join(d));
+        Self::from_dirs(&t, &[root.join("backgrounds/bsds500")])
+    }
+}
+
+fn collect_images(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
+    let rd = std::fs::read_dir(dir).map_err(|e| DataError::io(dir, e))?;
+    for e in rd {
+        let p = e.map_err(|e| DataError::io(dir, e))?.path();
+        if p.is_dir() {
+            collect_images(&p, out)?;
+        } else {
+            let ext = p.extension().map(|x| x.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+            if matches!(ext.as_str(), "jpg" | "jpeg" | "png") {
+                out.push(p);
+            }
+        }
+    }
+    Ok(())
 }
 
 impl Default for SynthConfig {
@@ -149,6 +227,23 @@ pub struct Texture {
     pub noise_seed: u32,
     /// Coloured balls `(centre, radius, colour)` that break symmetries.
     pub spots: Vec<(DVec3, f64, [f64; 3])>,
+    /// A photo texture instead of the pattern ([`SynthStyle::Photo`]).
+    pub photo: Option<PhotoMap>,
+}
+
+/// A photo texture mapped triplanarly: the image spans `scale` metres (at
+/// least the object's longest side, so no face repeats it), with its own
+/// offset on each of the six axis directions (opposite faces differ, as on
+/// real objects).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PhotoMap {
+    /// Index into [`PhotoAssets::textures`].
+    pub texture: usize,
+    pub scale: f64,
+    /// `[+x, +y, +z, -x, -y, -z]` offsets in texture units.
+    pub offsets: [[f64; 2]; 6],
+    /// Per-channel gain (white balance of the texture's photo).
+    pub gain: [f64; 3],
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -173,7 +268,7 @@ impl Texture {
                 (centre + random_unit(rng) * extent * 0.5, extent * rng.random_range(0.05..0.15), random_color(rng))
             })
             .collect();
-        Texture { pattern, colors, scale, dir, noise_seed: rng.random(), spots }
+        Texture { pattern, colors, scale, dir, noise_seed: rng.random(), spots, photo: None }
     }
 
     /// A [`SynthStyle::Rich`] texture: coloured noise (mostly) with a few spots.
@@ -186,6 +281,34 @@ impl Texture {
         }
         t.spots.truncate(rng.random_range(0..4));
         t
+    }
+
+    /// Albedo at object point `x` with object normal `n`: the photo texture
+    /// when there is one (blended over the three axis planes by `n^4`), else
+    /// [`Texture::albedo`].
+    pub fn albedo_with(&self, x: DVec3, n: DVec3, assets: Option<&PhotoAssets>) -> [f64; 3] {
+        let (Some(m), Some(a)) = (&self.photo, assets) else { return self.albedo(x) };
+        let Some(img) = a.textures.get(m.texture) else { return self.albedo(x) };
+        for (c, r, col) in &self.spots {
+            if x.distance_squared(*c) < r * r {
+                return *col;
+            }
+        }
+        let w = n.abs().powf(4.0);
+        let w = w / (w.x + w.y + w.z).max(1e-12);
+        let planes = [(x.y, x.z), (x.x, x.z), (x.x, x.y)];
+        let mut out = [0.0; 3];
+        for (i, (u, v)) in planes.into_iter().enumerate() {
+            if w[i] < 1e-3 {
+                continue;
+            }
+            let o = m.offsets[if n[i] >= 0.0 { i } else { i + 3 }];
+            let c = sample_wrapped(img, u / m.scale + o[0], v / m.scale + o[1]);
+            for ch in 0..3 {
+                out[ch] += w[i] * c[ch] * m.gain[ch];
+            }
+        }
+        out.map(|c| c.clamp(0.0, 1.0))
     }
 
     /// Albedo in `[0, 1]` at object point `x`.
@@ -255,7 +378,29 @@ impl SynthObject {
         match style {
             SynthStyle::Classic => Self::random(obj_id, rng),
             SynthStyle::Rich => Self::random_rich(obj_id, rng),
+            // Without assets a photo object keeps its coloured noise.
+            SynthStyle::Photo => Self::random_photo(obj_id, rng, 0),
         }
+    }
+
+    /// A [`SynthStyle::Photo`] object: a rich shape; 85 % of them get one of
+    /// `textures` photo textures (the rest keep coloured noise).
+    pub fn random_photo(obj_id: u32, rng: &mut ChaCha8Rng, textures: usize) -> Self {
+        let mut o = Self::random_rich(obj_id, rng);
+        let (min, max) = o.bounds();
+        let extent = (max - min).max_element();
+        let photo = rng.random_bool(0.85) && textures > 0;
+        let m = PhotoMap {
+            texture: rng.random_range(0..textures.max(1)),
+            scale: extent * rng.random_range(1.0..2.0),
+            offsets: [[0.0; 2]; 6].map(|_| [rng.random_range(0.0..1.0), rng.random_range(0.0..1.0)]),
+            gain: [0; 3].map(|_| rng.random_range(0.85..1.15)),
+        };
+        if photo {
+            o.texture.photo = Some(m);
+            o.texture.spots.truncate(rng.random_range(0..2));
+        }
+        o
     }
 
     /// A [`SynthStyle::Rich`] object: a primitive (40 %) or a composition.
@@ -423,6 +568,21 @@ pub fn render_view_styled(
     rng: &mut ChaCha8Rng,
     style: SynthStyle,
 ) -> Result<RenderedView> {
+    render_view_with(obj, k, pose, w, h, rng, style, None)
+}
+
+/// [`render_view_styled`] with the photographs of the photo style.
+#[allow(clippy::too_many_arguments)]
+pub fn render_view_with(
+    obj: &SynthObject,
+    k: &Intrinsics,
+    pose: &Pose,
+    w: u32,
+    h: u32,
+    rng: &mut ChaCha8Rng,
+    style: SynthStyle,
+    assets: Option<&PhotoAssets>,
+) -> Result<RenderedView> {
     let mesh = obj.raster_mesh()?;
     let geo = |source| DataError::Geometry { what: format!("rendering object {}", obj.obj_id), source };
     let out = rasterize(&mesh, k, pose, w as usize, h as usize, &RasterOptions::default()).map_err(geo)?;
@@ -432,7 +592,7 @@ pub fn render_view_styled(
             let light = DVec3::new(rng.random_range(-0.8..0.8), rng.random_range(-0.8..0.8), -1.0).normalize();
             (rgb, light, rng.random_range(0.25..0.45), [1.0; 3])
         }
-        SynthStyle::Rich => {
+        SynthStyle::Rich | SynthStyle::Photo => {
             // A static object under static light, as in a multi-view capture:
             // the light is fixed in the object frame (drawn from the object's
             // texture seed), so a surface point has the same shade in every
@@ -441,7 +601,10 @@ pub fn render_view_styled(
             let light_obj = random_unit(&mut obj_rng);
             let ambient = obj_rng.random_range(0.45..0.7);
             let tint = [0; 3].map(|_| obj_rng.random_range(0.9..1.1));
-            let rgb = rich_background(rng, w, h);
+            let rgb = match (style, assets) {
+                (SynthStyle::Photo, Some(a)) => photo_background(rng, a, w, h),
+                _ => rich_background(rng, w, h),
+            };
             let exposure = rng.random_range(0.9..1.1);
             let tint = tint.map(|t| t * exposure * rng.random_range(0.97..1.03));
             (rgb, pose.r * light_obj, ambient, tint)
@@ -454,11 +617,14 @@ pub fn render_view_styled(
         let x = DVec3::new(at(0, p), at(1, p), at(2, p));
         let n = pose.r * DVec3::new(at(3, p), at(4, p), at(5, p)).normalize_or_zero();
         let shade = ambient + (1.0 - ambient) * n.dot(light).max(0.0);
-        let albedo = obj.texture.albedo(x);
+        let albedo = obj.texture.albedo_with(x, DVec3::new(at(3, p), at(4, p), at(5, p)), assets);
         let (u, v) = ((p % w as usize) as u32, (p / w as usize) as u32);
         let c = [0, 1, 2].map(|i| to_u8(albedo[i] * shade * tint[i]));
         rgb.put_pixel(u, v, Rgb(c));
         mask.put_pixel(u, v, Luma([255]));
+    }
+    if style == SynthStyle::Photo {
+        camera_defects(&mut rgb, rng);
     }
     let mut annotation = ObjectAnnotation::new(obj.obj_id, *pose);
     annotation.bbox_obj = projected_bbox(obj, k, pose);
@@ -534,7 +700,7 @@ pub fn sample_pose(rng: &mut ChaCha8Rng, obj: &SynthObject, cfg: &SynthConfig) -
     let z = (aim - eye).normalize();
     let (x0, roll) = match cfg.style {
         SynthStyle::Classic => (z.any_orthonormal_vector(), rng.random_range(0.0..TAU)),
-        SynthStyle::Rich => {
+        SynthStyle::Rich | SynthStyle::Photo => {
             // An upright capture, as people photograph references: image up
             // (-y) follows the object's +z axis, within +-25 degrees of roll.
             let up = DVec3::Z - z * z.z;
@@ -558,8 +724,21 @@ pub struct SynthSummary {
 }
 
 /// Write a whole dataset under `out`; `progress(done, total)` after each image.
-pub fn generate(out: &Path, cfg: &SynthConfig, mut progress: impl FnMut(usize, usize)) -> Result<SynthSummary> {
+pub fn generate(out: &Path, cfg: &SynthConfig, progress: impl FnMut(usize, usize)) -> Result<SynthSummary> {
+    generate_with(out, cfg, None, progress)
+}
+
+/// [`generate`] with the photographs of [`SynthStyle::Photo`] (required for it).
+pub fn generate_with(
+    out: &Path,
+    cfg: &SynthConfig,
+    assets: Option<&PhotoAssets>,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<SynthSummary> {
     cfg.validate()?;
+    if cfg.style == SynthStyle::Photo && assets.is_none() {
+        return Err(DataError::invalid("synth config", "the photo style needs photo assets (textures, backgrounds)"));
+    }
     let writer = BopWriter::create(out)?;
     let k = cfg.intrinsics();
     writer.write_camera(&BopCamera { k, width: cfg.width, height: cfg.height, depth_scale: None })?;
@@ -569,7 +748,10 @@ pub fn generate(out: &Path, cfg: &SynthConfig, mut progress: impl FnMut(usize, u
     for obj_id in 1..=cfg.objects {
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         rng.set_stream(obj_id as u64);
-        let obj = SynthObject::random_styled(obj_id, &mut rng, cfg.style);
+        let obj = match (cfg.style, assets) {
+            (SynthStyle::Photo, Some(a)) => SynthObject::random_photo(obj_id, &mut rng, a.textures.len()),
+            _ => SynthObject::random_styled(obj_id, &mut rng, cfg.style),
+        };
         writer.write_model(obj_id, &obj.ply_mesh(), cfg.ply_format)?;
         infos.push(obj.model_info());
         let mut train = writer.scene("train", obj_id);
@@ -579,7 +761,7 @@ pub fn generate(out: &Path, cfg: &SynthConfig, mut progress: impl FnMut(usize, u
         let npy = cfg.npy == NpyImages::Only;
         for view in 0..cfg.views {
             let pose = sample_pose(&mut rng, &obj, cfg);
-            let r = render_view_styled(&obj, &k, &pose, cfg.width, cfg.height, &mut rng, cfg.style)?;
+            let r = render_view_with(&obj, &k, &pose, cfg.width, cfg.height, &mut rng, cfg.style, assets)?;
             let (scene, im_id) = if view < cfg.refs { (&mut train, view) } else { (&mut test, view - cfg.refs) };
             if npy {
                 let buf = if view < cfg.refs { &mut train_rgb } else { &mut test_rgb };
@@ -867,6 +1049,7 @@ fn rich_background(rng: &mut ChaCha8Rng, w: u32, h: u32) -> RgbImage {
             dir: DVec3::Z,
             noise_seed: rng.random(),
             spots: Vec::new(),
+            photo: None,
         };
         let dim = rng.random_range(0.3..0.9);
         (tex, dim)
@@ -896,4 +1079,63 @@ fn rich_background(rng: &mut ChaCha8Rng, w: u32, h: u32) -> RgbImage {
         }
     }
     img
+}
+
+/// Bilinear sample of `img` at texture coordinates `(u, v)` (one image per
+/// unit, wrapped), in `[0, 1]`.
+fn sample_wrapped(img: &RgbImage, u: f64, v: f64) -> [f64; 3] {
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    let (x, y) = (u.rem_euclid(1.0) * w - 0.5, v.rem_euclid(1.0) * h - 0.5);
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let px = |a: f64, b: f64| {
+        let p = img.get_pixel(a.rem_euclid(w) as u32, b.rem_euclid(h) as u32);
+        [p[0] as f64, p[1] as f64, p[2] as f64]
+    };
+    let (a, b, c, d) = (px(x0, y0), px(x0 + 1.0, y0), px(x0, y0 + 1.0), px(x0 + 1.0, y0 + 1.0));
+    [0, 1, 2].map(|i| ((a[i] * (1.0 - fx) + b[i] * fx) * (1.0 - fy) + (c[i] * (1.0 - fx) + d[i] * fx) * fy) / 255.0)
+}
+
+/// A [`SynthStyle::Photo`] background: a random crop (40-100 % of the short
+/// side, any position, mirrored half the time) of a real photo, resized.
+fn photo_background(rng: &mut ChaCha8Rng, a: &PhotoAssets, w: u32, h: u32) -> RgbImage {
+    let src = &a.backgrounds[rng.random_range(0..a.backgrounds.len())];
+    let side = (src.width().min(src.height()) as f64 * rng.random_range(0.4..1.0)).max(8.0) as u32;
+    let (cw, ch) = if w >= h { (side, (side * h / w).max(1)) } else { ((side * w / h).max(1), side) };
+    let x0 = rng.random_range(0..=src.width().saturating_sub(cw));
+    let y0 = rng.random_range(0..=src.height().saturating_sub(ch));
+    let crop = image::imageops::crop_imm(src, x0, y0, cw.min(src.width()), ch.min(src.height())).to_image();
+    let mut out = image::imageops::resize(&crop, w, h, image::imageops::FilterType::Triangle);
+    if rng.random_bool(0.5) {
+        image::imageops::flip_horizontal_in_place(&mut out);
+    }
+    out
+}
+
+/// A phone camera's defects over the whole image: defocus blur (30 %),
+/// sensor noise (sigma 0-6 levels) and a JPEG round trip (50 %, quality 55-95).
+fn camera_defects(img: &mut RgbImage, rng: &mut ChaCha8Rng) {
+    if rng.random_bool(0.3) {
+        *img = image::imageops::blur(img, rng.random_range(0.4..1.2) as f32);
+    }
+    let sigma = rng.random_range(0.0..6.0);
+    if sigma > 0.5 {
+        for p in img.pixels_mut() {
+            for c in p.0.iter_mut() {
+                // Sum of uniforms ~ Gaussian (Irwin-Hall), cheap and seeded.
+                let g: f64 = (0..4).map(|_| rng.random_range(-1.0..1.0)).sum::<f64>() * 0.866;
+                *c = (*c as f64 + g * sigma).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    if rng.random_bool(0.5) {
+        let q = rng.random_range(55..=95u8);
+        let mut buf = Vec::new();
+        let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, q);
+        if img.write_with_encoder(enc).is_ok() {
+            if let Ok(dec) = image::load_from_memory_with_format(&buf, image::ImageFormat::Jpeg) {
+                *img = dec.to_rgb8();
+            }
+        }
+    }
 }

@@ -129,3 +129,30 @@ def test_smoke_training_loss_decreases(tmp_path):
     from safetensors.numpy import load_file
     w = load_file(tmp_path / "w.safetensors")
     assert w["head.weight"].dtype == np.float16
+
+
+SHARED = ROOT.parent / "shared" / "data"
+
+
+@pytest.mark.skipif(not (SHARED / "backgrounds" / "bsds500").is_dir() and not __import__("os").environ.get("CI"),
+                    reason="no ../shared/data here")
+def test_smoke_training_on_the_photo_style_loss_decreases(tmp_path):
+    """The photo style (real photo textures and backgrounds, camera defects) as a training source:
+    rendered by the Rust synth example, read by train_data, a few dozen tiny steps: the loss falls."""
+    import subprocess
+    data = tmp_path / "photo"
+    subprocess.run(["cargo", "run", "-q", "--release", "--example", "synth", "--", "--style", "photo", "--out",
+                    str(data), "--seed", "3", "--objects", "2", "--views", "12", "--refs", "12", "--size", "64",
+                    "--min-fill", "0.45", "--max-fill", "0.85", "--quiet", "--photo-data", str(SHARED)],
+                   cwd=ROOT, check=True, timeout=1200)
+    objs = td.load_bop(data, splits=("train",))
+    assert len(objs) == 2 and len(objs[0].images) == 12
+    run = tmp_path / "run"
+    args = ["--data", str(data), "--run", str(run), "--model", "tiny", "--steps", "60", "--warmup", "5",
+            "--lr", "2e-3", "--batch", "2", "--log-every", "10", "--save-every", "1000", "--val-every", "1000",
+            "--stages", "[[0, 2, 2, 1.0, 0.0]]", "--no-progress", "--threads", "2", "--seed", "1"]
+    assert train.main(args) == 0
+    rows = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+    losses = [r["loss"] for r in rows if "loss" in r]
+    print("photo smoke losses:", [round(x, 3) for x in losses])
+    assert np.mean(losses[-2:]) < losses[0] - 0.1, losses
