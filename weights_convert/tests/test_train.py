@@ -144,7 +144,7 @@ def test_smoke_training_on_the_photo_style_loss_decreases(tmp_path):
     subprocess.run(["cargo", "run", "-q", "--release", "--example", "synth", "--", "--style", "photo", "--out",
                     str(data), "--seed", "3", "--objects", "2", "--views", "12", "--refs", "12", "--size", "64",
                     "--min-fill", "0.45", "--max-fill", "0.85", "--quiet", "--photo-data", str(SHARED)],
-                   cwd=ROOT, check=True, timeout=1200)
+                   cwd=ROOT, check=True, timeout=3000)  # a fresh clone compiles the release build here
     objs = td.load_bop(data, splits=("train",))
     assert len(objs) == 2 and len(objs[0].images) == 12
     run = tmp_path / "run"
