@@ -294,6 +294,10 @@ pub fn import(folder: &Path, out: &Path, opts: &ImportOptions, progress: Progres
     let mut cams: Vec<CaptureCamera> = Vec::with_capacity(n);
     let mut staged: Vec<PathBuf> = Vec::with_capacity(n);
     let mut masks: Vec<Option<Mask>> = Vec::with_capacity(n);
+    // Neither a given box, nor masks, nor sparse points: the box will come from
+    // triangulation, which works on small grey copies made here.
+    let triangulating = given.is_none() && mask_files.iter().flatten().count() < 3 && capture.points.len() < 10;
+    let mut grey: Vec<triangulate::GreyFrame> = Vec::new();
     for (i, f) in capture.frames.iter().enumerate() {
         progress("undistorting images", i, n);
         let img = crate::data::load_rgb(&f.image)?;
@@ -302,6 +306,9 @@ pub fn import(folder: &Path, out: &Path, opts: &ImportOptions, progress: Progres
         let path = stage.dir.join("images").join(format!("{:06}.jpg", i));
         save_jpeg(&img, &path)?;
         staged.push(path);
+        if triangulating {
+            grey.push(triangulate::GreyFrame::new(&img, &cam, f.pose));
+        }
         masks.push(match &mask_files[i] {
             Some(p) => Some(load_mask(p, &f.camera, &cam)?),
             None => None,
@@ -333,19 +340,11 @@ pub fn import(folder: &Path, out: &Path, opts: &ImportOptions, progress: Progres
         (b, BoxSource::Points, fit.object_points)
     } else {
         // Neither masks nor points: triangulate corners with the known poses.
+        debug_assert!(triangulating && grey.len() == n);
         let (c0, h0) = object_box::view_region(&capture)?;
-        let mut grey = Vec::with_capacity(n);
-        for (i, f) in capture.frames.iter().enumerate() {
-            progress("triangulating points", i, n);
-            let img = image::open(&staged[i]).map_err(|source| DataError::Image { path: staged[i].clone(), source })?;
-            let (w, h) = (img.width(), img.height());
-            let s = (triangulate::SIDE as f64 / w.max(h) as f64).min(1.0);
-            let (nw, nh) = (((w as f64 * s).round() as u32).max(1), ((h as f64 * s).round() as u32).max(1));
-            let img = imageops::resize(&img.to_luma8(), nw, nh, imageops::FilterType::Triangle);
-            grey.push(triangulate::GreyFrame { img, camera: cams[i].resized(nw, nh), pose: f.pose });
-        }
+        progress("triangulating points", 0, 1);
         let points = triangulate::triangulate(&grey, c0, h0, 40);
-        progress("triangulating points", n, n);
+        progress("triangulating points", 1, 1);
         if points.len() < 10 {
             return Err(CaptureError::NoBox(format!(
                 "the capture has neither masks nor sparse points, and only {} points could be triangulated from its \
@@ -602,11 +601,7 @@ fn find_masks(capture: &Capture, source: &MaskSource) -> Result<Vec<Option<PathB
 /// A mask file (alpha when it has one, else grey >= 128) at the frame's
 /// undistorted, resized size.
 fn load_mask(path: &Path, raw: &CaptureCamera, cam: &CaptureCamera) -> Result<Mask> {
-    let img = image::ImageReader::open(path)
-        .and_then(|r| r.with_guessed_format())
-        .map_err(io(path))?
-        .decode()
-        .map_err(|source| DataError::Image { path: path.to_path_buf(), source })?;
+    let img = crate::data::load_image(path)?;
     let grey: GrayImage = if img.color().has_alpha() {
         let rgba = img.to_rgba8();
         GrayImage::from_fn(rgba.width(), rgba.height(), |x, y| image::Luma([rgba.get_pixel(x, y)[3]]))
@@ -803,7 +798,7 @@ fn summary_json(r: &ImportReport, folder: &Path) -> String {
         })
         .collect();
     let b = r.object_box;
-    let rot: Vec<f64> = b.rotation.transpose().to_cols_array().to_vec();
+    let rot = b.to_world().r_row_major();
     let v = serde_json::json!({
         "capture": folder.to_string_lossy(),
         "format": r.format.name(),
@@ -814,7 +809,7 @@ fn summary_json(r: &ImportReport, folder: &Path) -> String {
             "params": b.params().map(num).to_vec(),
             "centre": b.centre.to_array().map(num).to_vec(),
             "size": b.size.to_array().map(num).to_vec(),
-            "rotation_row_major": rot.into_iter().map(num).collect::<Vec<_>>(),
+            "rotation_row_major": rot.map(num).to_vec(),
             "about": "capture coordinates; --box takes the 9 params (cx,cy,cz,sx,sy,sz,rx,ry,rz degrees, R = Rz Ry Rx); \
                       the object frame of the reference set is this box's frame times scale",
         },

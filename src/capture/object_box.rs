@@ -223,17 +223,7 @@ pub fn visual_hull(views: &[MaskView<'_>], centre: DVec3, half: DVec3, n: usize)
 pub fn orbit_up(capture: &Capture) -> DVec3 {
     let up = capture.mean_up();
     let c: Vec<DVec3> = capture.frames.iter().map(|f| f.centre()).collect();
-    let mean = c.iter().sum::<DVec3>() / c.len() as f64;
-    let mut cov = DMat3::ZERO;
-    for p in &c {
-        cov += crate::data::capture::outer(*p - mean, *p - mean);
-    }
-    let m = nalgebra::Matrix3::from_fn(|r, col| cov.col(col)[r]);
-    let e = m.symmetric_eigen();
-    let mut ev: Vec<(f64, DVec3)> = (0..3)
-        .map(|i| (e.eigenvalues[i], DVec3::new(e.eigenvectors[(0, i)], e.eigenvectors[(1, i)], e.eigenvectors[(2, i)])))
-        .collect();
-    ev.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (_, ev) = principal_axes(&c);
     // The centres must spread in two directions (not a line, not a blob).
     if ev[1].0 <= 4.0 * ev[0].0.max(0.0) || ev[1].0.is_nan() || !ev[0].1.is_finite() {
         return up;
@@ -310,12 +300,8 @@ pub fn dominant_plane(points: &[DVec3], threshold: f64, min_fraction: f64, seed:
     }
     let (plane, _) = best?;
     let inliers: Vec<DVec3> = points.iter().copied().filter(|p| plane.distance(*p).abs() < threshold).collect();
-    let mean = inliers.iter().sum::<DVec3>() / inliers.len() as f64;
-    let mut cov = DMat3::ZERO;
-    for p in &inliers {
-        cov += crate::data::capture::outer(*p - mean, *p - mean);
-    }
-    let mut n = smallest_eigenvector(cov).unwrap_or(plane.normal);
+    let (mean, axes) = principal_axes(&inliers);
+    let mut n = if axes[0].1.is_finite() { axes[0].1.normalize() } else { plane.normal };
     if n.dot(plane.normal) < 0.0 {
         n = -n;
     }
@@ -324,13 +310,21 @@ pub fn dominant_plane(points: &[DVec3], threshold: f64, min_fraction: f64, seed:
     (count as f64 >= min_fraction * points.len() as f64).then_some((refined, count))
 }
 
-fn smallest_eigenvector(m: DMat3) -> Option<DVec3> {
-    let m = nalgebra::Matrix3::from_fn(|r, c| m.col(c)[r]);
-    let e = m.symmetric_eigen();
-    let i = e.eigenvalues.imin();
-    let v = e.eigenvectors.column(i);
-    let v = DVec3::new(v[0], v[1], v[2]);
-    v.is_finite().then(|| v.normalize())
+/// Mean and principal axes of a point set: the eigenvalues of its scatter
+/// matrix with their unit eigenvectors, smallest first.
+fn principal_axes(points: &[DVec3]) -> (DVec3, [(f64, DVec3); 3]) {
+    let mean = points.iter().sum::<DVec3>() / points.len().max(1) as f64;
+    let mut cov = DMat3::ZERO;
+    for p in points {
+        cov += crate::data::capture::outer(*p - mean, *p - mean);
+    }
+    let e = nalgebra::Matrix3::from_fn(|r, c| cov.col(c)[r]).symmetric_eigen();
+    let mut ev = [0, 1, 2].map(|i| {
+        let v = e.eigenvectors.column(i);
+        (e.eigenvalues[i], DVec3::new(v[0], v[1], v[2]))
+    });
+    ev.sort_by(|a, b| a.0.total_cmp(&b.0));
+    (mean, ev)
 }
 
 /// What the sparse-point box found, for the user to read.

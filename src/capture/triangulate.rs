@@ -28,6 +28,17 @@ pub struct GreyFrame {
 }
 
 impl GreyFrame {
+    /// The grey copy of an (undistorted) image, at most [`SIDE`] pixels on
+    /// its long side, with the camera for that size.
+    pub fn new(img: &image::RgbImage, camera: &CaptureCamera, pose: Pose) -> GreyFrame {
+        let (w, h) = img.dimensions();
+        let s = (SIDE as f64 / w.max(h) as f64).min(1.0);
+        let (nw, nh) = (((w as f64 * s).round() as u32).max(1), ((h as f64 * s).round() as u32).max(1));
+        let img =
+            image::imageops::resize(&image::imageops::grayscale(img), nw, nh, image::imageops::FilterType::Triangle);
+        GreyFrame { img, camera: camera.resized(nw, nh), pose }
+    }
+
     fn centre(&self) -> DVec3 {
         self.pose.camera_centre_in_object()
     }

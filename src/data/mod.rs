@@ -34,37 +34,47 @@ const MAX_DECODE_BYTES: u64 = 1 << 30;
 /// nothing); the size in its header is checked against [`MAX_IMAGE_PIXELS`]
 /// and [`MAX_IMAGE_SIDE`] before any pixel is decoded.
 pub fn load_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
+    Ok(load_image(path)?.to_rgb8())
+}
+
+/// [`load_rgb`]'s checked decoding, keeping the file's channels (an alpha
+/// channel is a mask for the capture import).
+pub fn load_image(path: impl AsRef<Path>) -> Result<image::DynamicImage> {
     let path = path.as_ref();
-    let image_err = |source| match source {
-        image::ImageError::IoError(e) => DataError::io(path, e),
-        source => DataError::Image { path: path.to_path_buf(), source },
-    };
-    let reader =
-        || image::ImageReader::open(path).and_then(|r| r.with_guessed_format()).map_err(|e| DataError::io(path, e));
-    let (width, height) = reader()?.into_dimensions().map_err(image_err)?;
+    let (width, height) = image_size(path)?;
     if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE || width as u64 * height as u64 > MAX_IMAGE_PIXELS {
         return Err(DataError::ImageTooLarge { path: path.to_path_buf(), width, height });
     }
-    let mut r = reader()?;
+    let mut r = open_image(path)?;
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(width);
     limits.max_image_height = Some(height);
     limits.max_alloc = Some(MAX_DECODE_BYTES);
     r.limits(limits);
-    Ok(r.decode().map_err(image_err)?.to_rgb8())
+    r.decode().map_err(|e| image_error(path, e))
 }
 
 /// The size of an image file from its header (nothing decoded).
 pub fn image_size(path: impl AsRef<Path>) -> Result<(u32, u32)> {
     let path = path.as_ref();
-    image::ImageReader::open(path)
-        .and_then(|r| r.with_guessed_format())
-        .map_err(|e| DataError::io(path, e))?
-        .into_dimensions()
-        .map_err(|source| match source {
-            image::ImageError::IoError(e) => DataError::io(path, e),
-            source => DataError::Image { path: path.to_path_buf(), source },
-        })
+    open_image(path)?.into_dimensions().map_err(|e| image_error(path, e))
+}
+
+fn open_image(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
+    image::ImageReader::open(path).and_then(|r| r.with_guessed_format()).map_err(|e| DataError::io(path, e))
+}
+
+fn image_error(path: &Path, source: image::ImageError) -> DataError {
+    match source {
+        image::ImageError::IoError(e) => DataError::io(path, e),
+        source => DataError::Image { path: path.to_path_buf(), source },
+    }
+}
+
+/// Whether a path names an image file by its extension (jpg, jpeg, png, any case).
+pub fn is_image_path(p: &Path) -> bool {
+    let ext = p.extension().map(|x| x.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    matches!(ext.as_str(), "jpg" | "jpeg" | "png")
 }
 
 /// Save an RGB image; the format follows the extension (png, jpg).

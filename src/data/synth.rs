@@ -145,11 +145,8 @@ fn collect_images(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
         let p = e.map_err(|e| DataError::io(dir, e))?.path();
         if p.is_dir() {
             collect_images(&p, out)?;
-        } else {
-            let ext = p.extension().map(|x| x.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
-            if matches!(ext.as_str(), "jpg" | "jpeg" | "png") {
-                out.push(p);
-            }
+        } else if super::is_image_path(&p) {
+            out.push(p);
         }
     }
     Ok(())

@@ -105,17 +105,28 @@ def test_nearest_ref_rotation_undoes_a_roll():
     assert train.rot_err_deg(train.nearest_ref_rotation(base, rz @ base), rz @ base) < 1e-6
 
 
+def smoke_args(data, run, save_every):
+    """60 steps of the tiny config, 2 objects a step, K = 2 with the query's own view."""
+    return ["--data", str(data), "--run", str(run), "--model", "tiny", "--steps", "60", "--warmup", "5",
+            "--lr", "2e-3", "--batch", "2", "--log-every", "10", "--save-every", str(save_every), "--val-every", "1000",
+            "--stages", "[[0, 2, 2, 1.0, 0.0]]", "--no-progress", "--threads", "2", "--seed", "1"]
+
+
+def smoke_losses(args, run, label):
+    """Run train.py with `args`; the logged losses."""
+    assert train.main(args) == 0
+    rows = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+    losses = [r["loss"] for r in rows if "loss" in r]
+    print(f"{label} losses:", [round(x, 3) for x in losses])
+    return losses
+
+
 def test_smoke_training_loss_decreases(tmp_path):
     """A few dozen steps of the tiny config on the demo object: the loss falls,
     and the run resumes from its state and exports weights convert.py accepts."""
     run = tmp_path / "run"
-    args = ["--data", str(DEMO), "--run", str(run), "--model", "tiny", "--steps", "60", "--warmup", "5",
-            "--lr", "2e-3", "--batch", "2", "--log-every", "10", "--save-every", "30", "--val-every", "1000",
-            "--stages", "[[0, 2, 2, 1.0, 0.0]]", "--no-progress", "--threads", "2", "--seed", "1"]
-    assert train.main(args) == 0
-    rows = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
-    losses = [r["loss"] for r in rows if "loss" in r]
-    print("smoke losses:", [round(x, 3) for x in losses])
+    args = smoke_args(DEMO, run, save_every=30)
+    losses = smoke_losses(args, run, "smoke")
     assert len(losses) == 6
     assert np.mean(losses[-2:]) < losses[0] - 0.1, losses
     st = torch.load(run / "last.pt", weights_only=False)
@@ -148,11 +159,5 @@ def test_smoke_training_on_the_photo_style_loss_decreases(tmp_path):
     objs = td.load_bop(data, splits=("train",))
     assert len(objs) == 2 and len(objs[0].images) == 12
     run = tmp_path / "run"
-    args = ["--data", str(data), "--run", str(run), "--model", "tiny", "--steps", "60", "--warmup", "5",
-            "--lr", "2e-3", "--batch", "2", "--log-every", "10", "--save-every", "1000", "--val-every", "1000",
-            "--stages", "[[0, 2, 2, 1.0, 0.0]]", "--no-progress", "--threads", "2", "--seed", "1"]
-    assert train.main(args) == 0
-    rows = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
-    losses = [r["loss"] for r in rows if "loss" in r]
-    print("photo smoke losses:", [round(x, 3) for x in losses])
+    losses = smoke_losses(smoke_args(data, run, save_every=1000), run, "photo smoke")
     assert np.mean(losses[-2:]) < losses[0] - 0.1, losses

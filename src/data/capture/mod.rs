@@ -326,8 +326,7 @@ pub fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for e in rd {
         let p = e.map_err(|e| DataError::io(dir, e))?.path();
-        let ext = p.extension().map(|x| x.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
-        if p.is_file() && matches!(ext.as_str(), "jpg" | "jpeg" | "png") {
+        if p.is_file() && super::is_image_path(&p) {
             out.push(p);
         }
     }
