@@ -243,7 +243,7 @@ def losses(model, batch, match_radius: float, attn_weight: float, aux=None, aux_
                 l_att = l_att + (-torch.log(mass.clamp_min(1e-6)))[rows].mean()
             l_att = l_att / len(maps)
             total = total + attn_weight * l_att
-            stats["att"] = float(l_att)
+            stats["att"] = float(l_att.detach())
             # Share of query tokens whose strongest last-block attention is on a right token.
             top = maps[-1].argmax(-1, keepdim=True)
             stats["hit"] = float(torch.gather(target, 2, top)[..., 0][rows].float().mean())
