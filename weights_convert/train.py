@@ -247,7 +247,7 @@ def losses(model, batch, match_radius: float, attn_weight: float, aux=None, aux_
             # Share of query tokens whose strongest last-block attention is on a right token.
             top = maps[-1].argmax(-1, keepdim=True)
             stats["hit"] = float(torch.gather(target, 2, top)[..., 0][rows].float().mean())
-    stats["loss"] = float(total)
+    stats["loss"] = float(total.detach())
     return total, stats
 
 
@@ -423,6 +423,19 @@ def plot_curve(log_path: Path, out: Path):
 # Main
 # --------------------------------------------------------------------------
 
+def load_pool(folders: List[str]) -> List[td.ObjectViews]:
+    """Training objects of every folder, in order. `FOLDER*N` repeats a folder's
+    objects N times in the pool (loaded once), so a small source such as a few
+    real captures is drawn as often as N times its size."""
+    objs = []
+    for d in folders:
+        path, _, times = d.rpartition("*") if "*" in d else (d, "", "1")
+        if not times.isdigit() or int(times) < 1:
+            raise SystemExit(f"--data {d}: a repeat count after '*' must be a positive integer")
+        objs += td.load_bop(path, splits=("train", "test")) * int(times)
+    return objs
+
+
 def build_config(args) -> ref.MfosConfig:
     d = dict(PRESETS[args.model])
     if args.img_size:
@@ -450,7 +463,8 @@ def init_weights(model: torch.nn.Module, seed: int):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", required=True, nargs="+", help="training folders (synth --style rich [--npy])")
+    ap.add_argument("--data", required=True, nargs="+",
+                    help="training BOP folders (synth renders, capture import --bop); FOLDER*N repeats one N times")
     ap.add_argument("--val", help="validation BOP folder (train split = references, test = queries)")
     ap.add_argument("--run", required=True, help="run folder (state, logs, weights); outside the clone")
     ap.add_argument("--model", default="demo", choices=sorted(PRESETS))
@@ -536,7 +550,7 @@ def main(argv=None) -> int:
         opt.load_state_dict(state["opt"])
 
     t0 = time.time()
-    objs = [o for d in args.data for o in td.load_bop(d, splits=("train", "test"))]
+    objs = load_pool(args.data)
     if args.max_objects:
         objs = objs[: args.max_objects]
     val_objs = td.load_bop(args.val)[: args.val_objects] if args.val else []

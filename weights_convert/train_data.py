@@ -227,7 +227,10 @@ def load_bop(root, splits: Sequence[str] = ("train", "test"),
         info = infos[str(obj)]
         mn = np.array([info["min_x"], info["min_y"], info["min_z"]], np.float64) / 1000.0
         size = np.array([info["size_x"], info["size_y"], info["size_z"]], np.float64) / 1000.0
-        out.append(ObjectViews(obj, np.stack(a["img"]), np.array(a["K"], np.float64), np.stack(a["R"]),
+        # One array when every view has the same size; a list otherwise (a
+        # phone capture mixing portrait and landscape frames).
+        same = len({im.shape for im in a["img"]}) == 1
+        out.append(ObjectViews(obj, np.stack(a["img"]) if same else a["img"], np.array(a["K"], np.float64), np.stack(a["R"]),
                                np.stack(a["t"]), np.array(a["bbox"], np.float64), mn + size / 2, size,
                                float(info["diameter"]) / 1000.0, a["split"]))
     return out
@@ -265,11 +268,15 @@ def query_input(ov: ObjectViews, v: int, n: int, crop: Optional[CropBox] = None)
     return normalize_chw(crop_image(ov.images[v], crop, n)), pm, mask, kc
 
 
-def write_fixture(dataset_root, out_path, n: int = 64, views=((1, 0), (1, 3))) -> None:
+def write_fixture(dataset_root, out_path, n: int = 64, views=((1, 0), (1, 3)), with_images: bool = False) -> None:
     """Training inputs of a few views of a BOP set, for tests/train_inputs.rs.
 
     For each (obj, view index in load order) the reference input (crop of the
     projected proxy box) and the query input (bbox_obj x 1.2), as float32.
+    `with_images` also stores each view's decoded full image (`image{j}`, HWC,
+    0-255): JPEG decoders differ by a few grey levels, so for JPEG sources the
+    Rust test crops the same decoded pixels and reports the decoders'
+    difference separately.
     """
     import st_io  # local module, same folder
 
@@ -281,5 +288,10 @@ def write_fixture(dataset_root, out_path, n: int = 64, views=((1, 0), (1, 3))) -
         qi, qp, _, qk = query_input(ov, v, n)
         tensors.update({f"ref{j}_image": ri, f"ref{j}_pointmap": rp, f"query{j}_image": qi,
                         f"query{j}_pointmap": qp})
+        if with_images:
+            tensors[f"image{j}"] = np.ascontiguousarray(ov.images[v], dtype=np.float32)
         meta.append({"obj_id": obj, "view": v, "ref_k": list(rk), "query_k": list(qk)})
-    st_io.save_file(out_path, tensors, {"views": json.dumps(meta), "img_size": str(n)})
+    md = {"views": json.dumps(meta), "img_size": str(n)}
+    if with_images:  # generated pairs (not committed): where the Rust side finds the set
+        md["dataset"] = str(Path(dataset_root).resolve())
+    st_io.save_file(out_path, tensors, md)

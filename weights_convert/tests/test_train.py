@@ -158,6 +158,12 @@ def test_smoke_training_on_the_photo_style_loss_decreases(tmp_path):
                    cwd=ROOT, check=True, timeout=3000)  # a fresh clone compiles the release build here
     objs = td.load_bop(data, splits=("train",))
     assert len(objs) == 2 and len(objs[0].images) == 12
+    # Its training inputs, for tests/train_inputs.rs (the input-equality guarantee for this source).
+    import shutil
+    pair = ROOT / "target" / "train_inputs" / "photo"
+    shutil.rmtree(pair, ignore_errors=True)
+    shutil.copytree(data, pair / "bop")
+    td.write_fixture(pair / "bop", pair / "fixture.safetensors", n=64, views=((1, 0), (2, 7)), with_images=True)
     run = tmp_path / "run"
     losses = smoke_losses(smoke_args(data, run, save_every=1000), run, "photo smoke")
     assert np.mean(losses[-2:]) < losses[0] - 0.1, losses
