@@ -11,13 +11,16 @@
 //! `ref_features`, `pose_tokens`, `ref_augmented`, `decoder_out`,
 //! `coords [Nq,3,N,N]`, `conf [Nq,1,N,N]` (only `query_features` with an
 //! encoder-only checkpoint). `--check` compares each tap with the same-named
-//! tensor of another file and prints the max abs / rel error.
+//! tensor of another file with the library's rule (`mfos::conformance`:
+//! `--atol` on the coordinates, rtol 1e-3 on the other taps) and prints each
+//! tap's max abs / rel error.
 
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use mfos::conformance::{check_taps, Tolerance};
 use mfos::gpu::Gpu;
 use mfos::model::{compute_taps, read_f32_tensors, Checkpoint, HostTensor, Mfos};
 
@@ -29,9 +32,13 @@ struct Args {
     inputs: PathBuf,
     #[arg(long, default_value = "out/taps.safetensors")]
     out: PathBuf,
-    /// Compare the taps against this file's tensors of the same names.
+    /// Compare the taps against this file's tensors of the same names
+    /// (exit status 1 when one is out of tolerance).
     #[arg(long)]
     check: Option<PathBuf>,
+    /// Coordinate tolerance of --check (features and confidence also get rtol 1e-3).
+    #[arg(long, default_value_t = mfos::conformance::Tolerance::NETWORK_TINY_ATOL)]
+    atol: f32,
 }
 
 fn read_tensors(path: &PathBuf) -> Result<Vec<(String, HostTensor)>, String> {
@@ -70,23 +77,21 @@ fn run(args: Args) -> Result<(), String> {
     }
 
     if let Some(check) = args.check {
-        let want: HashMap<String, HostTensor> = read_tensors(&check)?.into_iter().collect();
-        println!("\n{:<16} {:>12} {:>12}   (vs {})", "tap", "max_abs", "max_rel", check.display());
-        for (n, t) in &taps {
-            let Some(w) = want.get(n) else {
-                println!("{n:<16} not in {}", check.display());
-                continue;
-            };
-            if w.shape != t.shape {
-                println!("{n:<16} shape {:?} vs {:?}", t.shape, w.shape);
-                continue;
-            }
-            let (mut abs, mut rel) = (0f32, 0f32);
-            for (a, b) in t.data.iter().zip(&w.data) {
-                abs = abs.max((a - b).abs());
-                rel = rel.max((a - b).abs() / b.abs().max(1e-6));
-            }
-            println!("{n:<16} {abs:>12.3e} {rel:>12.3e}");
+        // The library's rule and per-tap report (mfos::conformance), as tests/model.rs uses them.
+        let want = read_tensors(&check)?;
+        let common: Vec<(String, HostTensor)> =
+            taps.iter().filter(|(n, _)| want.iter().any(|(w, _)| w == n)).cloned().collect();
+        for (n, _) in taps.iter().filter(|(n, _)| !common.iter().any(|(c, _)| c == n)) {
+            println!("{n:<16} not in {}", check.display());
+        }
+        println!("\nvs {} (coordinates atol {:.0e}):", check.display(), args.atol);
+        let reports = check_taps(&common, &want, |n| Tolerance::tap(n, args.atol))?;
+        for r in &reports {
+            println!("{r}");
+        }
+        let failed: Vec<&str> = reports.iter().filter(|r| !r.ok()).map(|r| r.label.as_str()).collect();
+        if !failed.is_empty() {
+            return Err(format!("taps out of tolerance: {failed:?}"));
         }
     }
     Ok(())

@@ -15,48 +15,13 @@
 //!     cargo run --release --example webgpu_smoke          # native (lavapipe or a GPU)
 
 use libm::erf;
+use mfos::conformance::{ErrStats, Tolerance};
 use mfos::gpu::ops::{self, Act, AttnView};
 use mfos::gpu::{Gpu, Recorder};
 use mfos::model::{compute_taps, Checkpoint, HostTensor, Mfos, TAP_NAMES};
 
-/// Kernel tolerance (README "Conformance"): `|gpu - ref| <= atol + rtol |ref|`.
-const KERNEL_TOL: (f64, f64) = (1e-5, 1e-4);
-/// Whole tiny network, as `tests/model.rs`: coords atol 1e-4, the other taps
-/// atol 1e-4 + rtol 1e-3.
-const TINY_ATOL: f64 = 1e-4;
-
 fn pseudo_random(n: usize, seed: u64, scale: f32) -> Vec<f32> {
     mfos::seeded_uniform(n, -scale, scale, seed)
-}
-
-/// Max abs error and max of `|g - r| / (atol + rtol |r|)` (<= 1 passes); NaN counts as failing.
-#[derive(Clone, Copy, Default)]
-struct Stats {
-    max_abs: f64,
-    worst: f64,
-    nonfinite: usize,
-}
-
-impl Stats {
-    fn of(got: &[f32], want: &[f64], atol: f64, rtol: f64) -> Stats {
-        let mut e = Stats::default();
-        if got.len() != want.len() {
-            return Stats { max_abs: f64::INFINITY, worst: f64::INFINITY, nonfinite: 0 };
-        }
-        for (&g, &w) in got.iter().zip(want) {
-            if !g.is_finite() {
-                e.nonfinite += 1;
-                continue;
-            }
-            let d = (g as f64 - w).abs();
-            e.max_abs = e.max_abs.max(d);
-            e.worst = e.worst.max(d / (atol + rtol * w.abs()));
-        }
-        e
-    }
-    fn ok(&self) -> bool {
-        self.nonfinite == 0 && self.worst <= 1.0
-    }
 }
 
 fn json_f(v: f64) -> String {
@@ -72,7 +37,7 @@ fn json_s(s: &str) -> String {
 }
 
 /// `linear` with GELU and a residual, `[3, 21, 64] x [96, 64]^T`.
-async fn check_linear(gpu: &Gpu) -> Result<Stats, String> {
+async fn check_linear(gpu: &Gpu) -> Result<ErrStats, String> {
     let (b, t, k, n) = (3usize, 21usize, 64usize, 96usize);
     let x = pseudo_random(b * t * k, 1, 1.0);
     let w = pseudo_random(n * k, 2, 0.25);
@@ -98,7 +63,7 @@ async fn check_linear(gpu: &Gpu) -> Result<Stats, String> {
             want[r * n + o] = g + res[r * n + o] as f64;
         }
     }
-    Ok(Stats::of(&got, &want, KERNEL_TOL.0, KERNEL_TOL.1))
+    Ok(ErrStats::of(&got, &want, Tolerance::KERNEL))
 }
 
 /// 2D RoPE on one head vector in place (SPEC 5.2; the layout of `shaders/rope.wgsl`).
@@ -120,7 +85,7 @@ fn rope_cpu(v: &mut [f64], pos: [i32; 2], base: f64) {
 
 /// Self-attention with RoPE on a fused qkv buffer `[2, 70, 3*48]` (3 heads of 16,
 /// tokens on a 7 x 10 grid: more than one 64-query tile).
-async fn check_attention(gpu: &Gpu) -> Result<Stats, String> {
+async fn check_attention(gpu: &Gpu) -> Result<ErrStats, String> {
     let (batch, heads, hd, (gh, gw)) = (2usize, 3usize, 16usize, (7usize, 10usize));
     let (tokens, dim, base) = (gh * gw, heads * hd, 100.0f32);
     let width = 3 * dim;
@@ -165,7 +130,7 @@ async fn check_attention(gpu: &Gpu) -> Result<Stats, String> {
             }
         }
     }
-    Ok(Stats::of(&got, &want, KERNEL_TOL.0, KERNEL_TOL.1))
+    Ok(ErrStats::of(&got, &want, Tolerance::KERNEL))
 }
 
 /// The f32 tensors of a safetensors file (the library's reader).
@@ -173,8 +138,9 @@ fn read_safetensors(bytes: &[u8], what: &str) -> Result<Vec<(String, HostTensor)
     mfos::model::read_f32_tensors(bytes, what).map_err(|e| e.to_string())
 }
 
-/// The tiny network on the golden inputs: (tap, error) in TAP_NAMES order.
-async fn check_network(gpu: &Gpu, weights: &[u8], io: &[u8]) -> Result<Vec<(&'static str, Stats)>, String> {
+/// The tiny network on the golden inputs: (tap, error) in TAP_NAMES order,
+/// with the tolerances of `tests/model.rs` (`mfos::conformance`).
+async fn check_network(gpu: &Gpu, weights: &[u8], io: &[u8]) -> Result<Vec<(&'static str, ErrStats)>, String> {
     let ckpt = Checkpoint::from_bytes(weights, "tiny.safetensors").map_err(|e| e.to_string())?;
     let model = Mfos::load(gpu, &ckpt).map_err(|e| e.to_string())?;
     let io = read_safetensors(io, "tiny_io.safetensors")?;
@@ -183,19 +149,16 @@ async fn check_network(gpu: &Gpu, weights: &[u8], io: &[u8]) -> Result<Vec<(&'st
         .filter(|(n, _)| ["query_images", "ref_images", "ref_pointmaps"].contains(&n.as_str()))
         .cloned()
         .collect();
-    let taps = compute_taps(&model, &inputs).await.map_err(|e| e.to_string())?;
-    let mut errs = Vec::new();
-    for name in TAP_NAMES {
-        let got = taps.iter().find(|(n, _)| n == name).ok_or(format!("tap {name} not computed"))?;
-        let want = io.iter().find(|(n, _)| n == name).ok_or(format!("golden {name} missing"))?;
-        if got.1.shape != want.1.shape {
-            return Err(format!("tap {name}: shape {:?}, golden {:?}", got.1.shape, want.1.shape));
-        }
-        let want64: Vec<f64> = want.1.data.iter().map(|&v| v as f64).collect();
-        let rtol = if name == "coords" { 0.0 } else { 1e-3 };
-        errs.push((name, Stats::of(&got.1.data, &want64, TINY_ATOL, rtol)));
-    }
-    Ok(errs)
+    let mut taps = compute_taps(&model, &inputs).await.map_err(|e| e.to_string())?;
+    taps.retain(|(n, _)| TAP_NAMES.contains(&n.as_str()));
+    let reports = mfos::conformance::check_taps(&taps, &io, |n| Tolerance::tap(n, Tolerance::NETWORK_TINY_ATOL))?;
+    TAP_NAMES
+        .iter()
+        .map(|name| {
+            let r = reports.iter().find(|r| r.label == *name).ok_or(format!("tap {name} not computed"))?;
+            Ok((*name, r.stats))
+        })
+        .collect()
 }
 
 /// Every check; returns the result JSON (one line). `files` is None when the
@@ -243,7 +206,7 @@ async fn run(files: Result<(Vec<u8>, Vec<u8>), String>, browser_adapter: Option<
         match res {
             Ok(e) => {
                 ok &= e.ok();
-                fields.push(format!("\"{label}_max_err\": {}", json_f(e.max_abs)));
+                fields.push(format!("\"{label}_max_err\": {}", json_f(e.max_abs as f64)));
                 fields.push(format!("\"{label}_ok\": {}", e.ok()));
             }
             Err(msg) => {
@@ -260,11 +223,12 @@ async fn run(files: Result<(Vec<u8>, Vec<u8>), String>, browser_adapter: Option<
                     .iter()
                     .map(|(n, e)| {
                         ok &= e.ok();
-                        worst_tap = worst_tap.max(e.max_abs);
-                        format!("\"{n}\": {}", json_f(if e.nonfinite > 0 { f64::NAN } else { e.max_abs }))
+                        worst_tap = worst_tap.max(e.max_abs as f64);
+                        format!("\"{n}\": {}", json_f(if e.nonfinite > 0 { f64::NAN } else { e.max_abs as f64 }))
                     })
                     .collect();
-                let coords = taps.iter().find(|(n, _)| *n == "coords").map(|(_, e)| e.max_abs).unwrap_or(f64::NAN);
+                let coords =
+                    taps.iter().find(|(n, _)| *n == "coords").map(|(_, e)| e.max_abs as f64).unwrap_or(f64::NAN);
                 fields.push(format!("\"network_coords_max_err\": {}", json_f(coords)));
                 fields.push(format!("\"network_ok\": {}", taps.iter().all(|(_, e)| e.ok())));
                 fields.push(format!("\"network_taps_max_err\": {{{}}}", per.join(", ")));

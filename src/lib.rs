@@ -7,6 +7,7 @@
 #![cfg_attr(target_arch = "wasm32", allow(clippy::arc_with_non_send_sync))]
 
 pub mod capture;
+pub mod conformance;
 pub mod data;
 pub mod estimator;
 pub mod geometry;

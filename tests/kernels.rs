@@ -1,9 +1,10 @@
 //! Every kernel, both variants, against PyTorch goldens (weights_convert/make_goldens.py).
 //!
-//! Tolerance rule, per element: |gpu - torch| <= ATOL + RTOL * |torch|, with
-//! ATOL = 1e-5 and RTOL = 1e-4 for the committed small cases; the large ViT-B
-//! cases (generated in CI) accumulate over K = 3072 and 3136 keys and use
-//! ATOL = 1e-4. Each case prints its measured max abs / rel error.
+//! Tolerance rule, per element (`mfos::conformance`): |gpu - torch| <= ATOL +
+//! RTOL * |torch|, with ATOL = 1e-5 and RTOL = 1e-4 for the committed small
+//! cases (`Tolerance::KERNEL`); the large ViT-B cases (generated in CI)
+//! accumulate over K = 3072 and 3136 keys and use ATOL = 1e-4
+//! (`Tolerance::KERNEL_LARGE`). Each case prints its measured max abs / rel error.
 
 mod common;
 
@@ -12,9 +13,9 @@ use mfos::gpu::ops::{self, AttnView, LastChannel};
 use mfos::gpu::{Act, Gpu, Recorder, Tensor};
 use serde_json::Value;
 
-const ATOL: f32 = 1e-5;
-const RTOL: f32 = 1e-4;
-const ATOL_LARGE: f32 = 1e-4;
+const ATOL: f32 = Tolerance::KERNEL.atol;
+const RTOL: f32 = Tolerance::KERNEL.rtol;
+const ATOL_LARGE: f32 = Tolerance::KERNEL_LARGE.atol;
 
 struct Case {
     name: String,
@@ -57,7 +58,6 @@ fn positions(g: &Golden, name: &str) -> Vec<[i32; 2]> {
     g.get(name).i32().chunks(2).map(|c| [c[0], c[1]]).collect()
 }
 
-/// Run one case; returns (gpu output, golden output name).
 /// Run one golden case: `Some((output, golden name))`, or `None` for a case
 /// the kernels refuse by design (checked here to be refused with a clear error).
 fn run_case(gpu: &Gpu, g: &Golden, c: &Case) -> Option<(Vec<f32>, String)> {

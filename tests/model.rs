@@ -44,11 +44,7 @@ fn check_goldens(weights: &str, io: &str, coords_atol: f32) -> bool {
             let want = io.get(name).f32();
             // Features pass through many layers: report them with a looser rule,
             // gate on the coordinates (the output the pose is computed from).
-            let (atol, rtol) = match *name {
-                "coords" => (coords_atol, 0.0),
-                "conf" => (coords_atol, 1e-3),
-                _ => (coords_atol, 1e-3),
-            };
+            let Tolerance { atol, rtol } = Tolerance::tap(name, coords_atol);
             let s = compare(got, want, atol, rtol);
             if !report(&format!("{weights} {name} [{variant:?}]"), &s, atol, rtol) {
                 failures.push(format!("{name} [{variant:?}]"));
@@ -61,12 +57,19 @@ fn check_goldens(weights: &str, io: &str, coords_atol: f32) -> bool {
 
 #[test]
 fn tiny_model_matches_torch_on_every_tap() {
-    assert!(check_goldens("tiny.safetensors", "tiny_io.safetensors", 1e-4), "committed tiny goldens must exist");
+    assert!(
+        check_goldens("tiny.safetensors", "tiny_io.safetensors", Tolerance::NETWORK_TINY_ATOL),
+        "committed tiny goldens must exist"
+    );
 }
 
 #[test]
 fn base_width_model_matches_torch() {
-    check_goldens("generated/base_width.safetensors", "generated/base_width_io.safetensors", 1e-3);
+    check_goldens(
+        "generated/base_width.safetensors",
+        "generated/base_width_io.safetensors",
+        Tolerance::NETWORK_BASE_ATOL,
+    );
 }
 
 fn random_inputs(n: usize, count: usize, seed: u64) -> Vec<f32> {
@@ -441,7 +444,7 @@ fn tiny_model_with_f16_weights_matches_torch() {
         let m16 = Mfos::load_with(&gpu, &ckpt, WeightPrecision::F16).unwrap();
         let taps = run_taps(&m16, &io);
         for (name, got) in TAPS.iter().zip(&taps) {
-            let (atol, rtol) = if *name == "coords" { (1e-4, 0.0) } else { (1e-4, 1e-3) };
+            let Tolerance { atol, rtol } = Tolerance::tap(name, Tolerance::NETWORK_TINY_ATOL);
             let s = compare(got, io.get(name).f32(), atol, rtol);
             if !report(&format!("tiny f16 weights {name} [{variant:?}]"), &s, atol, rtol) {
                 failures.push(format!("{name} [{variant:?}]"));

@@ -3,7 +3,7 @@
 //! memory, <= 8 storage buffers per stage. Also checks every specialization
 //! the launchers can build (`gpu::ops::specializations`).
 
-use mfos::gpu::{ops, shaders, validate_wgsl, KernelSpec};
+use mfos::gpu::{kernelgen, ops, shaders, validate_wgsl, KernelSpec};
 
 const MAX_INVOCATIONS: u32 = 256;
 const MAX_WORKGROUP_BYTES: u32 = 16384;
@@ -40,10 +40,10 @@ fn every_wgsl_file_validates_within_default_limits() {
         .filter(|n| n.ends_with(".wgsl"))
         .collect();
     on_disk.sort();
-    let mut embedded: Vec<String> = shaders::ALL.iter().map(|(n, _, _)| n.to_string()).collect();
+    let mut embedded: Vec<String> = shaders::ALL.iter().map(|(n, _)| n.to_string()).collect();
     embedded.sort();
     assert_eq!(on_disk, embedded, "shaders/ and gpu::shaders::ALL must list the same files");
-    for (name, src, _) in shaders::ALL {
+    for (name, src) in shaders::ALL {
         let module = validate_wgsl(name, src).unwrap_or_else(|e| panic!("{e}"));
         check_limits(name, &module);
     }
@@ -66,6 +66,9 @@ fn specializations_used_by_the_launchers_validate() {
 fn a_broken_kernel_is_an_error_not_a_panic() {
     let err = validate_wgsl("broken.wgsl", "fn main( { }").unwrap_err();
     assert!(err.to_string().contains("broken.wgsl"), "{err}");
-    let missing = KernelSpec::new("linear.wgsl", shaders::LINEAR, "main").with("NOPE", 1);
-    assert!(missing.specialized_source().unwrap_err().to_string().contains("NOPE"));
+    // A constant the template does not declare, and constants for a plain file, are errors naming the kernel.
+    let unknown = KernelSpec::generated(kernelgen::LINEAR, shaders::LINEAR).with("NOPE", 1);
+    assert!(unknown.specialized_source().unwrap_err().to_string().contains("NOPE"));
+    let plain = KernelSpec::new("rope.wgsl", shaders::ROPE, "main").with("HD", 8);
+    assert!(plain.specialized_source().unwrap_err().to_string().contains("rope.wgsl"));
 }

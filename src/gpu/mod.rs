@@ -5,6 +5,7 @@ mod context;
 mod error;
 pub mod kernelgen;
 pub mod ops;
+mod params;
 mod pipelines;
 mod pool;
 mod recorder;

@@ -1,16 +1,16 @@
 //! Compiled compute pipelines, cached by kernel + specialization.
 //!
-//! Specialization is either textual (a kernel file declares `const NAME: u32 =
-//! v;` lines, and a spec replaces their values, so every file still parses and
-//! validates on its own: tests/shaders_validate.rs) or, for the unrolled
-//! kernels, generation from a template with the spec's constants as its
-//! parameters (`kernelgen`).
+//! A kernel is either a plain WGSL file (no constants) or generated from a
+//! template with the spec's constants as its parameters (`kernelgen`; the
+//! committed default output still parses and validates on its own:
+//! tests/shaders_validate.rs).
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use super::error::{GpuError, Result};
 use super::kernelgen::{self, Template};
+use super::params::{check_layout, ParamsLayout};
 
 /// One kernel entry point with compile-time constants.
 #[derive(Clone, Debug)]
@@ -54,21 +54,20 @@ impl KernelSpec {
         k
     }
 
-    /// The source with the spec's constants substituted.
+    /// The source to compile: the template generated with the spec's
+    /// constants, or the plain file (which takes none).
     pub fn specialized_source(&self) -> Result<String> {
-        if let Some(t) = &self.template {
-            let params: Vec<(&str, i64)> = self.consts.iter().map(|(n, v)| (*n, *v as i64)).collect();
-            return kernelgen::generate(t, &params);
+        match &self.template {
+            Some(t) => {
+                let params: Vec<(&str, i64)> = self.consts.iter().map(|(n, v)| (*n, *v as i64)).collect();
+                kernelgen::generate(t, &params)
+            }
+            None if self.consts.is_empty() => Ok(self.source.to_string()),
+            None => Err(GpuError::Shader {
+                kernel: self.key(),
+                message: "constants given to a kernel that is not generated from a template".into(),
+            }),
         }
-        let mut lines: Vec<String> = self.source.lines().map(str::to_string).collect();
-        for (name, value) in &self.consts {
-            let prefix = format!("const {name}: u32 =");
-            let line = lines.iter_mut().find(|l| l.trim_start().starts_with(&prefix)).ok_or_else(|| {
-                GpuError::Shader { kernel: self.key(), message: format!("no `{prefix} ...;` line to specialize") }
-            })?;
-            *line = format!("{prefix} {value}u;");
-        }
-        Ok(lines.join("\n"))
     }
 }
 
@@ -160,13 +159,22 @@ impl PipelineCache {
         keys
     }
 
-    pub fn get(&self, device: &wgpu::Device, is_browser: bool, spec: &KernelSpec) -> Result<Arc<Compiled>> {
+    /// The compiled pipeline of `spec`; on first use its WGSL `Params` is
+    /// checked against `params`, the Rust block the launcher uploads.
+    pub fn get(
+        &self,
+        device: &wgpu::Device,
+        is_browser: bool,
+        spec: &KernelSpec,
+        params: &ParamsLayout,
+    ) -> Result<Arc<Compiled>> {
         let key = spec.key();
         if let Some(c) = self.map.lock().ok().and_then(|m| m.get(&key).cloned()) {
             return Ok(c);
         }
         let mut source = spec.specialized_source()?;
         let (naga_module, info) = validate_with_info(&key, &source)?;
+        check_layout(&key, &naga_module, params)?;
         let entries = layout_entries(&key, &naga_module, &info, spec.entry)?;
         if spec.subgroups && is_browser {
             // Browsers require the WGSL extension directive; naga 30 does not

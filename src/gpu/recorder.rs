@@ -12,6 +12,7 @@ use std::sync::{Arc, Mutex};
 
 use super::context::Gpu;
 use super::error::{GpuError, Result};
+use super::params::{KernelParams, ParamsLayout};
 use super::pipelines::KernelSpec;
 use super::tensor::Tensor;
 
@@ -112,13 +113,13 @@ impl Recorder {
     }
 
     /// The arena slot for the next dispatch's params (its dynamic offset).
-    fn push_params(&mut self, params: &[u32]) -> Result<(wgpu::Buffer, u32)> {
+    fn push_params(&mut self, params: &[u8]) -> Result<(wgpu::Buffer, u32)> {
         let inner = &self.gpu.inner;
         let slot = (inner.limits.min_uniform_buffer_offset_alignment as u64).max(PARAMS_BYTES);
-        if params.len() * 4 > PARAMS_BYTES as usize {
+        if params.len() > PARAMS_BYTES as usize {
             return Err(GpuError::Unsupported {
                 op: "dispatch",
-                detail: format!("{} parameter words (at most {})", params.len(), PARAMS_BYTES / 4),
+                detail: format!("{} parameter bytes (at most {PARAMS_BYTES})", params.len()),
             });
         }
         let arena = self.arena.get_or_insert_with(|| {
@@ -134,7 +135,7 @@ impl Recorder {
             Arena { buffer, bytes: Vec::with_capacity(slot as usize * 16), slot }
         });
         let offset = arena.bytes.len();
-        arena.bytes.extend_from_slice(bytemuck::cast_slice(params));
+        arena.bytes.extend_from_slice(params);
         arena.bytes.resize(offset + arena.slot as usize, 0);
         Ok((arena.buffer.clone(), offset as u32))
     }
@@ -185,11 +186,11 @@ impl Recorder {
     }
 
     /// Record one dispatch: binding 0 = `params` as a uniform, 1.. = `tensors`.
-    pub(crate) fn dispatch(
+    pub(crate) fn dispatch<P: KernelParams>(
         &mut self,
         op: &'static str,
         spec: &KernelSpec,
-        params: &[u32],
+        params: &P,
         tensors: &[&Tensor],
         groups: [u32; 3],
     ) -> Result<()> {
@@ -223,7 +224,7 @@ impl Recorder {
         }
         let compiled = {
             let inner = &self.gpu.inner;
-            inner.pipelines.get(&inner.device, inner.is_browser, spec)?
+            inner.pipelines.get(&inner.device, inner.is_browser, spec, &ParamsLayout::of::<P>())?
         };
         if compiled.bindings != tensors.len() + 1 {
             return Err(GpuError::Shader {
@@ -231,7 +232,7 @@ impl Recorder {
                 message: format!("uses {} bindings, {op} binds {}", compiled.bindings, tensors.len() + 1),
             });
         }
-        let (arena, offset) = self.push_params(params)?;
+        let (arena, offset) = self.push_params(bytemuck::bytes_of(params))?;
         let bind_group = self.bind_group(op, &compiled, &arena, tensors)?;
 
         for t in tensors {

@@ -11,15 +11,15 @@ pub const PATCH: &str = include_str!("../../shaders/patch.wgsl");
 /// Benchmark only: the adapter's arithmetic ceiling (examples/bench_kernels.rs).
 pub const PEAK: &str = include_str!("../../shaders/peak.wgsl");
 
-/// Every kernel file: (file name, source, uses subgroups).
-pub const ALL: &[(&str, &str, bool)] = &[
-    ("elementwise.wgsl", ELEMENTWISE, false),
-    ("layernorm.wgsl", LAYERNORM, false),
-    ("linear.wgsl", LINEAR, false),
-    ("linear_sg.wgsl", LINEAR_SG, true),
-    ("attention.wgsl", ATTENTION, false),
-    ("attention_sg.wgsl", ATTENTION_SG, true),
-    ("rope.wgsl", ROPE, false),
-    ("patch.wgsl", PATCH, false),
-    ("peak.wgsl", PEAK, false),
+/// Every kernel file: (file name, source).
+pub const ALL: &[(&str, &str)] = &[
+    ("elementwise.wgsl", ELEMENTWISE),
+    ("layernorm.wgsl", LAYERNORM),
+    ("linear.wgsl", LINEAR),
+    ("linear_sg.wgsl", LINEAR_SG),
+    ("attention.wgsl", ATTENTION),
+    ("attention_sg.wgsl", ATTENTION_SG),
+    ("rope.wgsl", ROPE),
+    ("patch.wgsl", PATCH),
+    ("peak.wgsl", PEAK),
 ];

@@ -86,7 +86,6 @@ impl<T> Modules<T> {
     }
 }
 
-/// The loaded network.
 /// How the weight matrices (everything `ops::linear` reads: about all of the
 /// parameters) are stored on the GPU; arithmetic is f32 either way.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -112,6 +111,7 @@ impl std::str::FromStr for WeightPrecision {
     }
 }
 
+/// The loaded network: weights on the GPU, its config and the kernels it runs.
 pub struct Mfos {
     gpu: Gpu,
     config: MfosConfig,

@@ -87,49 +87,18 @@ pub fn load_golden(path: &Path) -> Option<Golden> {
 }
 
 /// Max absolute / relative error and whether `|a-b| <= atol + rtol*|b|` holds everywhere.
-#[derive(Clone, Copy, Debug)]
-pub struct ErrStats {
-    pub max_abs: f32,
-    pub max_rel: f32,
-    pub worst_ratio: f32,
-    pub nonfinite: usize,
-}
+pub use mfos::conformance::{ErrStats, Report, Tolerance};
 
+/// [`ErrStats::of`] under `atol + rtol |want|` (the library's rule, SPEC-free shorthand for the tests).
 pub fn compare(got: &[f32], want: &[f32], atol: f32, rtol: f32) -> ErrStats {
-    assert_eq!(got.len(), want.len(), "length mismatch");
-    let mut s = ErrStats { max_abs: 0.0, max_rel: 0.0, worst_ratio: 0.0, nonfinite: 0 };
-    for (&a, &b) in got.iter().zip(want) {
-        // A non-finite expected value is a broken golden, not a free pass.
-        if !a.is_finite() || !b.is_finite() {
-            s.nonfinite += 1;
-            continue;
-        }
-        let d = (a - b).abs();
-        s.max_abs = s.max_abs.max(d);
-        s.max_rel = s.max_rel.max(d / b.abs().max(1e-6));
-        s.worst_ratio = s.worst_ratio.max(d / (atol + rtol * b.abs()));
-    }
-    s
+    ErrStats::of(got, want, Tolerance::new(atol, rtol))
 }
 
-impl ErrStats {
-    pub fn ok(&self) -> bool {
-        self.nonfinite == 0 && self.worst_ratio <= 1.0
-    }
-}
-
-/// Print one result line; returns whether it passed.
+/// Print one result line (the library's [`Report`] format); returns whether it passed.
 pub fn report(label: &str, s: &ErrStats, atol: f32, rtol: f32) -> bool {
-    let ok = s.ok();
-    eprintln!(
-        "{} {label:<48} max_abs {:.3e}  max_rel {:.3e}  (tol |a-b| <= {atol:.0e} + {rtol:.0e}|b|, worst {:.2} of tol{})",
-        if ok { "ok  " } else { "FAIL" },
-        s.max_abs,
-        s.max_rel,
-        s.worst_ratio,
-        if s.nonfinite > 0 { format!(", {} non-finite", s.nonfinite) } else { String::new() }
-    );
-    ok
+    let r = Report { label: label.to_string(), stats: *s, tol: Tolerance::new(atol, rtol) };
+    eprintln!("{r}");
+    r.ok()
 }
 
 /// Render a small synthetic BOP dataset into a fresh temp folder for a test.

@@ -1,0 +1,145 @@
+//! Reference views: selection (SPEC 7), crops (SPEC 3), proxy pointmaps (SPEC 4)
+//! and the encoded set reused for every query.
+
+use glam::DVec3;
+use image::RgbImage;
+
+use super::error::{input_error, Context, Result};
+use super::options::EstimatorOptions;
+use crate::geometry::{
+    crop_image, proxy_pointmap, select_views, CropBox, FpsStart, Intrinsics, Pose, ProxyBox, ProxyKind,
+};
+use crate::model::ReferenceSet;
+
+/// A posed reference view held in memory.
+#[derive(Clone, Debug)]
+pub struct ReferenceView {
+    pub image: RgbImage,
+    /// Full-image intrinsics.
+    pub k: Intrinsics,
+    /// Object-to-camera pose, metres.
+    pub pose: Pose,
+    /// Optional 2D box (x, y, w, h); without it the crop is the box of the
+    /// projected proxy corners (SPEC 3).
+    pub bbox: Option<[f64; 4]>,
+}
+
+/// A reference view before its image is loaded (for [`Estimator::build_references_with`](super::Estimator::build_references_with)).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReferenceCandidate {
+    pub k: Intrinsics,
+    pub pose: Pose,
+    pub bbox: Option<[f64; 4]>,
+}
+
+impl From<&crate::data::RefView> for ReferenceCandidate {
+    fn from(v: &crate::data::RefView) -> Self {
+        ReferenceCandidate { k: v.k, pose: v.pose, bbox: v.bbox }
+    }
+}
+
+/// One selected, cropped reference view.
+#[derive(Clone, Debug)]
+pub struct EncodedView {
+    /// Index of the view in the list given to the builder.
+    pub source_index: usize,
+    pub crop: CropBox,
+    /// The crop camera `K'`.
+    pub k: Intrinsics,
+    pub pose: Pose,
+    /// The `N x N` crop (for figures).
+    pub image: RgbImage,
+    /// Pixels of the crop covered by the proxy pointmap.
+    pub pointmap_pixels: usize,
+}
+
+/// A reference set encoded once on the GPU, reused for every query of the object.
+pub struct EncodedReferences {
+    pub proxy: ProxyBox,
+    pub kind: ProxyKind,
+    /// The selected views, in selection order.
+    pub views: Vec<EncodedView>,
+    /// Wall time of cropping, rendering and encoding, milliseconds.
+    pub encode_ms: f64,
+    pub(crate) set: ReferenceSet,
+}
+
+impl EncodedReferences {
+    /// The network's cached reference memory.
+    pub fn reference_set(&self) -> &ReferenceSet {
+        &self.set
+    }
+}
+
+impl std::fmt::Debug for EncodedReferences {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EncodedReferences")
+            .field("proxy", &self.proxy)
+            .field("kind", &self.kind)
+            .field("views", &self.views.len())
+            .field("encode_ms", &self.encode_ms)
+            .finish()
+    }
+}
+
+/// FPS view selection about the proxy centre, first view drawn with `seed` (SPEC 7).
+pub fn select_reference_views(poses: &[Pose], proxy: &ProxyBox, k: usize, seed: u64) -> Result<Vec<usize>> {
+    select_views(poses, DVec3::from_array(proxy.centre), k, FpsStart::Seeded(seed))
+        .context(|| "selecting reference views".to_string())
+}
+
+/// A selected reference view, cropped, with its proxy pointmap (CPU work only).
+#[derive(Clone, Debug)]
+pub struct PreparedReference {
+    pub view: EncodedView,
+    /// Proxy pointmap coordinates in the crop camera, `[3, N, N]`, 0 off the proxy.
+    pub pointmap: Vec<f32>,
+}
+
+/// Select `opts.num_refs` views (SPEC 7), load them with `load(index)`, crop
+/// them to `n x n` (SPEC 3) and render their proxy pointmaps (SPEC 4). The
+/// CPU half of [`Estimator::build_references_with`](super::Estimator::build_references_with); no GPU needed.
+pub fn prepare_references(
+    opts: &EstimatorOptions,
+    candidates: &[ReferenceCandidate],
+    proxy: &ProxyBox,
+    kind: ProxyKind,
+    n: usize,
+    mut load: impl FnMut(usize) -> Result<RgbImage>,
+) -> Result<Vec<PreparedReference>> {
+    if candidates.is_empty() {
+        return Err(input_error("references", "no reference views given"));
+    }
+    let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
+    let chosen = select_reference_views(&poses, proxy, opts.num_refs, opts.seed)?;
+    let mut out = Vec::with_capacity(chosen.len());
+    for i in chosen {
+        let image = load(i)?;
+        out.push(prepare_reference(i, &image, &candidates[i], proxy, kind, opts.crop_scale, n)?);
+    }
+    Ok(out)
+}
+
+/// Crop one reference view and render its proxy pointmap in the crop camera.
+fn prepare_reference(
+    index: usize,
+    image: &RgbImage,
+    view: &ReferenceCandidate,
+    proxy: &ProxyBox,
+    kind: ProxyKind,
+    scale: f64,
+    n: usize,
+) -> Result<PreparedReference> {
+    let what = || format!("reference view {index}");
+    let crop = match view.bbox {
+        Some(b) => CropBox::from_bbox(b, scale),
+        None => CropBox::for_proxy(&view.k, &view.pose, proxy, scale),
+    }
+    .context(what)?;
+    let k = crop.intrinsics(&view.k, n);
+    let pm = proxy_pointmap(proxy, kind, &k, &view.pose, n).context(what)?;
+    let crop_img = crop_image(image, &crop, n).context(what)?;
+    let pointmap_pixels = pm.valid_count();
+    let view = EncodedView { source_index: index, crop, k, pose: view.pose, image: crop_img, pointmap_pixels };
+    Ok(PreparedReference { view, pointmap: pm.coords })
+}
