@@ -13,12 +13,12 @@ use mfos::estimator::{Estimator, EstimatorOptions, Query};
 use mfos::geometry::{rotation_error_deg, translation_error};
 use mfos::model::{Checkpoint, Mfos};
 
-/// Stated bounds (measured with the shipped weights, stage 3 = the photo
-/// fine-tune, on lavapipe: query 0 3.73 deg / 1.79 cm, query 1 18.38 deg /
-/// 3.99 cm; see demo/MODEL.md). Query 0 is the `estimate` demo's query and
-/// must be "close" by the demo's verdict (15 deg / 3 cm). Query 1 was 11.83
-/// deg / 2.95 cm with the synthetic-only stage 2; the fine-tune that made
-/// real captures work moved it to 18.4 deg, and its bound with it.
+/// Stated bounds (measured with the shipped weights, stage 4 = real captures,
+/// on lavapipe: query 0 2.54 deg / 0.60 cm, query 1 19.49 deg / 4.16 cm; see
+/// demo/MODEL.md). Query 0 is the `estimate` demo's query and must be "close"
+/// by the demo's verdict (15 deg / 3 cm). Query 1 was 11.83 deg / 2.95 cm with
+/// the synthetic-only stage 2; the real-photograph fine-tunes moved it to
+/// 18.4 (stage 3) and 19.5 deg, and its bound with it.
 const MAX_ROT_DEG: [f64; 2] = [15.0, 25.0];
 const MAX_TRANS_CM: [f64; 2] = [2.5, 5.0];
 
@@ -26,11 +26,12 @@ const MAX_TRANS_CM: [f64; 2] = [2.5, 5.0];
 /// pose, and the third best rotation error stays under this (measured with
 /// the shipped weights: see `shipped_weights_on_a_real_capture`'s output and
 /// demo/MODEL.md; a regression guard, not the bar of the real-photograph issue).
-/// Measured: all 6 posed, errors 5.3, 9.3, 10.5, 13.6, 14.7, 16.7 deg, ADD(S)-0.1d
-/// 50 %; the synthetic-only stage-2 weights gave no pose on 5 of 16 of these
-/// frames and a median of 23 deg.
+/// Measured (stage 4): all 6 posed, errors 7.5, 8.6, 10.2, 11.1, 15.1, 18.4 deg,
+/// ADD(S)-0.1d 66.7 % (stage 3: 5.3, 9.3, 10.5, 13.6, 14.7, 16.7 deg, 50 %); the
+/// synthetic-only stage-2 weights gave no pose on 5 of 16 of these frames and
+/// a median of 23 deg.
 const REAL_CAPTURE_MIN_POSED: usize = 5;
-const REAL_CAPTURE_MAX_3RD_ROT_DEG: f64 = 15.0;
+const REAL_CAPTURE_MAX_3RD_ROT_DEG: f64 = 12.5;
 
 #[test]
 fn shipped_weights_estimate_the_demo_queries() {

@@ -364,18 +364,8 @@ def main(argv=None) -> int:
         src.rng.bit_generator.state = state["src_rng"]
         print(f"resumed from {last} at step {step}", flush=True)
 
-    def frac(i):
-        f = i / args.steps
-        if args.schedule_by_time and args.max_minutes:
-            f = max(f, (time.time() - t_start) / (60 * args.max_minutes))
-        return min(1.0, f)
-
     def lr_at(i):
-        if i < args.warmup:
-            return args.lr * (i + 1) / args.warmup
-        w = args.warmup / args.steps
-        f = min(1.0, max(0.0, (frac(i) - w) / max(1e-9, 1 - w)))
-        return args.min_lr + 0.5 * (args.lr - args.min_lr) * (1 + math.cos(math.pi * f))
+        return train.cosine_lr(args, i, t_start)
 
     def save():
         tmp = last.with_suffix(".tmp")

@@ -423,6 +423,24 @@ def plot_curve(log_path: Path, out: Path):
 # Main
 # --------------------------------------------------------------------------
 
+def run_fraction(args, step: int, t_start: float) -> float:
+    """How far a run is, 0..1: by steps, or by wall time when it is scheduled
+    by time (`--schedule-by-time --max-minutes`), whichever is further."""
+    f = step / args.steps
+    if args.schedule_by_time and args.max_minutes:
+        f = max(f, (time.time() - t_start) / (60 * args.max_minutes))
+    return min(1.0, f)
+
+
+def cosine_lr(args, step: int, t_start: float) -> float:
+    """Linear warmup over `--warmup` steps, then cosine from `--lr` to `--min-lr`."""
+    if step < args.warmup:
+        return args.lr * (step + 1) / args.warmup
+    w = args.warmup / args.steps
+    f = min(1.0, max(0.0, (run_fraction(args, step, t_start) - w) / max(1e-9, 1 - w)))
+    return args.min_lr + 0.5 * (args.lr - args.min_lr) * (1 + math.cos(math.pi * f))
+
+
 def load_pool(folders: List[str]) -> List[td.ObjectViews]:
     """Training objects of every folder, in order. `FOLDER*N` repeats a folder's
     objects N times in the pool (loaded once), so a small source such as a few
@@ -570,17 +588,10 @@ def main(argv=None) -> int:
     log = open(run / "log.jsonl", "a")
 
     def progress_frac(i):
-        f = i / args.steps
-        if args.schedule_by_time and args.max_minutes:
-            f = max(f, (time.time() - t_start) / (60 * args.max_minutes))
-        return min(1.0, f)
+        return run_fraction(args, i, t_start)
 
     def lr_at(i):
-        if i < args.warmup:
-            return args.lr * (i + 1) / args.warmup
-        w = args.warmup / args.steps
-        f = min(1.0, max(0.0, (progress_frac(i) - w) / max(1e-9, 1 - w)))
-        return args.min_lr + 0.5 * (args.lr - args.min_lr) * (1 + math.cos(math.pi * f))
+        return cosine_lr(args, i, t_start)
 
     def do_val(i):
         nonlocal best
