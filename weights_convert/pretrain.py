@@ -281,7 +281,8 @@ def plot_curve(log_path: Path, out: Path):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", nargs="*", default=[], help="multi-view BOP folders (synth renders, imported captures)")
+    ap.add_argument("--data", nargs="*", default=[],
+                    help="multi-view BOP folders (synth renders, imported captures); FOLDER*N as in train.py")
     ap.add_argument("--photos", help="the shared data folder (backgrounds/bsds500, textures/dtd, textures/polyhaven)")
     ap.add_argument("--max-photos", type=int, default=0)
     ap.add_argument("--p-views", type=float, default=0.5, help="share of view pairs when both sources exist")
@@ -319,18 +320,14 @@ def main(argv=None) -> int:
     if state:
         model.load_state_dict(state["model"])
     elif args.init:
-        if args.init.endswith(".safetensors"):
-            from safetensors.torch import load_file
-            model.load_state_dict({k: v.float() for k, v in load_file(args.init).items()})
-        else:
-            model.load_state_dict(torch.load(args.init, map_location="cpu", weights_only=False)["model"])
+        train.load_init(model, args.init)
     head = XvcHead(cfg)
     if state:
         head.load_state_dict(state["xvc"])
     model.train()
 
     t0 = time.time()
-    objs = [o for d in args.data for o in td.load_bop(d, splits=("train", "test"))]
+    objs = train.load_pool(args.data)
     photos = load_photos(list_photos(Path(args.photos), args.max_photos)) if args.photos else []
     if args.photos and not photos:
         raise SystemExit(f"--photos {args.photos}: no JPEG/PNG under {', '.join(PHOTO_DIRS)}")
@@ -346,10 +343,7 @@ def main(argv=None) -> int:
     val_keep, val_hidden = random_keep(args.val_pairs, cfg.num_tokens, args.mask_ratio, torch.Generator().manual_seed(7))
 
     params = list(model.named_parameters()) + [("xvc." + k, v) for k, v in head.named_parameters()]
-    decay = [p for nm, p in params if p.dim() >= 2 and "mask_token" not in nm]
-    no_decay = [p for nm, p in params if p.dim() < 2 or "mask_token" in nm]
-    opt = torch.optim.AdamW([{"params": decay, "weight_decay": args.wd}, {"params": no_decay, "weight_decay": 0.0}],
-                            lr=args.lr, betas=(0.9, 0.95))
+    opt = train.adamw(params, args.lr, args.wd, no_decay=lambda nm, p: p.dim() < 2 or "mask_token" in nm)
     gen = torch.Generator().manual_seed(args.seed)
     step, t_start = 0, time.time()
     if state:

@@ -423,6 +423,27 @@ def plot_curve(log_path: Path, out: Path):
 # Main
 # --------------------------------------------------------------------------
 
+def load_init(model: torch.nn.Module, path: str) -> dict:
+    """Load MFOS weights from a `.safetensors` file or a run's `.pt` (its
+    "model"); returns the rest of the `.pt` state ({} for safetensors)."""
+    if path.endswith(".safetensors"):
+        from safetensors.torch import load_file
+        model.load_state_dict({k: v.float() for k, v in load_file(path).items()})
+        return {}
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    model.load_state_dict(state["model"])
+    return state
+
+
+def adamw(named_params, lr: float, wd: float, no_decay=lambda name, p: p.dim() < 2):
+    """AdamW (0.9, 0.95) with weight decay on the matrices only (`no_decay`
+    picks the parameters without it: biases and norms by default)."""
+    decay = [p for nm, p in named_params if not no_decay(nm, p)]
+    rest = [p for nm, p in named_params if no_decay(nm, p)]
+    return torch.optim.AdamW([{"params": decay, "weight_decay": wd}, {"params": rest, "weight_decay": 0.0}],
+                             lr=lr, betas=(0.9, 0.95))
+
+
 def run_fraction(args, step: int, t_start: float) -> float:
     """How far a run is, 0..1: by steps, or by wall time when it is scheduled
     by time (`--schedule-by-time --max-minutes`), whichever is further."""
@@ -537,16 +558,9 @@ def main(argv=None) -> int:
     if state:
         model.load_state_dict(state["model"])
     elif args.init:
-        if args.init.endswith(".safetensors"):
-            from safetensors.torch import load_file
-            sd = {k: v.float() for k, v in load_file(args.init).items()}
-        else:
-            init_state = torch.load(args.init, map_location="cpu", weights_only=False)
-            sd = init_state["model"]
-            # A run's .pt also holds the auxiliary head: keep it, so its loss
-            # does not restart from random and push on the encoder.
-            init_aux = init_state.get("aux")
-        model.load_state_dict(sd)
+        # A run's .pt also holds the auxiliary head: keep it, so its loss
+        # does not restart from random and push on the encoder.
+        init_aux = load_init(model, args.init).get("aux")
     model.to(device).train()
     nparam = sum(p.numel() for p in model.parameters())
 
@@ -560,10 +574,7 @@ def main(argv=None) -> int:
         aux.load_state_dict(init_aux)
     aux.to(device)
     params = list(model.named_parameters()) + [("aux." + k, v) for k, v in aux.named_parameters()]
-    decay = [p for nm, p in params if p.dim() >= 2]
-    no_decay = [p for nm, p in params if p.dim() < 2]
-    opt = torch.optim.AdamW([{"params": decay, "weight_decay": args.wd}, {"params": no_decay, "weight_decay": 0.0}],
-                            lr=args.lr, betas=(0.9, 0.95))
+    opt = adamw(params, args.lr, args.wd)
     if state:
         opt.load_state_dict(state["opt"])
 
