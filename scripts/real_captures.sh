@@ -16,11 +16,15 @@
 #   fox             NVlabs/instant-ngp                @ abe236ee00cf90cfca6e36e65c00435d5b21f50a
 #   figurine_dark   5697526/NeRF-TensoRF              @ a0b42d4b70c0a595748106c58cd2d8d0915b2bed
 #   mold_gold_cape  vork/moldGoldCape                 @ c7ef1f0f2a7c2ec5ea7fa3fb43a01ed56fc5216b  (validation only)
-# Usage: bash scripts/real_captures.sh SRC OUT   (default OUT ~/.cache/mfos/data/real_train)
+# Usage: bash scripts/real_captures.sh SRC [OUT] [VAL]
+#   OUT: training views (default ~/.cache/mfos/data/real_train); VAL: the validation capture
+#   as the evaluation imports captures, every 4th frame from the 3rd a query (default
+#   ~/.cache/mfos/data/real_val; model selection and tau_min in demo/MODEL.md use it)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SRC=$(realpath "${1:?folder of the clones}")
 OUT=${2:-$HOME/.cache/mfos/data/real_train}
+VAL=${3:-$HOME/.cache/mfos/data/real_val}
 STAGE="$OUT/.stage"
 PY=${MFOS_PYTHON:-$HOME/.cache/mfos/venv/bin/python}
 cargo build -q --release --example capture
@@ -55,4 +59,8 @@ for name in computer_mouse office_chair cat_plush juice_box fox figurine_dark mo
     ./target/release/examples/capture import "$STAGE/$name" --out "$OUT/$name/refset.json" --max-side 512 \
         --every 2 --bop "$OUT/$name/bop" | grep -E "^(capture|frames|box|mask|cover|time)"
 done
+echo "== mold_gold_cape (validation split)"
+rm -rf "${VAL:?}/mold_gold_cape"
+./target/release/examples/capture import "$STAGE/mold_gold_cape" --out "$VAL/mold_gold_cape/refset.json" \
+    --max-side 512 --every 4 --offset 2 --bop "$VAL/mold_gold_cape/bop" --no-figure | grep -E "^(frames|box|time)"
 echo "check the boxes by eye: $OUT/*/refset_box.png"
