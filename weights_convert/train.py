@@ -32,6 +32,7 @@ is the paper's network unchanged.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -45,6 +46,7 @@ import torch
 import torch.nn.functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import augment  # noqa: E402
 import mfos_ref as ref  # noqa: E402
 import train_data as td  # noqa: E402
 
@@ -91,18 +93,36 @@ class Sampler:
     """Builds training batches from in-memory views, with the inference crops
     for references and jittered crops for queries."""
 
-    def __init__(self, objs: List[td.ObjectViews], n: int, seed: int):
+    def __init__(self, objs: List[td.ObjectViews], n: int, seed: int,
+                 aug: Optional[augment.AugmentConfig] = None, p_loose: float = 0.0):
+        """`aug`: phone-capture augmentation (queries: all ops; references:
+        the photometric ones, their pointmap is the estimator's); `p_loose`:
+        share of queries cropped from a loose user box."""
         self.objs, self.n = objs, n
         self.rng = np.random.default_rng(seed)
         self.dirs = [o.view_dirs() for o in objs]
+        self.aug, self.p_loose = aug, p_loose
+        if aug is not None:
+            self.ref_aug = dataclasses.replace(aug, p_distort=0.0, p_trunc=0.0)
 
     def _query_crop(self, ov, v):
         r = self.rng
         x, y, w, h = ov.bbox[v]
-        side = r.uniform(1.1, 1.4) * max(w, h)
-        cx = x + 0.5 * w + r.uniform(-0.08, 0.08) * side
-        cy = y + 0.5 * h + r.uniform(-0.08, 0.08) * side
+        if r.random() < self.p_loose:
+            # A user's box: 0.85-1.6x the object, its centre off by up to 15 %.
+            side = r.uniform(0.85, 1.6) * 1.2 * max(w, h)
+            cx = x + 0.5 * w + r.uniform(-0.15, 0.15) * side
+            cy = y + 0.5 * h + r.uniform(-0.15, 0.15) * side
+        else:
+            side = r.uniform(1.1, 1.4) * max(w, h)
+            cx = x + 0.5 * w + r.uniform(-0.08, 0.08) * side
+            cy = y + 0.5 * h + r.uniform(-0.08, 0.08) * side
         return td.CropBox(cx - 0.5 * side, cy - 0.5 * side, side)
+
+    def _aug(self, cfg):
+        if cfg is None:
+            return None
+        return lambda img, pm, mask: augment.augment(img, pm, mask, self.rng, cfg)
 
     def batch(self, b: int, k: int, q: int, p_copy: float, p_near: float) -> Dict[str, np.ndarray]:
         r, n = self.rng, self.n
@@ -126,11 +146,12 @@ class Sampler:
                     if near not in refs:
                         refs[i] = near
             r.shuffle(refs)
+            raug, qaug = self._aug(self.aug and self.ref_aug), self._aug(self.aug)
             for v in refs:
-                img, pm, mask, _ = td.reference_input(ov, v, n)
+                img, pm, mask, _ = td.reference_input(ov, v, n, raug)
                 out["r_img"].append(img), out["r_pm"].append(pm), out["r_mask"].append(mask)
             for v in qv:
-                img, pm, mask, _ = td.query_input(ov, int(v), n, self._query_crop(ov, int(v)))
+                img, pm, mask, _ = td.query_input(ov, int(v), n, self._query_crop(ov, int(v)), qaug)
                 out["q_img"].append(img), out["q_pm"].append(pm), out["q_mask"].append(mask)
         res = {key: np.stack(val) for key, val in out.items()}
         for key, per in (("q", q), ("r", k)):
@@ -524,6 +545,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--augment", type=float, default=0.0,
+                    help="phone-capture augmentation (augment.py): its probabilities times this (0: off, 1: defaults)")
+    ap.add_argument("--loose-box", type=float, default=0.0,
+                    help="share of queries cropped from a loose user box (size 0.85-1.6x, centre +-15 %%)")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--max-minutes", type=float, default=0, help="stop (and save) after this wall time")
     ap.add_argument("--log-every", type=int, default=25)
@@ -587,7 +612,8 @@ def main(argv=None) -> int:
           f"val: {len(val_objs)} objects{'' if have_cv2() else ' (no OpenCV: no PnP in validation)'}; loaded in {time.time() - t0:.1f} s", flush=True)
     print(f"model: {nparam / 1e6:.2f}M parameters, config {cfg.to_json()}", flush=True)
 
-    sampler = Sampler(objs, cfg.img_size, args.seed)
+    aug = augment.AugmentConfig.scaled(args.augment) if args.augment > 0 else None
+    sampler = Sampler(objs, cfg.img_size, args.seed, aug, args.loose_box)
     step, best = 0, None
     if state:
         step, best = state["step"], state["best"]

@@ -251,21 +251,29 @@ def fps(dirs: np.ndarray, k: int, start: int) -> List[int]:
 # Inference-time inputs of one view (what the Rust estimator feeds the network)
 # --------------------------------------------------------------------------
 
-def reference_input(ov: ObjectViews, v: int, n: int):
-    """-> (image CHW f32, pointmap CHW f32, mask, crop K) of reference view v."""
+def reference_input(ov: ObjectViews, v: int, n: int, aug=None):
+    """-> (image CHW f32, pointmap CHW f32, mask, crop K) of reference view v.
+    `aug(img_u8, pm, mask) -> (img_u8, pm, mask)`: training augmentation of
+    the crop (None: exactly the estimator's input)."""
     crop = CropBox.for_proxy(ov.K[v], ov.R[v], ov.t[v], ov.centre, ov.size)
     kc = crop.intrinsics(ov.K[v], n)
     pm, mask = cuboid_pointmap(kc, ov.R[v], ov.t[v], ov.centre, ov.size, n)
-    return normalize_chw(crop_image(ov.images[v], crop, n)), pm, mask, kc
+    img = crop_image(ov.images[v], crop, n)
+    if aug is not None:
+        img, pm, mask = aug(img, pm, mask)
+    return normalize_chw(img), pm, mask, kc
 
 
-def query_input(ov: ObjectViews, v: int, n: int, crop: Optional[CropBox] = None):
+def query_input(ov: ObjectViews, v: int, n: int, crop: Optional[CropBox] = None, aug=None):
     """-> (image CHW f32, target pointmap CHW f32, mask, crop K); crop defaults
-    to the estimator's: bbox_obj scaled by 1.2."""
+    to the estimator's: bbox_obj scaled by 1.2. `aug` as in reference_input."""
     crop = crop or CropBox.from_bbox(ov.bbox[v])
     kc = crop.intrinsics(ov.K[v], n)
     pm, mask = cuboid_pointmap(kc, ov.R[v], ov.t[v], ov.centre, ov.size, n)
-    return normalize_chw(crop_image(ov.images[v], crop, n)), pm, mask, kc
+    img = crop_image(ov.images[v], crop, n)
+    if aug is not None:
+        img, pm, mask = aug(img, pm, mask)
+    return normalize_chw(img), pm, mask, kc
 
 
 def write_fixture(dataset_root, out_path, n: int = 64, views=((1, 0), (1, 3)), with_images: bool = False) -> None:
