@@ -78,21 +78,27 @@ struct Args {
     /// Output figure.
     #[arg(long, default_value = "out/estimate.png")]
     out: PathBuf,
-    /// Reference views kept by farthest-point sampling.
-    #[arg(long, default_value_t = 16)]
-    num_refs: usize,
+    /// Reference views kept by farthest-point sampling; default 16.
+    #[arg(long)]
+    num_refs: Option<usize>,
     /// Storage of the weight matrices: auto (f16 for an f16 checkpoint on an
-    /// adapter with SHADER_F16) | f32 | f16.
-    #[arg(long, default_value = "auto")]
-    weight_precision: mfos::model::WeightPrecision,
-    /// Confidence threshold tau_min.
-    #[arg(long, default_value_t = mfos::estimator::DEFAULT_TAU_MIN)]
-    tau_min: f32,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// adapter with SHADER_F16; the default) | f32 | f16.
+    #[arg(long)]
+    weight_precision: Option<mfos::model::WeightPrecision>,
+    /// Confidence threshold tau_min; default the estimator's (DEFAULT_TAU_MIN).
+    #[arg(long)]
+    tau_min: Option<f32>,
+    /// Seed of view selection, sampling and RANSAC; default 0.
+    #[arg(long)]
+    seed: Option<u64>,
     /// Levenberg-Marquardt polish after RANSAC.
     #[arg(long)]
     lm: bool,
+    /// Estimator options as JSON (`EstimatorOptions` fields, snake_case, any
+    /// subset, e.g. '{"max_points": 512, "ransac": {"threshold_px": 8}}');
+    /// the flags above override it.
+    #[arg(long)]
+    options: Option<String>,
     /// Proxy kind for BOP references (a refset file names its own).
     #[arg(long, value_enum, default_value_t = Kind::Cuboid)]
     proxy_kind: Kind,
@@ -216,16 +222,19 @@ fn bop_query(ds: &BopDataset, split: &str, scene: u32, obj: u32, im_id: u32, vis
 
 // ---------------------------------------------------------------- running
 
-fn options(a: &Args) -> EstimatorOptions {
-    let mut o = EstimatorOptions {
-        num_refs: a.num_refs,
-        tau_min: a.tau_min,
-        seed: a.seed,
-        weight_precision: a.weight_precision,
-        ..Default::default()
+/// The estimator options: `--options` JSON, then the flags given.
+fn options(a: &Args) -> AnyResult<EstimatorOptions> {
+    let mut o = match &a.options {
+        Some(json) => EstimatorOptions::from_json(json)?,
+        None => EstimatorOptions::default(),
     };
-    o.ransac.refine_lm = a.lm;
-    o
+    o.num_refs = a.num_refs.unwrap_or(o.num_refs);
+    o.tau_min = a.tau_min.unwrap_or(o.tau_min);
+    o.seed = a.seed.unwrap_or(o.seed);
+    o.weight_precision = a.weight_precision.unwrap_or(o.weight_precision);
+    o.ransac.refine_lm |= a.lm;
+    o.validate()?;
+    Ok(o)
 }
 
 fn run(a: &Args) -> AnyResult<()> {
@@ -265,7 +274,7 @@ fn run(a: &Args) -> AnyResult<()> {
             }
         }
     };
-    let opts = options(a);
+    let opts = options(a)?;
     let (report, figure) = if a.oracle {
         let gt = query.gt.ok_or("--oracle needs the ground-truth pose: use a BOP query (--bop-image)")?;
         let n = a.img_size;
@@ -485,6 +494,7 @@ fn write_demo(root: &Path) -> AnyResult<()> {
         ply_format: PlyFormat::BinaryLittleEndian,
         style: SynthStyle::Rich,
         npy: Default::default(),
+        sequence: false,
     };
     for sub in ["train", "test", "models", "refsets"] {
         let _ = std::fs::remove_dir_all(root.join(sub));

@@ -22,8 +22,8 @@ use mfos::estimator::eval::{
     evaluate_journaled, markdown, merge_reports, BoxSource, EvalConfig, EvalReport, Journal, Method, Row, Shard,
     SplitMode,
 };
-use mfos::estimator::{Estimator, EstimatorOptions, DEFAULT_TAU_MIN};
-use mfos::geometry::{ProxyKind, DEFAULT_CROP_SCALE};
+use mfos::estimator::{Estimator, EstimatorOptions};
+use mfos::geometry::ProxyKind;
 
 #[derive(Parser, Debug)]
 #[command(about = "MFOS evaluation on a BOP-format dataset (references: --ref-split or every n-th image)")]
@@ -45,15 +45,20 @@ struct Args {
     /// Object ids (comma separated); default all.
     #[arg(long, value_delimiter = ',')]
     obj: Vec<u32>,
-    /// Reference views per object (farthest-point sampling).
-    #[arg(long, default_value_t = 16)]
-    k: usize,
+    /// Reference views per object (farthest-point sampling); default 16.
+    #[arg(long)]
+    k: Option<usize>,
     /// Ground-truth box to crop queries around.
     #[arg(long = "box", value_enum, default_value_t = GtBox::Obj)]
     gt_box: GtBox,
     /// BOP detections file instead of ground-truth boxes.
     #[arg(long)]
     boxes: Option<PathBuf>,
+    /// Loose user boxes: `bbox_obj` with both sides scaled by a factor in
+    /// [MIN, MAX] and the centre moved by up to SHIFT of the box per axis,
+    /// seeded by --seed per query, e.g. 0.7,1.5,0.25.
+    #[arg(long, value_name = "MIN,MAX,SHIFT", value_delimiter = ',', conflicts_with = "boxes")]
+    jitter_box: Vec<f64>,
     /// Network weights.
     #[arg(long, conflicts_with = "oracle")]
     weights: Option<PathBuf>,
@@ -68,13 +73,20 @@ struct Args {
     /// oracle on the same queries and print one table of their mean rows.
     #[arg(long, requires = "weights")]
     compare: bool,
-    #[arg(long, default_value_t = DEFAULT_TAU_MIN)]
-    tau_min: f32,
-    /// RANSAC inlier threshold in crop pixels.
-    #[arg(long, default_value_t = 5.0)]
-    ransac_px: f64,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// Confidence threshold; default the estimator's (DEFAULT_TAU_MIN).
+    #[arg(long)]
+    tau_min: Option<f32>,
+    /// RANSAC inlier threshold in crop pixels; default 5.
+    #[arg(long)]
+    ransac_px: Option<f64>,
+    /// Seed of view selection, sampling and RANSAC; default 0.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Estimator options as JSON (`EstimatorOptions` fields, snake_case, any
+    /// subset, e.g. '{"max_points": 512, "ransac": {"refine_lm": true}}');
+    /// the flags above override it.
+    #[arg(long)]
+    options: Option<String>,
     /// Crop side of the oracle (the network uses its own).
     #[arg(long, default_value_t = 224)]
     img_size: usize,
@@ -162,7 +174,21 @@ fn run(a: &Args) -> AnyResult<()> {
     Ok(())
 }
 
-fn config(a: &Args, dataset: &Path, img_size: usize) -> EvalConfig {
+/// The estimator options: `--options` JSON, then the flags given.
+fn options(a: &Args) -> AnyResult<EstimatorOptions> {
+    let mut o = match &a.options {
+        Some(json) => EstimatorOptions::from_json(json)?,
+        None => EstimatorOptions::default(),
+    };
+    o.num_refs = a.k.unwrap_or(o.num_refs);
+    o.tau_min = a.tau_min.unwrap_or(o.tau_min);
+    o.ransac.threshold_px = a.ransac_px.unwrap_or(o.ransac.threshold_px);
+    o.seed = a.seed.unwrap_or(o.seed);
+    o.validate()?;
+    Ok(o)
+}
+
+fn config(a: &Args, dataset: &Path, opts: &EstimatorOptions, img_size: usize) -> EvalConfig {
     EvalConfig {
         dataset: dataset.to_path_buf(),
         split: match a.every {
@@ -172,6 +198,12 @@ fn config(a: &Args, dataset: &Path, img_size: usize) -> EvalConfig {
         objects: a.obj.clone(),
         boxes: match (&a.boxes, a.gt_box) {
             (Some(p), _) => BoxSource::Detections(p.clone()),
+            (None, _) if a.jitter_box.len() == 3 => BoxSource::Jittered {
+                scale_min: a.jitter_box[0],
+                scale_max: a.jitter_box[1],
+                shift: a.jitter_box[2],
+                seed: opts.seed,
+            },
             (None, GtBox::Obj) => BoxSource::Obj,
             (None, GtBox::Visib) => BoxSource::Visib,
         },
@@ -180,11 +212,7 @@ fn config(a: &Args, dataset: &Path, img_size: usize) -> EvalConfig {
             (None, Some(Baseline::NearestRef)) => "nearest-ref".into(),
             (None, None) => "oracle".into(),
         },
-        num_refs: a.k,
-        tau_min: a.tau_min,
-        ransac_px: a.ransac_px,
-        crop_scale: DEFAULT_CROP_SCALE,
-        seed: a.seed,
+        options: opts.clone(),
         img_size,
         proxy_kind: match a.proxy_kind {
             Kind::Cuboid => ProxyKind::Cuboid,
@@ -200,25 +228,27 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
         return Err("--every must be at least 1".into());
     }
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+    let opts = options(a)?;
+    if !a.jitter_box.is_empty() && a.jitter_box.len() != 3 {
+        return Err(format!("--jitter-box: expected MIN,MAX,SHIFT, got {} numbers", a.jitter_box.len()).into());
+    }
+    if let [lo, hi, shift] = a.jitter_box[..] {
+        if !(lo > 0.0 && hi >= lo && shift >= 0.0 && hi.is_finite() && shift.is_finite()) {
+            return Err(format!("--jitter-box {lo},{hi},{shift}: need 0 < MIN <= MAX and SHIFT >= 0").into());
+        }
+    }
     let estimator = match (&a.weights, a.oracle || a.baseline.is_some()) {
         (Some(w), _) => {
             eprintln!("starting the GPU...");
             let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
             eprintln!("device: {}", gpu.describe());
-            let opts = EstimatorOptions {
-                num_refs: a.k,
-                tau_min: a.tau_min,
-                seed: a.seed,
-                ransac: mfos::geometry::RansacOptions { threshold_px: a.ransac_px, ..Default::default() },
-                ..Default::default()
-            };
-            Some(Estimator::from_checkpoint(&gpu, w, opts)?)
+            Some(Estimator::from_checkpoint(&gpu, w, opts.clone())?)
         }
         (None, true) => None,
         (None, false) => return Err("give --weights FILE, --oracle or --baseline nearest-ref".into()),
     };
     let img_size = estimator.as_ref().map_or(a.img_size, |e| e.img_size());
-    let cfg = config(a, dataset, img_size);
+    let cfg = config(a, dataset, &opts, img_size);
     let method = match (&estimator, a.baseline) {
         (Some(e), _) => Method::Network(e),
         (None, Some(Baseline::NearestRef)) => Method::NearestRef,

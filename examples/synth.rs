@@ -52,6 +52,10 @@ struct Args {
     /// The shared data folder for --style photo (textures/dtd, textures/polyhaven, objects/ycb, backgrounds/bsds500).
     #[arg(long, default_value = "../shared/data")]
     photo_data: std::path::PathBuf,
+    /// The queries (test split) follow one smooth camera path around the
+    /// object in image order, like a video (for `estimate --track`).
+    #[arg(long)]
+    sequence: bool,
     /// Print only the summary line, not one line per object.
     #[arg(long)]
     quiet: bool,
@@ -63,6 +67,8 @@ enum Style {
     Rich,
     /// Rich shapes with photo textures, real photo backgrounds and camera defects (needs --photo-data).
     Photo,
+    /// The YCB scans (objects/ycb of --photo-data) with their photo textures, photo's backgrounds and defects.
+    Scan,
 }
 
 fn main() {
@@ -81,8 +87,10 @@ fn main() {
             Style::Classic => SynthStyle::Classic,
             Style::Rich => SynthStyle::Rich,
             Style::Photo => SynthStyle::Photo,
+            Style::Scan => SynthStyle::Scan,
         },
         npy: if a.npy { NpyImages::Only } else { NpyImages::No },
+        sequence: a.sequence,
     };
     let bar = ProgressBar::new((cfg.objects * cfg.views) as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} images {elapsed_precise} eta {eta}") {
@@ -90,7 +98,7 @@ fn main() {
     }
     let start = Instant::now();
     let assets = match cfg.style {
-        SynthStyle::Photo => match PhotoAssets::from_shared(&a.photo_data) {
+        SynthStyle::Photo | SynthStyle::Scan => match PhotoAssets::from_shared(&a.photo_data) {
             Ok(x) => Some(x),
             Err(e) => {
                 eprintln!("synth: photo assets from {}: {}", a.photo_data.display(), mfos::error_chain(&e));

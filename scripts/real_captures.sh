@@ -15,6 +15,13 @@
 #   juice_box       Scodive/Data                      @ 4495a8acc3893532bf724c6b2b9945cb5beb9ae1
 #   fox             NVlabs/instant-ngp                @ abe236ee00cf90cfca6e36e65c00435d5b21f50a
 #   figurine_dark   5697526/NeRF-TensoRF              @ a0b42d4b70c0a595748106c58cd2d8d0915b2bed
+#   ultraman_figure Caesar-xxx/NERF                   @ 83a215123e375ab72eb3d2e5c0243e116bdfe74c
+#   coke_can        akristoffersen/Scene2Mesh         @ bb684d598e92d051d3b771bd2114a0c6ff7f5115
+#   wooden_bird     Michael-Yi-Rong/NeRF-Pytorch      @ fb41dff28cbc4eef1683e3dff3cd2e46bcde800e
+#   gum_pack        akristoffersen/Scene2Mesh         @ bb684d598e92d051d3b771bd2114a0c6ff7f5115  (real_scene_data/gum)
+#   potted_plant    lvllvl/NeRF                       @ 3b6aec04f821cc5686fc40174aebfed7d182fcb9
+#   codenames_tray  RugvedMavidipalli/hardtopointout  @ df039474d3f92f6e53c54b776168fa8196a373a7
+#   fake_plant_hs   DragonPG2000/nerfstudio           @ 3ff0342cde2a58304215cc35af98d00a97043f30
 #   mold_gold_cape  vork/moldGoldCape                 @ c7ef1f0f2a7c2ec5ea7fa3fb43a01ed56fc5216b  (validation only)
 # Usage: bash scripts/real_captures.sh SRC [OUT] [VAL]
 #   OUT: training views (default ~/.cache/mfos/data/real_train); VAL: the validation capture
@@ -53,11 +60,79 @@ Path(sys.argv[2]).write_text(json.dumps(d, indent=1))
 print(f"fox: {len(d['frames'])} frames with images")
 EOF
 
-for name in computer_mouse office_chair cat_plush juice_box fox figurine_dark mold_gold_cape; do
+stage ultraman_figure; link ultraman_figure/custom_data/images ultraman_figure/images
+cp "$SRC/ultraman_figure/custom_data/transforms.json" "$STAGE/ultraman_figure/"
+# The coke can's transforms name its frames ./train/...: the same file pointing at images/.
+stage coke_can; link coke_can/real_scene_data/coke/train coke_can/images
+sed 's|"./train/|"./images/|' "$SRC/coke_can/real_scene_data/coke/transforms_train.json" > "$STAGE/coke_can/transforms.json"
+stage wooden_bird; link wooden_bird/images wooden_bird/images; link wooden_bird/sparse/0 wooden_bird/sparse/0
+
+# gum_pack: transforms name frames ./train/...: the same file pointing at images/
+stage gum_pack; link gum_pack/real_scene_data/gum/train gum_pack/images
+sed 's|"./train/|"./images/|' "$SRC/gum_pack/real_scene_data/gum/transforms_train.json" > "$STAGE/gum_pack/transforms.json"
+# codenames_tray: root transforms.json names ./data/myimages/N.jpg
+stage codenames_tray; link codenames_tray/data/myimages codenames_tray/images
+sed 's|"./data/myimages/|"./images/|' "$SRC/codenames_tray/transforms.json" > "$STAGE/codenames_tray/transforms.json"
+# fake_plant_hs: c2w rotations are scaled by 0.2103: make them rotations
+stage fake_plant_hs; link fake_plant_hs/images fake_plant_hs/images
+"$PY" - "$SRC/fake_plant_hs/transforms.json" "$STAGE/fake_plant_hs/transforms.json" <<'EOF'
+import json, math, sys
+d = json.load(open(sys.argv[1]))
+for f in d["frames"]:
+    m = f["transform_matrix"]
+    for c in range(3):
+        s = math.sqrt(sum(m[r][c] ** 2 for r in range(3)))
+        for r in range(3):
+            m[r][c] /= s
+    f.pop("hyperspectral_file_path", None)
+json.dump(d, open(sys.argv[2], "w"), indent=1)
+EOF
+# potted_plant: images.bin is not in the repo; transforms.json holds OpenCV-axes c2w
+# ([R^T | -R^T t], equal to sparse/0/frames.txt): invert to a COLMAP text model.
+stage potted_plant; link potted_plant/data/raw potted_plant/images; mkdir -p "$STAGE/potted_plant/sparse/0"
+cp "$SRC/potted_plant/data/colmap_output/sparse/0/cameras.txt" "$STAGE/potted_plant/sparse/0/"
+: > "$STAGE/potted_plant/sparse/0/points3D.txt"
+"$PY" - "$SRC/potted_plant/data/colmap_output/transforms.json" "$STAGE/potted_plant/sparse/0/images.txt" <<'EOF'
+import json, math, os, sys
+d = json.load(open(sys.argv[1]))
+def quat(R):
+    t = R[0][0] + R[1][1] + R[2][2]
+    if t > 0:
+        s = math.sqrt(t + 1) * 2
+        return [0.25 * s, (R[2][1] - R[1][2]) / s, (R[0][2] - R[2][0]) / s, (R[1][0] - R[0][1]) / s]
+    i = max(range(3), key=lambda k: R[k][k]); j, k = (i + 1) % 3, (i + 2) % 3
+    s = math.sqrt(1 + R[i][i] - R[j][j] - R[k][k]) * 2
+    q = [0.0] * 4
+    q[0] = (R[k][j] - R[j][k]) / s; q[1 + i] = 0.25 * s
+    q[1 + j] = (R[j][i] + R[i][j]) / s; q[1 + k] = (R[k][i] + R[i][k]) / s
+    return q
+with open(sys.argv[2], "w") as o:
+    for n, f in enumerate(d["frames"], 1):
+        m = f["transform_matrix"]
+        R = [[m[j][i] for j in range(3)] for i in range(3)]          # world -> camera
+        t = [-sum(R[i][k] * m[k][3] for k in range(3)) for i in range(3)]
+        q = quat(R); q = [-a for a in q] if q[0] < 0 else q
+        o.write("%d %r %r %r %r %r %r %r 1 %s\n\n" % (n, *q, *t, os.path.basename(f["file_path"])))
+EOF
+
+# Boxes fitted by eye where the automatic one is wrong (centre, size, rotation
+# in degrees; checked on refset_box.png): the ultraman's cut off the head, the
+# coke can's and the gum pack's were tilted, the potted plant's loose, the fake
+# plant's covered the turntable and its marker cubes.
+declare -A BOX=(
+    [ultraman_figure]=-0.041786,0.093207,0.2,0.62,1.3,3.0,0,0,116
+    [coke_can]=1.0176,0.2475,1.387,0.6,0.6,0.98,-11.66,31.82,0
+    [gum_pack]=0.0639,0.2533,-0.2914,1.7,1.6,2.8,-10.89,7.06,0
+    [potted_plant]=-0.0206,0.5858,1.1496,1.55,1.3,2.1,-151.802109,-2.360018,-167.092828
+    [fake_plant_hs]=0.01,0.03,0.07,0.8,0.8,0.95,0,0,0
+)
+for name in computer_mouse office_chair cat_plush juice_box fox figurine_dark ultraman_figure coke_can wooden_bird \
+    gum_pack potted_plant codenames_tray fake_plant_hs mold_gold_cape; do
     echo "== $name"
     rm -rf "${OUT:?}/$name"
+    box=(); [ -n "${BOX[$name]:-}" ] && box=(--box "${BOX[$name]}")
     ./target/release/examples/capture import "$STAGE/$name" --out "$OUT/$name/refset.json" --max-side 512 \
-        --every 2 --bop "$OUT/$name/bop" | grep -E "^(capture|frames|box|mask|cover|time)"
+        --every 2 --bop "$OUT/$name/bop" "${box[@]}" | grep -E "^(capture|frames|box|mask|cover|time)"
 done
 echo "== mold_gold_cape (validation split)"
 rm -rf "${VAL:?}/mold_gold_cape"

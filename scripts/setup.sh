@@ -3,8 +3,9 @@
 #   - Mesa lavapipe (software Vulkan) so wgpu finds an adapter without a GPU,
 #   - the wasm32 Rust target (the library must build for WebGPU) and, for the
 #     tests, the Windows and macOS targets (test.sh checks those builds),
-#   - for the tests only: Chromium, wasm-bindgen-cli (the version in Cargo.lock)
-#     and playwright-core, for scripts/webgpu_test.sh,
+#   - for the tests only: Chromium, wasm-bindgen (tools/wasm-bindgen: the
+#     Cargo.lock version, from its own committed lock file) and playwright-core,
+#     for scripts/webgpu_test.sh,
 #   - a Python venv with torch, numpy, safetensors, OpenCV, pytest, maturin, kept outside
 #     the clone (torch is ~5 GB) in $MFOS_VENV (default ~/.cache/mfos/venv).
 # Usage: bash scripts/setup.sh [--no-python]

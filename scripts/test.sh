@@ -4,6 +4,14 @@
 # WebGPU run in headless Chromium.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Wall time per step, printed at the end (also when a step fails).
+STEP="setup (scripts/setup.sh)" STEP_T0=$SECONDS TIMES=()
+step() {
+    TIMES+=("$(printf '%6ds  %s' $((SECONDS - STEP_T0)) "$STEP")")
+    STEP=$1 STEP_T0=$SECONDS
+    echo "== $1"
+}
+trap 'step "(end)" >/dev/null; printf "%s\n" "== test.sh step times (s), total $SECONDS s" "${TIMES[@]}"' EXIT
 bash scripts/setup.sh
 
 export MFOS_PYTHON=${MFOS_PYTHON:-${MFOS_VENV:-$HOME/.cache/mfos/venv}/bin/python}
@@ -15,23 +23,23 @@ export LP_NUM_THREADS=${LP_NUM_THREADS:-2}
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp/xdg-runtime-$(id -u)}
 mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"
 
-echo "== style: rustfmt (rustfmt.toml) and clippy with warnings as errors (native, Python binding, wasm)"
+step "style: rustfmt (rustfmt.toml) and clippy with warnings as errors (native, Python binding, wasm)"
 cargo fmt --all --check
 cargo clippy -q --release --all-targets -- -D warnings
 PYO3_PYTHON="$MFOS_PYTHON" cargo clippy -q --release -p mfos-python -- -D warnings
 cargo clippy -q --release -p mfos-web --target wasm32-unknown-unknown -- -D warnings
 
-echo "== goldens (base-width and ViT-B kernel cases into tests/golden/generated/)"
+step "goldens (base-width and ViT-B kernel cases into tests/golden/generated/)"
 "$MFOS_PYTHON" weights_convert/make_goldens.py --large --out-dir tests/golden
 
-echo "== Python tests"
+step "Python tests"
 "$MFOS_PYTHON" -m pytest -q weights_convert/tests
 
-echo "== Rust tests (release profile, shared with the examples so nothing compiles twice)"
+step "Rust tests (release profile, shared with the examples so nothing compiles twice)"
 # --show-output: every conformance test prints the max error it measured.
 cargo test --release -- --test-threads=2 --show-output
 
-echo "== Python package python/ (maturin into the venv, reusing the release build above) and its tests"
+step "Python package python/ (maturin into the venv, reusing the release build above) and its tests"
 # PYO3_PYTHON: the interpreter pyo3's build script configures for (abi3 wheel).
 export PYO3_PYTHON="$MFOS_PYTHON"
 mkdir -p out
@@ -49,16 +57,16 @@ fi
 "$MFOS_PYTHON" -m pytest -q python/tests -s
 "$MFOS_PYTHON" python/examples/estimate.py --out out/python_estimate.png
 
-echo "== wasm32 build of the library and its JavaScript API crate web/ (release: the WebGPU test below reuses it)"
+step "wasm32 build of the library and its JavaScript API crate web/ (release: the WebGPU test below reuses it)"
 cargo build --release -p mfos-web --target wasm32-unknown-unknown
 
-echo "== the Windows (DX12, Vulkan, GL) and macOS (Metal) builds compile"
+step "the Windows (DX12, Vulkan, GL) and macOS (Metal) builds compile"
 # cargo check only: no linker or SDK needed. The targets' std comes from rustup.
 for target in x86_64-pc-windows-msvc aarch64-apple-darwin; do
     cargo check -q --lib --target "$target"
 done
 
-echo "== WebGPU in headless Chromium"
+step "WebGPU in headless Chromium"
 # examples/webgpu_smoke.rs as wasm in Chromium's SwiftShader WebGPU: kernels vs a
 # CPU reference and the tiny network vs the goldens (about 2 min cold, 10 s warm);
 # then the web app (web/) against the native estimate (about 4 min).

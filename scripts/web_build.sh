@@ -3,19 +3,13 @@
 # then wasm-bindgen --target web into web/pkg/ (mfos_web.js, mfos_web.d.ts,
 # mfos_web_bg.wasm). Serve the repository root and open /web/:
 #   bash scripts/web_build.sh && python3 -m http.server 8000   # http://localhost:8000/web/
-# Needs the wasm32 target and wasm-bindgen-cli at the Cargo.lock version
-# (bash scripts/setup.sh installs both).
+# Needs the wasm32 target (bash scripts/setup.sh adds it); wasm-bindgen is
+# the repository's pinned tool (scripts/wasm_bindgen.sh builds it once).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$HOME/.cargo/bin:$PATH"
-WB_VERSION=$(awk '/^name = "wasm-bindgen"$/ { getline; gsub(/[^0-9.]/, ""); print; exit }' Cargo.lock)
-if [ "$(wasm-bindgen --version 2>/dev/null | awk '{print $2}')" != "$WB_VERSION" ]; then
-    echo "web_build: wasm-bindgen $WB_VERSION is needed (found: $(wasm-bindgen --version 2>/dev/null || echo none));" \
-        "run bash scripts/setup.sh" >&2
-    exit 1
-fi
 echo "web_build: cargo build --release -p mfos-web --target wasm32-unknown-unknown"
 cargo build -q --release -p mfos-web --target wasm32-unknown-unknown
-wasm-bindgen --target web --out-dir web/pkg --out-name mfos_web \
+bash scripts/wasm_bindgen.sh --out-dir web/pkg --out-name mfos_web \
     "${CARGO_TARGET_DIR:-target}/wasm32-unknown-unknown/release/mfos_web.wasm"
 echo "web_build: web/pkg/ ($(du -sh web/pkg/mfos_web_bg.wasm | cut -f1) wasm)"

@@ -5,8 +5,9 @@
 #     the goldens (prints its JSON result; fails unless `ok` is true);
 #  2. the web app web/ (scripts/web_build.sh): the demo pose against the native
 #     `estimate` example, the box overlay on the canvas (screenshot in
-#     out/web_app.png), and the error texts for a malformed reference set and a
-#     corrupt weights file (scripts/webgpu/app_drive.mjs).
+#     out/web_app.png), the error texts for a malformed reference set, a
+#     corrupt weights file and bad options, and the options' round trip
+#     (scripts/webgpu/app_drive.mjs).
 #
 # Usage: bash scripts/webgpu_test.sh [--install-only]
 # Env: WEBGPU_TEST_TIMEOUT (seconds a page step may take, default 300),
@@ -32,15 +33,6 @@ if ! command -v node >/dev/null || ! command -v npm >/dev/null; then
     $SUDO apt-get update -qq
     DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq nodejs npm >/dev/null
 fi
-# wasm-bindgen-cli must match the wasm-bindgen crate in Cargo.lock exactly.
-WB_VERSION=$(awk '/^name = "wasm-bindgen"$/ { getline; gsub(/[^0-9.]/, ""); print; exit }' Cargo.lock)
-if [ "$(wasm-bindgen --version 2>/dev/null | awk '{print $2}')" != "$WB_VERSION" ]; then
-    echo "webgpu_test: installing wasm-bindgen-cli $WB_VERSION into ~/.cargo/bin"
-    # --locked first; its lock file can name a dependency release the registry no
-    # longer serves (seen: webpki-roots 1.0.11), then resolve afresh.
-    cargo install -q --locked wasm-bindgen-cli --version "=$WB_VERSION" ||
-        cargo install -q wasm-bindgen-cli --version "=$WB_VERSION"
-fi
 if [ ! -f "$NODE_DIR/node_modules/playwright-core/package.json" ] ||
     ! grep -q "\"version\": \"$PLAYWRIGHT_VERSION\"" "$NODE_DIR/node_modules/playwright-core/package.json"; then
     echo "webgpu_test: installing playwright-core $PLAYWRIGHT_VERSION into $NODE_DIR"
@@ -50,6 +42,8 @@ fi
 if ! rustup target list --installed 2>/dev/null | grep -q wasm32-unknown-unknown; then
     rustup target add wasm32-unknown-unknown
 fi
+# wasm-bindgen at the Cargo.lock version, from the repository's pinned tool.
+bash scripts/wasm_bindgen.sh --build-only
 [ "${1:-}" = "--install-only" ] && exit 0
 
 # --- build --------------------------------------------------------------------
@@ -63,7 +57,7 @@ cleanup() {
     rm -rf "$SITE" "$PROFILE"
 }
 trap cleanup EXIT
-wasm-bindgen --target web --no-typescript --out-dir "$SITE" --out-name webgpu_smoke \
+bash scripts/wasm_bindgen.sh --no-typescript --out-dir "$SITE" --out-name webgpu_smoke \
     "${CARGO_TARGET_DIR:-target}/wasm32-unknown-unknown/release/examples/webgpu_smoke.wasm"
 cp scripts/webgpu/index.html "$SITE/"
 cp tests/golden/tiny.safetensors tests/golden/tiny_io.safetensors "$SITE/"

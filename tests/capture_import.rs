@@ -14,8 +14,8 @@ use std::path::{Path, PathBuf};
 
 use mfos::capture::{import, BoxSource, ImportOptions, ImportReport, Role};
 use mfos::data::capture::{Capture, CaptureFormat};
-use mfos::estimator::eval::{evaluate, BoxSource as EvalBox, EvalConfig, SplitMode};
-use mfos::geometry::ProxyKind;
+use mfos::estimator::eval::{evaluate, EvalConfig, SplitMode};
+use mfos::estimator::EstimatorOptions;
 
 fn captures() -> Option<PathBuf> {
     let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/captures");
@@ -58,21 +58,8 @@ fn import_and_oracle(name: &str, opts: ImportOptions) -> (ImportReport, f64, f64
         report.mask_coverage(),
         report.notes
     );
-    let cfg = EvalConfig {
-        dataset: bop,
-        split: SplitMode::Splits { references: "train".into(), queries: "test".into() },
-        objects: Vec::new(),
-        boxes: EvalBox::Obj,
-        method: "oracle".into(),
-        num_refs: 16,
-        tau_min: mfos::estimator::DEFAULT_TAU_MIN,
-        ransac_px: 5.0,
-        crop_scale: mfos::geometry::DEFAULT_CROP_SCALE,
-        seed: 0,
-        img_size: 64,
-        proxy_kind: ProxyKind::Cuboid,
-        max_queries: None,
-    };
+    let split = SplitMode::Splits { references: "train".into(), queries: "test".into() };
+    let cfg = EvalConfig::new(bop, split, "oracle", EstimatorOptions::default(), 64);
     let r = pollster::block_on(evaluate(&cfg, None, None, |_, _| {})).unwrap_or_else(|e| panic!("{name}: {e}"));
     let m = &r.summary.mean;
     eprintln!(

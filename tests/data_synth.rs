@@ -257,3 +257,92 @@ fn photo_style_draws_real_photos_deterministically() {
     }
     assert!(distinct_backgrounds.len() >= 8, "backgrounds: {distinct_backgrounds:?}");
 }
+
+/// The OBJ reader of the scan style: fan triangulation, one vertex per
+/// (position, UV) pair, area-weighted normals shared across a UV seam,
+/// negative indices, and errors that name the file and line.
+#[test]
+fn obj_scans_are_read_with_uvs_and_smooth_normals() {
+    use mfos::data::synth::load_obj;
+    let d = tmp_dir("obj");
+    std::fs::create_dir_all(&d).unwrap();
+    image::RgbImage::from_pixel(4, 4, image::Rgb([200, 10, 10])).save(d.join("tex.png")).unwrap();
+    std::fs::write(d.join("m.mtl"), "newmtl m\nmap_Kd tex.png\n").unwrap();
+    // A unit square (a quad: two triangles) and a second quad folded up along
+    // x = 1, sharing the edge's positions but not its UVs (a seam).
+    let obj = "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 1 0 1\nv 1 1 1\n\
+               vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvt 0.5 0\nvt 0.5 1\nvt 1 0.5\nvt 1 0.75\n\
+               f 1/1 2/2 3/3 4/4\nf 2/5 -1/8 3/6\nf 2/5 5/7 -1/8\n";
+    std::fs::write(d.join("m.obj"), obj).unwrap();
+    let m = load_obj(&d.join("m.obj")).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(m.triangles.len(), 4);
+    assert_eq!(m.vertices.len(), 4 + 4, "the seam's positions 2 and 3 are split by their UVs");
+    assert_eq!((m.texture.width(), *m.texture.get_pixel(1, 1)), (4, image::Rgb([200, 10, 10])));
+    // Positions 2 (1,0,0) appear twice (two UVs) with the same, averaged normal.
+    let at = |p: glam::DVec3| (0..m.vertices.len()).filter(|&i| m.vertices[i] == p).collect::<Vec<_>>();
+    let seam = at(glam::DVec3::new(1.0, 0.0, 0.0));
+    assert_eq!(seam.len(), 2);
+    assert_eq!(m.normals[seam[0]], m.normals[seam[1]]);
+    let n = m.normals[seam[0]];
+    assert!((n.length() - 1.0).abs() < 1e-12 && n.z.abs() > 0.1 && n.x.abs() > 0.1, "between the faces: {n}");
+    // Errors name the line.
+    std::fs::write(d.join("bad.obj"), "mtllib m.mtl\nv 0 0 0\nvt 0 0\nf 1/1 2/1 1/1\n").unwrap();
+    let e = load_obj(&d.join("bad.obj")).unwrap_err().to_string();
+    assert!(e.contains("bad.obj") && e.contains("line 4") && e.contains("vertex index 2"), "{e}");
+    std::fs::write(d.join("nouv.obj"), "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    let e = load_obj(&d.join("nouv.obj")).unwrap_err().to_string();
+    assert!(e.contains("line 5") && e.contains("texture coordinate"), "{e}");
+}
+
+/// The scan style: the YCB scans of ../shared/data rendered with their
+/// atlases; object i is scan (i - 1) % 10, the object's pixels carry the
+/// atlas's colours (not the procedural noise), and a seed gives the same bytes.
+#[test]
+fn scan_style_renders_the_ycb_scans() {
+    use mfos::data::synth::{generate_with, PhotoAssets, SynthStyle};
+    let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    let cfg = SynthConfig { style: SynthStyle::Scan, objects: 2, views: 3, refs: 2, ..small(13) };
+    let e = generate(&tmp_dir("scan_none"), &cfg, |_, _| {}).unwrap_err().to_string();
+    assert!(e.contains("scan style"), "{e}");
+    if !shared.join("objects/ycb").is_dir() {
+        assert!(std::env::var_os("CI").is_none(), "../shared/data missing (CI is set: nothing may be skipped)");
+        return;
+    }
+    let assets = PhotoAssets::from_shared(&shared).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(assets.scans.len(), 10, "{assets:?}");
+    let (a, b) = (tmp_dir("scan_a"), tmp_dir("scan_b"));
+    let s = generate_with(&a, &cfg, Some(&assets), |_, _| {}).unwrap();
+    generate_with(&b, &cfg, Some(&assets), |_, _| {}).unwrap();
+    assert!(s.objects.iter().all(|o| o.1 == Shape::Scan), "{:?}", s.objects);
+    let ds = BopDataset::open(&a).unwrap();
+    for obj in ds.object_ids() {
+        // The model is the scan: its box is the mesh's (metres).
+        let m = &assets.scans[(obj as usize - 1) % 10];
+        let (lo, hi) = m
+            .vertices
+            .iter()
+            .fold((glam::DVec3::splat(1e9), glam::DVec3::splat(-1e9)), |(l, h), v| (l.min(*v), h.max(*v)));
+        let info = ds.model_info(obj).unwrap();
+        let ext = hi - lo;
+        assert!((info.size[0] - ext.x).abs() < 1e-5 && (info.size[2] - ext.z).abs() < 1e-5, "{obj}: {info:?} vs {ext}");
+        for split in ["train", "test"] {
+            for e in ds.open_scene(split, obj).unwrap().images() {
+                let img = load_rgb(&e.rgb_path).unwrap();
+                assert!(
+                    img == load_rgb(b.join(e.rgb_path.strip_prefix(&a).unwrap())).unwrap(),
+                    "same seed, same image"
+                );
+                let mask = image::open(
+                    e.rgb_path.to_string_lossy().replace("/rgb/", "/mask_visib/").replace(".png", "_000000.png"),
+                )
+                .unwrap()
+                .to_luma8();
+                let on: Vec<_> = img.pixels().zip(mask.pixels()).filter(|(_, m)| m[0] > 0).map(|(p, _)| p.0).collect();
+                assert!(on.len() > 200, "{}: {} object pixels", e.rgb_path.display(), on.len());
+                // An atlas has colour structure: many distinct colours on the object.
+                let distinct: std::collections::HashSet<_> = on.iter().map(|p| p.map(|c| c / 16)).collect();
+                assert!(distinct.len() > 20, "{}: {} distinct colours", e.rgb_path.display(), distinct.len());
+            }
+        }
+    }
+}

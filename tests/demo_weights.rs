@@ -13,12 +13,12 @@ use mfos::estimator::{Estimator, EstimatorOptions, Query};
 use mfos::geometry::{rotation_error_deg, translation_error};
 use mfos::model::{Checkpoint, Mfos};
 
-/// Stated bounds (measured with the shipped weights, stage 4 = real captures,
-/// on lavapipe: query 0 2.54 deg / 0.60 cm, query 1 19.49 deg / 4.16 cm; see
-/// demo/MODEL.md). Query 0 is the `estimate` demo's query and must be "close"
-/// by the demo's verdict (15 deg / 3 cm). Query 1 was 11.83 deg / 2.95 cm with
-/// the synthetic-only stage 2; the real-photograph fine-tunes moved it to
-/// 18.4 (stage 3) and 19.5 deg, and its bound with it.
+/// Stated bounds (measured with the shipped weights, stage 5 = the average of
+/// stages 4 and 5, on lavapipe: query 0 5.57 deg / 2.12 cm, query 1 15.31 deg /
+/// 3.45 cm; see demo/MODEL.md). Query 0 is the `estimate` demo's query and
+/// must be "close" by the demo's verdict (15 deg / 3 cm). Query 1 was 11.83
+/// deg / 2.95 cm with the synthetic-only stage 2; the real-photograph
+/// fine-tunes moved it to 18.4 (stage 3), 19.5 (stage 4) and 15.3 deg.
 const MAX_ROT_DEG: [f64; 2] = [15.0, 25.0];
 const MAX_TRANS_CM: [f64; 2] = [2.5, 5.0];
 
@@ -26,8 +26,9 @@ const MAX_TRANS_CM: [f64; 2] = [2.5, 5.0];
 /// pose, and the third best rotation error stays under this (measured with
 /// the shipped weights: see `shipped_weights_on_a_real_capture`'s output and
 /// demo/MODEL.md; a regression guard, not the bar of the real-photograph issue).
-/// Measured (stage 4): all 6 posed, errors 7.5, 8.6, 10.2, 11.1, 15.1, 18.4 deg,
-/// ADD(S)-0.1d 66.7 % (stage 3: 5.3, 9.3, 10.5, 13.6, 14.7, 16.7 deg, 50 %); the
+/// Measured (stage 5, shipped): all 6 posed, errors 6.3, 7.2, 7.8, 8.9, 13.0,
+/// 18.2 deg, ADD(S)-0.1d 83.3 % (stage 4: 7.5, 8.6, 10.2, 11.1, 15.1, 18.4 deg,
+/// 66.7 %; stage 3: 5.3, 9.3, 10.5, 13.6, 14.7, 16.7 deg, 50 %); the
 /// synthetic-only stage-2 weights gave no pose on 5 of 16 of these frames and
 /// a median of 23 deg.
 const REAL_CAPTURE_MIN_POSED: usize = 5;
@@ -79,7 +80,7 @@ fn shipped_weights_estimate_the_demo_queries() {
 #[test]
 fn shipped_weights_on_a_real_capture() {
     use mfos::capture::{import, ImportOptions};
-    use mfos::estimator::eval::{evaluate, BoxSource, EvalConfig, SplitMode};
+    use mfos::estimator::eval::{evaluate, EvalConfig, SplitMode};
     let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
     let capture = repo.join("../shared/data/captures/ethiopian_head");
     if !capture.is_dir() {
@@ -93,21 +94,9 @@ fn shipped_weights_on_a_real_capture() {
     let weights = repo.join("demo/mfos_demo.safetensors");
     let ckpt = Checkpoint::from_file(&weights).unwrap_or_else(|e| panic!("{}: {e}", weights.display()));
     let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
-    let cfg = EvalConfig {
-        dataset: out.join("bop"),
-        split: SplitMode::Splits { references: "train".into(), queries: "test".into() },
-        objects: Vec::new(),
-        boxes: BoxSource::Obj,
-        method: weights.to_string_lossy().into_owned(),
-        num_refs: 16,
-        tau_min: mfos::estimator::DEFAULT_TAU_MIN,
-        ransac_px: 5.0,
-        crop_scale: mfos::geometry::DEFAULT_CROP_SCALE,
-        seed: 0,
-        img_size: est.img_size(),
-        proxy_kind: mfos::geometry::ProxyKind::Cuboid,
-        max_queries: Some(6),
-    };
+    let split = SplitMode::Splits { references: "train".into(), queries: "test".into() };
+    let method = weights.to_string_lossy().into_owned();
+    let cfg = EvalConfig { max_queries: Some(6), ..EvalConfig::for_estimator(out.join("bop"), split, method, &est) };
     let r = pollster::block_on(evaluate(&cfg, Some(&est), None, |_, _| {})).unwrap_or_else(|e| panic!("{e}"));
     let mut rot: Vec<f64> =
         r.records.iter().map(|q| q.metrics.as_ref().map_or(f64::INFINITY, |m| m.rotation_error_deg)).collect();
@@ -125,4 +114,63 @@ fn shipped_weights_on_a_real_capture() {
     assert!(posed >= REAL_CAPTURE_MIN_POSED, "{posed} of 6 queries got a pose");
     assert!(rot[2] <= REAL_CAPTURE_MAX_3RD_ROT_DEG, "3rd best rotation error {:.1} deg", rot[2]);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Re-cropping (EstimatorOptions::recrop_rounds) does what it says: from a
+/// loose box (1.5x the object, centre off by 20 % of the box on both axes),
+/// one round crops again around the proxy box projected at the first pose,
+/// and its result is exactly the estimate of that box; without rounds nothing
+/// changes. (Whether it helps is measured on the synthetic test set, see
+/// demo/MODEL.md; it prints how far each crop is from the ideal one.)
+#[test]
+fn recropping_estimates_again_around_the_projected_box() {
+    use mfos::estimator::projected_proxy_box;
+    use mfos::geometry::CropBox;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
+    let ckpt = Checkpoint::from_file(&root.join("mfos_demo.safetensors")).unwrap_or_else(|e| panic!("{e}"));
+    let opts = |rounds| EstimatorOptions { recrop_rounds: rounds, recrop_tolerance: 0.0, ..Default::default() };
+    let plain = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), opts(0)).unwrap();
+    let recrop = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), opts(1)).unwrap();
+    let set = RefSet::load(root.join("refsets/obj_000001.json")).unwrap();
+    let refs = recrop.references_from_refset(&set).unwrap();
+    let ds = BopDataset::open(&root).unwrap();
+    let views = object_views(&ds, "test", 1).unwrap();
+    let images: Vec<_> = views.iter().map(|v| load_rgb(&v.rgb_path).unwrap()).collect();
+    let loose = |b: [f64; 4]| {
+        let [x, y, w, h] = b;
+        let (cx, cy) = (x + 0.7 * w, y + 0.3 * h);
+        [cx - 0.75 * w, cy - 0.75 * h, 1.5 * w, 1.5 * h]
+    };
+    let queries: Vec<Query<'_>> = views
+        .iter()
+        .zip(&images)
+        .map(|(v, img)| Query { image: img, k: v.k, bbox: loose(v.bbox_obj.unwrap()) })
+        .collect();
+    let a = pollster::block_on(plain.estimate(&refs, &queries)).unwrap();
+    let b = pollster::block_on(recrop.estimate(&refs, &queries)).unwrap();
+    let dist = |c: &CropBox, d: &CropBox| {
+        let (dx, dy) = (c.x0 + 0.5 * c.side - d.x0 - 0.5 * d.side, c.y0 + 0.5 * c.side - d.y0 - 0.5 * d.side);
+        dx.abs().max(dy.abs()).max((c.side - d.side).abs()) / d.side
+    };
+    for (i, ((ea, eb), v)) in a.iter().zip(&b).zip(&views).enumerate() {
+        assert_eq!(ea.recrops, 0);
+        let p0 = ea.pose().expect("the demo queries get a pose from the loose box");
+        assert_eq!(eb.recrops, 1, "query {i}: one round");
+        // The round's box is the proxy box projected at the first pose...
+        let bbox = projected_proxy_box(&v.k, p0, &refs.proxy).unwrap();
+        let want = CropBox::from_bbox(bbox, plain.options().crop_scale).unwrap();
+        assert_eq!(eb.crop.unwrap().crop, want, "query {i}");
+        // ...and its result is that box's estimate, bit for bit.
+        let direct = pollster::block_on(plain.estimate(&refs, &[Query { bbox, ..queries[i] }])).unwrap();
+        assert_eq!(eb.pose(), direct[0].pose(), "query {i}");
+        let ideal = CropBox::for_proxy(&v.k, &v.pose, &refs.proxy, plain.options().crop_scale).unwrap();
+        let err = |e: &mfos::estimator::Estimate| e.pose().map_or(f64::INFINITY, |p| rotation_error_deg(&v.pose, p));
+        eprintln!(
+            "query {i}: loose crop {:.1} % off the ideal, re-cropped {:.1} % off; rotation error {:.2} -> {:.2} deg",
+            100.0 * dist(&ea.crop.unwrap().crop, &ideal),
+            100.0 * dist(&eb.crop.unwrap().crop, &ideal),
+            err(ea),
+            err(eb)
+        );
+    }
 }

@@ -17,7 +17,6 @@ use mfos::estimator::eval::{
     Shard, SplitMode,
 };
 use mfos::estimator::{Estimator, EstimatorOptions};
-use mfos::geometry::ProxyKind;
 use mfos::model::{Checkpoint, Mfos};
 
 fn dataset(name: &str) -> PathBuf {
@@ -36,21 +35,8 @@ fn mark_symmetric(root: &Path, obj: u32) {
 }
 
 fn config(root: &Path, method: &str) -> EvalConfig {
-    EvalConfig {
-        dataset: root.to_path_buf(),
-        split: SplitMode::Splits { references: "train".into(), queries: "test".into() },
-        objects: Vec::new(),
-        boxes: BoxSource::Obj,
-        method: method.into(),
-        num_refs: 4,
-        tau_min: mfos::estimator::DEFAULT_TAU_MIN,
-        ransac_px: 5.0,
-        crop_scale: mfos::geometry::DEFAULT_CROP_SCALE,
-        seed: 0,
-        img_size: 48,
-        proxy_kind: ProxyKind::Cuboid,
-        max_queries: None,
-    }
+    let split = SplitMode::Splits { references: "train".into(), queries: "test".into() };
+    EvalConfig::new(root, split, method, EstimatorOptions { num_refs: 4, ..Default::default() }, 48)
 }
 
 fn run(cfg: &EvalConfig, est: Option<&Estimator>, shard: Option<Shard>) -> EvalReport {
@@ -122,7 +108,7 @@ fn an_interrupted_evaluation_resumes_to_the_same_report() {
     std::fs::write(&path, format!("{text}{}", &last[..last.len() / 2])).unwrap();
 
     let mut other = cfg.clone();
-    other.tau_min += 0.5;
+    other.options.tau_min += 0.5;
     let e = Journal::resume(&path, &other, None).unwrap_err().to_string();
     assert!(e.contains("another configuration"), "{e}");
 

@@ -25,6 +25,7 @@ fn small_config() -> SynthConfig {
         ply_format: PlyFormat::BinaryLittleEndian,
         style: Default::default(),
         npy: Default::default(),
+        sequence: false,
     }
 }
 

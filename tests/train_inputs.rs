@@ -8,7 +8,8 @@
 //!
 //! Every other training source gets the same check on a pair the Python
 //! tests generate under target/train_inputs/ (they run first in
-//! scripts/test.sh): `photo` (synth --style photo), `capture_nerf_demo` (a
+//! scripts/test.sh): `photo` (synth --style photo), `scan` (synth --style
+//! scan: the YCB scans), `capture_nerf_demo` (a
 //! NeRF capture through the capture import) and `capture_real_milk` (real
 //! photographs, a shared capture imported as the evaluation imports it). Those
 //! sets are JPEG after the import, and JPEG decoders differ by a few grey
@@ -36,7 +37,7 @@ const JPEG_MAX_LEVELS: f32 = 6.0;
 const JPEG_MEAN_LEVELS: f32 = 0.1;
 
 /// The generated pairs CI must have (the Python tests write them).
-const GENERATED: [&str; 3] = ["photo", "capture_nerf_demo", "capture_real_milk"];
+const GENERATED: [&str; 4] = ["photo", "scan", "capture_nerf_demo", "capture_real_milk"];
 
 fn image_from_fixture(fx: &Golden, j: usize) -> RgbImage {
     let a = fx.get(&format!("image{j}"));

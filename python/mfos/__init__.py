@@ -39,8 +39,25 @@ __all__ = ["Estimator", "References", "EstimateResult", "Adapter", "estimate_ora
            "BOX_EDGES", "DEFAULTS", "__version__"]
 __version__ = _native.__version__
 
-#: The Rust ``EstimatorOptions`` defaults (num_refs, tau_min, ransac_px, ...).
-DEFAULTS: Dict[str, Any] = dict(_native.default_options())
+#: The Rust ``EstimatorOptions`` defaults: every option the keyword arguments of
+#: ``Estimator`` and ``estimate_oracle`` take (``ransac`` is a dict of the Rust
+#: ``RansacOptions``: ``threshold_px``, ``max_iterations``, ``refine_lm``, ...).
+DEFAULTS: Dict[str, Any] = json.loads(_native.default_options())
+
+
+def _options_json(options: Mapping[str, Any]) -> str:
+    """Keyword arguments -> the JSON the Rust ``EstimatorOptions`` reads (the
+    one conversion: Rust rejects unknown names and bad values, naming them)."""
+    def plain(x: Any) -> Any:
+        if isinstance(x, np.generic):
+            return x.item()
+        if isinstance(x, np.ndarray):
+            return x.tolist()
+        raise TypeError(f"estimator option value {x!r}: not a number, bool, string or dict")
+    try:
+        return json.dumps(dict(options), default=plain, allow_nan=False)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"estimator options: {e}") from None
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -71,6 +88,11 @@ class EstimateResult:
     reason: Optional[str] = None
     #: the query crop: x0, y0, side (query pixels) and size (the network's crop side)
     crop: Optional[Dict[str, float]] = None
+    #: re-cropping rounds behind the result (option ``recrop_rounds``; 0: the given box's crop)
+    recrops: int = 0
+    #: with ``Estimator.track``: the box the frame was cropped around, and whether it was lost
+    box: Optional[List[float]] = None
+    lost: bool = False
     #: crop, network, pnp, total (the Rust side's wall times) and binding (this call's
     #: wall time minus the Rust total: conversions and the Python/Rust crossing)
     timings_ms: Dict[str, float] = field(default_factory=dict)
@@ -133,27 +155,20 @@ class Estimator:
 
     Args:
         weights_path: safetensors checkpoint (SPEC 5.4), e.g. ``demo/mfos_demo.safetensors``.
-        num_refs: reference views kept by farthest-point sampling of viewing directions.
-        tau_min: keep pixels whose confidence exceeds this.
-        ransac_px: RANSAC inlier threshold in crop pixels.
-        seed: seed of view selection, pixel sampling and RANSAC (same seed, same pose).
         kernels: "auto", "fast" (needs subgroups) or "portable".
-        refine_lm, max_points, crop_scale, ransac_iterations: see the Rust ``EstimatorOptions``.
+        **options: fields of the Rust ``EstimatorOptions`` (``mfos.DEFAULTS`` lists
+            them with their defaults), e.g. ``num_refs=16`` (reference views kept by
+            farthest-point sampling), ``tau_min=1.2`` (keep pixels whose confidence
+            exceeds it), ``seed=0``, ``ransac={"threshold_px": 5.0}`` (RANSAC
+            inlier threshold in crop pixels; the other RANSAC fields keep their
+            defaults). An unknown name or a bad value is a ``ValueError`` naming it.
     """
 
-    def __init__(self, weights_path: PathLike, num_refs: int = DEFAULTS["num_refs"],
-                 tau_min: float = DEFAULTS["tau_min"], ransac_px: float = DEFAULTS["ransac_px"],
-                 seed: int = DEFAULTS["seed"], kernels: str = "auto", *,
-                 refine_lm: bool = DEFAULTS["refine_lm"], max_points: int = DEFAULTS["max_points"],
-                 crop_scale: float = DEFAULTS["crop_scale"],
-                 ransac_iterations: int = DEFAULTS["ransac_iterations"]):
+    def __init__(self, weights_path: PathLike, kernels: str = "auto", **options: Any):
         path = os.fspath(weights_path)
         if not os.path.isfile(path):
             raise FileNotFoundError(f"weights {path}: no such file")
-        self._native = _native.Estimator(path, _count(num_refs, "num_refs"), float(tau_min), float(ransac_px),
-                                         _count(ransac_iterations, "ransac_iterations"), _count(seed, "seed"),
-                                         bool(refine_lm), _count(max_points, "max_points"), float(crop_scale),
-                                         str(kernels))
+        self._native = _native.Estimator(path, _options_json(options), str(kernels))
 
     @property
     def adapter(self) -> Adapter:
@@ -169,6 +184,11 @@ class Estimator:
     def config(self) -> Dict[str, Any]:
         """The checkpoint's network config."""
         return json.loads(self._native.config_json)
+
+    @property
+    def options(self) -> Dict[str, Any]:
+        """The options in use: every field of ``DEFAULTS``, as the Rust estimator holds them."""
+        return json.loads(self._native.options_json)
 
     def __repr__(self) -> str:
         return f"Estimator(img_size={self.img_size}, adapter={self._native.describe!r})"
@@ -246,16 +266,37 @@ class Estimator:
         return out
 
 
+    def track(self, refs: References, frames: Sequence[np.ndarray], K: Any, box: Sequence[float], *,
+              Ks: Optional[Sequence[Any]] = None, bgr: bool = False, **options: Any) -> List[EstimateResult]:
+        """Track the object through ``frames`` (in order; ``K`` for all of them, or ``Ks`` one
+        per frame) from the first frame's ``box``: each next frame is cropped around the proxy box
+        projected at the previous pose. Each result also has ``box`` (the box its frame was
+        cropped around) and ``lost`` (weak or no pose: the next frame keeps the last good
+        box). ``options``: the Rust ``TrackOptions`` (``min_inliers``, ``min_confidence``)."""
+        if not isinstance(refs, References):
+            raise ValueError(f"refs: expected the References from encode_references, got {type(refs).__name__}")
+        frames = list(frames)
+        Ks = list(Ks) if Ks is not None else [K] * len(frames)
+        if len(Ks) != len(frames):
+            raise ValueError(f"frames: {len(frames)} images and {len(Ks)} Ks")
+        imgs = [as_image(f, f"frames[{i}] image", bgr) for i, f in enumerate(frames)]
+        ks = [as_k(k, f"frames[{i}] K") for i, k in enumerate(Ks)]
+        out = []
+        for d in self._native.track(refs._native, imgs, ks, as_box(box, "box"), _options_json(options)):
+            r = EstimateResult._from_native(d)
+            r.box, r.lost = list(d["box"]), bool(d["lost"])
+            out.append(r)
+        return out
+
+
 def estimate_oracle(proxy: Union[References, PathLike, Mapping[str, Any]], image: np.ndarray, K: Any,
                     box: Sequence[float], R_gt: Any, t_gt: Any, *, img_size: int = 224, bgr: bool = False,
-                    tau_min: float = DEFAULTS["tau_min"], ransac_px: float = DEFAULTS["ransac_px"],
-                    seed: int = DEFAULTS["seed"], refine_lm: bool = DEFAULTS["refine_lm"],
-                    max_points: int = DEFAULTS["max_points"], crop_scale: float = DEFAULTS["crop_scale"],
-                    ransac_iterations: int = DEFAULTS["ransac_iterations"]) -> EstimateResult:
+                    **options: Any) -> EstimateResult:
     """The PnP stage fed with the ground-truth proxy pointmap of the query instead of
     the network (no GPU): what a perfect network would give. ``proxy``: a
     ``References``, a reference-set JSON path, or ``{"centre", "size", "kind"}``.
-    The result carries the oracle maps (``coords``, ``conf``)."""
+    The result carries the oracle maps (``coords``, ``conf``). ``options``: as
+    for ``Estimator`` (``num_refs`` does not apply)."""
     if isinstance(proxy, References):
         proxy = proxy.proxy
     elif isinstance(proxy, (str, os.PathLike)):
@@ -270,10 +311,7 @@ def estimate_oracle(proxy: Union[References, PathLike, Mapping[str, Any]], image
     centre, size, kind = _proxy(proxy)
     r, t = as_pose(R_gt, t_gt, "ground truth")
     d = _native.estimate_oracle(centre, size, kind, as_image(image, "query image", bgr), as_k(K, "K"),
-                                as_box(box, "box"), r, t, _count(img_size, "img_size"), float(tau_min),
-                                float(ransac_px), _count(ransac_iterations, "ransac_iterations"),
-                                _count(seed, "seed"), bool(refine_lm), _count(max_points, "max_points"),
-                                float(crop_scale))
+                                as_box(box, "box"), r, t, _count(img_size, "img_size"), _options_json(options))
     return EstimateResult._from_native(d)
 
 

@@ -20,7 +20,7 @@ use mfos::error_chain;
 use mfos::estimator::eval::object_views;
 use mfos::estimator::{self as est, EncodedReferences, Estimate, EstimatorOptions, Query, ReferenceCandidate};
 use mfos::geometry::checks::{check_box, check_intrinsics_matrix, check_rotation, check_size};
-use mfos::geometry::{self as geo, Intrinsics, Pose, ProxyBox, ProxyKind, RansacOptions};
+use mfos::geometry::{self as geo, Intrinsics, Pose, ProxyBox, ProxyKind};
 use mfos::gpu::{Gpu, GpuError, Variant};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
@@ -158,6 +158,7 @@ fn estimate_dict<'py>(py: Python<'py>, e: &Estimate, maps: bool) -> PyResult<Bou
             d.set_item("reason", why.to_string())?;
         }
     }
+    d.set_item("recrops", e.recrops)?;
     if let Some(c) = &e.crop {
         let crop = PyDict::new(py);
         crop.set_item("x0", c.crop.x0)?;
@@ -184,42 +185,17 @@ fn estimate_dict<'py>(py: Python<'py>, e: &Estimate, maps: bool) -> PyResult<Bou
 
 // ---------------------------------------------------------------- options
 
-#[allow(clippy::too_many_arguments)]
-fn options(
-    num_refs: usize,
-    tau_min: f32,
-    ransac_px: f64,
-    ransac_iterations: usize,
-    seed: u64,
-    refine_lm: bool,
-    max_points: usize,
-    crop_scale: f64,
-) -> PyResult<EstimatorOptions> {
-    let d = EstimatorOptions::default();
-    let ransac = RansacOptions { threshold_px: ransac_px, max_iterations: ransac_iterations, refine_lm, ..d.ransac };
-    let o = EstimatorOptions { num_refs, tau_min, ransac, seed, max_points, crop_scale, ..d };
-    // Named as the Python argument first; EstimatorOptions::validate checks it again.
-    if !(ransac_px.is_finite() && ransac_px > 0.0) {
-        return Err(value_err("ransac_px", format!("must be finite and > 0, got {ransac_px}")));
-    }
-    o.validate().map_err(|e| to_py_err(&e))?;
-    Ok(o)
+/// The one conversion of the Python keyword arguments: the package writes
+/// them as JSON, serde reads them into `EstimatorOptions` (unknown names and
+/// bad values are a `ValueError` naming the field).
+fn options(json: &str) -> PyResult<EstimatorOptions> {
+    EstimatorOptions::from_json(json).map_err(|e| to_py_err(&e))
 }
 
-/// The Rust defaults of every option, so the Python signatures show the same values.
+/// The Rust defaults of every option as JSON (`mfos.DEFAULTS`).
 #[pyfunction]
-fn default_options(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
-    let o = EstimatorOptions::default();
-    let d = PyDict::new(py);
-    d.set_item("num_refs", o.num_refs)?;
-    d.set_item("tau_min", o.tau_min)?;
-    d.set_item("ransac_px", o.ransac.threshold_px)?;
-    d.set_item("ransac_iterations", o.ransac.max_iterations)?;
-    d.set_item("seed", o.seed)?;
-    d.set_item("refine_lm", o.ransac.refine_lm)?;
-    d.set_item("max_points", o.max_points)?;
-    d.set_item("crop_scale", o.crop_scale)?;
-    Ok(d)
+fn default_options() -> String {
+    EstimatorOptions::default().to_json().to_string()
 }
 
 // ---------------------------------------------------------------- References
@@ -287,21 +263,8 @@ struct Estimator {
 #[pymethods]
 impl Estimator {
     #[new]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        py: Python<'_>,
-        weights_path: PathBuf,
-        num_refs: usize,
-        tau_min: f32,
-        ransac_px: f64,
-        ransac_iterations: usize,
-        seed: u64,
-        refine_lm: bool,
-        max_points: usize,
-        crop_scale: f64,
-        kernels: &str,
-    ) -> PyResult<Self> {
-        let opts = options(num_refs, tau_min, ransac_px, ransac_iterations, seed, refine_lm, max_points, crop_scale)?;
+    fn new(py: Python<'_>, weights_path: PathBuf, options_json: &str, kernels: &str) -> PyResult<Self> {
+        let opts = options(options_json)?;
         let want = match kernels {
             "auto" => None,
             "fast" => Some(Variant::Fast),
@@ -357,6 +320,12 @@ impl Estimator {
     #[getter]
     fn config_json(&self) -> String {
         self.inner.model().config().to_json()
+    }
+
+    /// The options in use (`EstimatorOptions`) as JSON text.
+    #[getter]
+    fn options_json(&self) -> String {
+        self.inner.options().to_json().to_string()
     }
 
     /// Read a reference-set JSON (SPEC 9) and encode its selected views.
@@ -450,6 +419,46 @@ impl Estimator {
         })?;
         out.iter().map(|e| estimate_dict(py, e, maps)).collect()
     }
+
+    /// Track through frames in order from the first frame's box (`est::Tracker`):
+    /// one estimate dict per frame, with `box` (the box it was cropped around)
+    /// and `lost`. `options_json`: `TrackOptions` as JSON.
+    fn track<'py>(
+        &self,
+        py: Python<'py>,
+        refs: &References,
+        images: Vec<PyReadonlyArray3<'py, u8>>,
+        ks: Vec<Vec<f64>>,
+        first_box: Vec<f64>,
+        options_json: &str,
+    ) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        if ks.len() != images.len() {
+            return Err(value_err("frames", format!("{} images and {} K", images.len(), ks.len())));
+        }
+        let opts = est::TrackOptions::from_json(options_json).map_err(|e| to_py_err(&e))?;
+        let b = bbox(&first_box, "box")?;
+        let mut inputs = Vec::with_capacity(images.len());
+        for (i, (img, k)) in images.iter().zip(&ks).enumerate() {
+            inputs.push((rgb_image(img, &format!("frames[{i}] image"))?, intrinsics(k, &format!("frames[{i}] K"))?));
+        }
+        let frames = py.detach(|| {
+            let mut tracker = est::Tracker::new(&self.inner, &refs.inner, b, opts);
+            let mut out = Vec::with_capacity(inputs.len());
+            for (image, k) in &inputs {
+                out.push(pollster::block_on(tracker.next(image, *k)).map_err(|e| to_py_err(&e))?);
+            }
+            Ok::<_, PyErr>(out)
+        })?;
+        frames
+            .iter()
+            .map(|f| {
+                let d = estimate_dict(py, &f.estimate, false)?;
+                d.set_item("box", f.bbox.to_vec())?;
+                d.set_item("lost", f.lost)?;
+                Ok(d)
+            })
+            .collect()
+    }
 }
 
 // ---------------------------------------------------------------- oracle
@@ -468,15 +477,9 @@ fn estimate_oracle<'py>(
     r_gt: Vec<f64>,
     t_gt: Vec<f64>,
     img_size: usize,
-    tau_min: f32,
-    ransac_px: f64,
-    ransac_iterations: usize,
-    seed: u64,
-    refine_lm: bool,
-    max_points: usize,
-    crop_scale: f64,
+    options_json: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let opts = options(1, tau_min, ransac_px, ransac_iterations, seed, refine_lm, max_points, crop_scale)?;
+    let opts = EstimatorOptions { num_refs: 1, ..options(options_json)? };
     let (proxy, kind) = proxy(&centre, &size, kind)?;
     let image = rgb_image(&image, "query image")?;
     let k = intrinsics(&k, "K")?;

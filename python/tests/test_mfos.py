@@ -236,6 +236,10 @@ def test_bad_inputs_raise_the_documented_exceptions(est, refs, demo_queries, tmp
         (lambda: est.encode_references(tmp_path / "missing.json"), FileNotFoundError, "missing.json"),
         (lambda: mfos.Estimator(WEIGHTS, kernels="turbo"), ValueError, "kernels"),
         (lambda: mfos.Estimator(WEIGHTS, num_refs=0), ValueError, "num_refs"),
+        (lambda: mfos.Estimator(WEIGHTS, tau_mn=1.5), ValueError, "unknown field `tau_mn`"),
+        (lambda: mfos.Estimator(WEIGHTS, ransac={"threshold_px": "five"}), ValueError, "ransac.threshold_px"),
+        (lambda: mfos.Estimator(WEIGHTS, tau_min=float("nan")), ValueError, "estimator options"),
+        (lambda: mfos.estimate_oracle(REFSET, image, K, box, np.eye(3), v["t"], max_points=2), ValueError, "max_points"),
         (lambda: mfos.metrics.add(np.zeros((5, 2)), np.eye(3), [0, 0, 1], np.eye(3), [0, 0, 1]), ValueError, "N x 3"),
         (lambda: mfos.bop.load(tmp_path / "nope"), FileNotFoundError, "nope"),
     ]
@@ -290,6 +294,61 @@ def test_metrics_agree_with_the_python_checker():
     print("\nmetrics vs eval_check.py, max relative difference: "
           + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
     assert max(worst.values()) <= 1e-9
+
+
+def test_options_are_the_rust_structs():
+    """Keyword arguments reach the Rust EstimatorOptions through one JSON
+    conversion and come back unchanged; the rest keep the Rust defaults."""
+    d = mfos.DEFAULTS
+    assert {"num_refs", "tau_min", "crop_scale", "max_points", "min_points", "ransac", "seed", "query_batch",
+            "weight_precision"} <= set(d) and {"threshold_px", "max_iterations", "refine_lm"} <= set(d["ransac"])
+    e = mfos.Estimator(WEIGHTS, num_refs=np.int64(8), ransac={"threshold_px": 7.0, "refine_lm": True})
+    want = {**d, "num_refs": 8, "ransac": {**d["ransac"], "threshold_px": 7.0, "refine_lm": True}}
+    assert e.options == want, e.options
+
+
+def test_track_follows_the_first_box_and_then_the_pose(est, refs, demo_queries):
+    """est.track: frame 0 is cropped from the given box and estimated exactly as
+    est.estimate does; frame 1 from the box projected at frame 0's pose."""
+    (img0, v0), (img1, v1) = demo_queries[:2]
+    out = est.track(refs, [img0, img1], v0["K"], v0["bbox_obj"], bgr=True)
+    assert len(out) == 2 and out[0].box == pytest.approx(list(v0["bbox_obj"]))
+    single = est.estimate(refs, img0, v0["K"], v0["bbox_obj"], bgr=True)
+    assert out[0].ok and np.array_equal(out[0].R, single.R) and np.array_equal(out[0].t, single.t)
+    assert not out[0].lost and out[1].box != out[0].box
+    # The second box is frame 0's proxy box projected at its pose, clipped to the image.
+    c = refs.corners() @ out[0].R.T + out[0].t
+    K = np.asarray(v0["K"], float).reshape(3, 3)
+    uv = (c @ K.T)[:, :2] / (c @ K.T)[:, 2:]
+    lo = np.maximum(uv.min(0) + 0.5, 0)
+    hi = np.minimum(uv.max(0) + 0.5, img0.shape[1::-1])
+    assert out[1].box == pytest.approx([lo[0], lo[1], *(hi - lo)], abs=1e-6)
+    with pytest.raises(ValueError, match="min_inlier"):
+        est.track(refs, [img0], v0["K"], v0["bbox_obj"], bgr=True, min_inlier=3)
+
+
+def test_native_stubs_match_the_extension():
+    """_native.pyi names the parameters the compiled extension takes."""
+    import ast
+    import inspect
+    from mfos import _native
+    tree = ast.parse((ROOT / "python/mfos/_native.pyi").read_text())
+    checked = 0
+    for node in tree.body:
+        items = [(node.name, node, getattr(_native, node.name))] if isinstance(node, ast.FunctionDef) else []
+        if isinstance(node, ast.ClassDef):
+            cls = getattr(_native, node.name)
+            items = [(f"{node.name}.{f.name}", f, cls if f.name == "__init__" else getattr(cls, f.name))
+                     for f in node.body if isinstance(f, ast.FunctionDef) and not f.decorator_list]
+        for name, fn, obj in items:
+            stub = [a.arg for a in fn.args.args + fn.args.kwonlyargs if a.arg != "self"]
+            try:
+                real = [p for p in inspect.signature(obj).parameters if p not in ("self", "cls", "$self", "$cls")]
+            except (TypeError, ValueError):
+                continue
+            assert stub == real, f"{name}: stub {stub} vs extension {real}"
+            checked += 1
+    assert checked >= 8, f"only {checked} signatures could be checked"
 
 
 def test_adapter_and_config(est):

@@ -3,8 +3,9 @@
 //   (a) the browser's demo pose equals the native pose within 0.5 deg / 0.5 cm,
 //   (b) the canvas is saved as a screenshot and the estimate's box overlay is
 //       really drawn (overlay-coloured pixels along the projected box edges),
-//   (c) a malformed reference-set JSON and a corrupt weights file each show
-//       the documented error text in the page (no hang).
+//   (c) a malformed reference-set JSON, a corrupt weights file and bad
+//       options each show the documented error text in the page (no hang),
+//   (d) options round-trip through the Rust serde structs in camelCase.
 // Prints the browser's per-stage timings next to the native ones.
 // Usage: node app_drive.mjs URL TIMEOUT_S USER_DATA_DIR NATIVE_JSON SCREENSHOT_PNG
 import { readFileSync } from "node:fs";
@@ -127,6 +128,22 @@ try {
     u.t.every((x, i) => Math.abs(x - r.t[i]) < 1e-9),
     `own data via the form (folder demo/, refset ${u.refset}) gives the demo pose (state ${u.state}${u.error ? `: ${u.error}` : ""})`);
 
+  // Options go through the Rust serde structs in camelCase: what load() is
+  // given comes back from .options, every other field at its default.
+  const o = await page.evaluate(async () => {
+    const E = window.mfosApp.estimator.constructor;
+    const d = await window.mfosApp.demoInputs();
+    const est = await E.load(d.weights, { numRefs: 12, ransac: { thresholdPx: 7 } });
+    return { got: est.options, defaults: E.defaultOptions() };
+  });
+  const want = { ...o.defaults, numRefs: 12, ransac: { ...o.defaults.ransac, thresholdPx: 7 } };
+  check(JSON.stringify(o.got) === JSON.stringify(want) && o.defaults.numRefs === 16 && "weightPrecision" in o.defaults &&
+    "lmIterations" in o.defaults.ransac, `options round-trip in camelCase (${JSON.stringify(o.got)})`);
+  // The TypeScript declarations (hand-written in web/src/lib.rs) name every option.
+  const dts = readFileSync("web/pkg/mfos_web.d.ts", "utf8");
+  const undeclared = [...Object.keys(o.defaults), ...Object.keys(o.defaults.ransac)].filter((k) => !dts.includes(`${k}?:`));
+  check(undeclared.length === 0, `mfos_web.d.ts declares every option (missing: ${undeclared.join(", ") || "none"})`);
+
   // (c) documented errors, shown in the page, no hang
   const errorCase = async (what, mutate, expect) => {
     await page.evaluate(async (m) => {
@@ -142,6 +159,10 @@ try {
     ["demo/refsets/obj_000001.json:", "invalid JSON"]);
   await errorCase("refset with a bad field", 'd.refset.text = d.refset.text.replace(\'"kind": "cuboid"\', \'"kind": "sphere"\');',
     ["demo/refsets/obj_000001.json:", "kind"]);
+  await errorCase("unknown option", "d.options = { numRefs: 16, tauMn: 1.5 };", ["tauMn", "unknown field", "tauMin"]);
+  await errorCase("option of the wrong type", 'd.options = { ransac: { thresholdPx: "five" } };',
+    ["ransac.thresholdPx", "invalid type"]);
+  await errorCase("option out of range", "d.options = { numRefs: 0 };", ["numRefs", "at least 1"]);
   await errorCase("corrupt weights", 'd.weights = d.weights.slice(0, 4000); d.weightsKey = "truncated";',
     ["checkpoint weights: not a valid safetensors file"]);
 

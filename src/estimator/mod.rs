@@ -73,6 +73,7 @@ mod oracle;
 mod pnp_stage;
 mod query;
 mod references;
+mod track;
 
 use std::path::Path;
 
@@ -82,18 +83,21 @@ pub use error::{Context, EstimatorError, NoPose, Result};
 pub use options::{EstimatorOptions, DEFAULT_TAU_MIN};
 pub use oracle::{estimate_oracle, oracle_maps, ORACLE_CONFIDENCE};
 pub use pnp_stage::{estimate_from_maps, solve_from_maps, MAX_PROXY_COORD};
-pub use query::{prepare_query, query_input, Estimate, Maps, PoseEstimate, Query, QueryCrop, Timings};
+pub use query::{
+    prepare_query, projected_proxy_box, query_input, Estimate, Maps, PoseEstimate, Query, QueryCrop, Timings,
+};
 pub use references::{
     prepare_references, select_reference_views, EncodedReferences, EncodedView, PreparedReference, ReferenceCandidate,
     ReferenceView,
 };
+pub use track::{TrackOptions, TrackedFrame, Tracker};
 
 use crate::data::RefSet;
 use crate::geometry::{normalize_chw, Pose, ProxyBox, ProxyKind};
 use crate::gpu::Gpu;
 use crate::model::{Checkpoint, Mfos};
 use clock::Clock;
-use query::crop_query;
+use query::{crop_motion, crop_query};
 
 /// The network plus the options of the geometric stages.
 pub struct Estimator {
@@ -183,7 +187,49 @@ impl Estimator {
     /// Estimate the pose of every query. Queries go through the packed
     /// decoder together (`query_batch` at a time). Per-query problems are
     /// [`NoPose`] outcomes; an `Err` means the network itself failed.
+    ///
+    /// With [`EstimatorOptions::recrop_rounds`] > 0, every query with a pose
+    /// is cropped again around its projected proxy box and estimated again
+    /// (the re-cropped queries of a round batched together), until its crop
+    /// moves by less than `recrop_tolerance` or the rounds are used up; a
+    /// round without a pose keeps the previous one.
     pub async fn estimate(&self, refs: &EncodedReferences, queries: &[Query<'_>]) -> Result<Vec<Estimate>> {
+        let mut out = self.estimate_crops(refs, queries).await?;
+        let mut active: Vec<usize> = (0..queries.len()).collect();
+        for round in 1..=self.options.recrop_rounds {
+            let mut again = Vec::new();
+            for &i in &active {
+                let (Some(pose), Some(crop)) = (out[i].pose(), out[i].crop) else { continue };
+                let Some(bbox) = projected_proxy_box(&queries[i].k, pose, &refs.proxy) else { continue };
+                let q = Query { bbox, ..queries[i] };
+                let Ok(next) = prepare_query(&q, self.options.crop_scale, crop.size) else { continue };
+                if crop_motion(&crop.crop, &next.crop) >= self.options.recrop_tolerance {
+                    again.push((i, q));
+                }
+            }
+            if again.is_empty() {
+                break;
+            }
+            let qs: Vec<Query<'_>> = again.iter().map(|a| a.1).collect();
+            let results = self.estimate_crops(refs, &qs).await?;
+            active.clear();
+            for ((i, _), mut e) in again.into_iter().zip(results) {
+                let spent = out[i].timings.add(&e.timings);
+                if e.result.is_ok() {
+                    e.timings = spent;
+                    e.recrops = round;
+                    out[i] = e;
+                    active.push(i);
+                } else {
+                    out[i].timings = spent;
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// One pass: crop every query around its box, the network, PnP.
+    async fn estimate_crops(&self, refs: &EncodedReferences, queries: &[Query<'_>]) -> Result<Vec<Estimate>> {
         let n = self.img_size();
         let mut out: Vec<Option<Estimate>> = vec![None; queries.len()];
         // `query_batch` queries at a time, cropped just before their network

@@ -1,4 +1,12 @@
 //! Estimator settings (SPEC 6) and their validation.
+//!
+//! [`EstimatorOptions`] is the one description of the options: every front
+//! end reads and writes it through serde (the CLI's flags, the JS API in
+//! camelCase, the Python keyword arguments, the evaluation reports), so an
+//! option is added here and nowhere else. Missing fields take the defaults,
+//! unknown fields are an error (a typo would otherwise keep a default).
+
+use serde::{Deserialize, Serialize};
 
 use super::error::{input_error, Result};
 use crate::geometry::{RansacOptions, DEFAULT_CROP_SCALE};
@@ -16,7 +24,8 @@ use crate::model::WeightPrecision;
 pub const DEFAULT_TAU_MIN: f32 = 1.2;
 
 /// Estimator settings. Defaults follow SPEC 6 and the paper's K = 16 setting.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct EstimatorOptions {
     /// Reference views kept by farthest-point sampling (`K_ref`). Default 16.
     pub num_refs: usize,
@@ -40,6 +49,15 @@ pub struct EstimatorOptions {
     pub seed: u64,
     /// Queries decoded together in one packed `predict` call. Default 16.
     pub query_batch: usize,
+    /// Re-cropping rounds: after a pose, crop again around the projected
+    /// proxy box (the reference crop rule) and estimate again, keeping the new
+    /// pose when it has one. A loose box costs accuracy (the network was
+    /// trained on crops 1.1-1.4x the object, shifted by at most 8 %); this
+    /// recovers it at one more network pass per round. Default 0.
+    pub recrop_rounds: usize,
+    /// Stop re-cropping a query once its crop moves (centre or side) by less
+    /// than this fraction of the side. Default 0.05.
+    pub recrop_tolerance: f64,
     /// Storage of the weight matrices when [`Estimator::from_checkpoint`](super::Estimator::from_checkpoint)
     /// loads them. Default [`WeightPrecision::Auto`] (f16 for f16 checkpoints
     /// on adapters with `SHADER_F16`).
@@ -57,12 +75,43 @@ impl Default for EstimatorOptions {
             ransac: RansacOptions::default(),
             seed: 0,
             query_batch: 16,
+            recrop_rounds: 0,
+            recrop_tolerance: 0.05,
             weight_precision: WeightPrecision::Auto,
         }
     }
 }
 
 impl EstimatorOptions {
+    /// Options from JSON text (snake_case fields, any subset; the rest
+    /// default), validated. The error names the field (`estimator option
+    /// ransac.threshold_px: invalid type: ...`) or the unknown one.
+    pub fn from_json(json: &str) -> Result<Self> {
+        let v: serde_json::Value =
+            serde_json::from_str(json).map_err(|e| input_error("estimator options", format!("not JSON: {e}")))?;
+        Self::from_json_value(v)
+    }
+
+    /// [`EstimatorOptions::from_json`] of a parsed value.
+    pub fn from_json_value(v: serde_json::Value) -> Result<Self> {
+        // serde would also read a struct from an array, by field order.
+        if !v.is_object() {
+            return Err(input_error("estimator options", format!("expected a JSON object, got {v}")));
+        }
+        let o: Self = serde_path_to_error::deserialize(v).map_err(|e| {
+            let path = e.path().to_string();
+            let what = if path == "." { "estimator options".to_string() } else { format!("estimator option {path}") };
+            input_error(what, e.into_inner().to_string())
+        })?;
+        o.validate()?;
+        Ok(o)
+    }
+
+    /// Options as a JSON value (every field, snake_case).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("options serialize")
+    }
+
     /// Reject options that would make every estimate fail or misbehave.
     pub fn validate(&self) -> Result<()> {
         let bad = |name: &str, msg: String| Err(input_error(format!("estimator option {name}"), msg));
@@ -81,6 +130,9 @@ impl EstimatorOptions {
         if self.query_batch == 0 {
             return bad("query_batch", "must be at least 1".into());
         }
+        if !(self.recrop_tolerance.is_finite() && self.recrop_tolerance >= 0.0) {
+            return bad("recrop_tolerance", format!("must be finite and >= 0, got {}", self.recrop_tolerance));
+        }
         let px = self.ransac.threshold_px;
         if !(px.is_finite() && px > 0.0) {
             return bad("ransac threshold_px", format!("must be finite and > 0, got {px}"));
@@ -93,5 +145,53 @@ impl EstimatorOptions {
 
     pub(crate) fn ransac(&self) -> RansacOptions {
         RansacOptions { seed: self.seed, ..self.ransac }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_round_trip_and_partial_options() {
+        let d = EstimatorOptions::default();
+        assert_eq!(EstimatorOptions::from_json(&d.to_json().to_string()).unwrap(), d);
+        assert_eq!(EstimatorOptions::from_json("{}").unwrap(), d);
+        let o = EstimatorOptions::from_json(
+            r#"{"num_refs": 8, "ransac": {"threshold_px": 7.5}, "weight_precision": "f16"}"#,
+        )
+        .unwrap();
+        let want = EstimatorOptions {
+            num_refs: 8,
+            ransac: RansacOptions { threshold_px: 7.5, ..d.ransac },
+            weight_precision: WeightPrecision::F16,
+            ..d.clone()
+        };
+        assert_eq!(o, want);
+        // Every field is written, nested RANSAC included.
+        let j = d.to_json();
+        for key in ["num_refs", "tau_min", "crop_scale", "max_points", "min_points", "seed", "query_batch"] {
+            assert!(j.get(key).is_some(), "{key} missing from {j}");
+        }
+        assert_eq!(j["ransac"]["max_iterations"], 1000);
+        assert_eq!(j["weight_precision"], "auto");
+    }
+
+    #[test]
+    fn json_errors_name_the_field() {
+        let err = |s: &str| EstimatorOptions::from_json(s).unwrap_err().to_string();
+        let e = err(r#"{"tau_mn": 1.5}"#);
+        assert!(e.contains("unknown field `tau_mn`") && e.contains("`tau_min`"), "{e}");
+        let e = err(r#"{"ransac": {"threshold_px": "five"}}"#);
+        assert!(e.starts_with("estimator option ransac.threshold_px: invalid type"), "{e}");
+        let e = err(r#"{"ransac": {"thresh": 3}}"#);
+        assert!(e.contains("unknown field `thresh`"), "{e}");
+        let e = err(r#"{"weight_precision": "f8"}"#);
+        assert!(e.contains("weight_precision") && e.contains("f16"), "{e}");
+        let e = err(r#"{"num_refs": 0}"#);
+        assert!(e.contains("num_refs") && e.contains("at least 1"), "{e}");
+        let e = err("[1, 2]");
+        assert!(e.starts_with("estimator options:"), "{e}");
+        assert!(err("{").contains("not JSON"));
     }
 }

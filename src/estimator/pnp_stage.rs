@@ -21,6 +21,7 @@ pub fn estimate_from_maps(opts: &EstimatorOptions, proxy: &ProxyBox, crop: Query
         maps: Some(maps),
         result,
         timings: Timings { pnp_ms, total_ms: pnp_ms, ..Timings::default() },
+        recrops: 0,
     }
 }
 

@@ -3,7 +3,7 @@
 use image::RgbImage;
 
 use super::error::NoPose;
-use crate::geometry::{crop_image, normalize_chw, CropBox, Intrinsics, Pose};
+use crate::geometry::{crop_image, normalize_chw, CropBox, Intrinsics, Pose, ProxyBox};
 
 /// One query: the full image, its intrinsics and a 2D box of the object.
 #[derive(Clone, Copy, Debug)]
@@ -86,7 +86,11 @@ pub struct Estimate {
     /// `None` only when the query could not be cropped.
     pub maps: Option<Maps>,
     pub result: std::result::Result<PoseEstimate, NoPose>,
+    /// Wall times, summed over the re-cropping rounds.
     pub timings: Timings,
+    /// Re-cropping rounds that gave this result (0: the crop of the given box;
+    /// [`EstimatorOptions::recrop_rounds`](super::EstimatorOptions::recrop_rounds)).
+    pub recrops: usize,
 }
 
 impl Estimate {
@@ -100,8 +104,47 @@ impl Estimate {
             maps: None,
             result: Err(why),
             timings: Timings { crop_ms, total_ms: crop_ms, ..Timings::default() },
+            recrops: 0,
         }
     }
+}
+
+impl Timings {
+    /// Field-wise sum (the cost of several rounds of one query).
+    pub fn add(&self, o: &Timings) -> Timings {
+        Timings {
+            crop_ms: self.crop_ms + o.crop_ms,
+            network_ms: self.network_ms + o.network_ms,
+            pnp_ms: self.pnp_ms + o.pnp_ms,
+            total_ms: self.total_ms + o.total_ms,
+        }
+    }
+}
+
+/// The 2D box (x, y, w, h, edge coordinates) of the proxy box's 8 corners
+/// projected at `pose`: the box a re-crop is cut around. `None` when a corner
+/// is behind the camera.
+pub fn projected_proxy_box(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox) -> Option<[f64; 4]> {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for c in proxy.corners() {
+        let (u, v) = k.project(pose.apply(c))?;
+        if !(u.is_finite() && v.is_finite()) {
+            return None;
+        }
+        lo = [lo[0].min(u), lo[1].min(v)];
+        hi = [hi[0].max(u), hi[1].max(v)];
+    }
+    // Pixel-centre coordinates -> edge coordinates, as CropBox::from_points.
+    Some([lo[0] + 0.5, lo[1] + 0.5, hi[0] - lo[0], hi[1] - lo[1]])
+}
+
+/// How far a crop moved relative to `from`'s side: the largest of the centre
+/// shift (per axis) and the side change.
+pub(crate) fn crop_motion(from: &CropBox, to: &CropBox) -> f64 {
+    let c = |b: &CropBox| (b.x0 + 0.5 * b.side, b.y0 + 0.5 * b.side);
+    let ((ax, ay), (bx, by)) = (c(from), c(to));
+    let d = (ax - bx).abs().max((ay - by).abs()).max((from.side - to.side).abs());
+    d / from.side.max(f64::MIN_POSITIVE)
 }
 
 /// The query's crop box and crop camera (SPEC 3); an unusable box or camera is [`NoPose::InvalidQuery`].

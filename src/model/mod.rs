@@ -88,7 +88,8 @@ impl<T> Modules<T> {
 
 /// How the weight matrices (everything `ops::linear` reads: about all of the
 /// parameters) are stored on the GPU; arithmetic is f32 either way.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum WeightPrecision {
     /// f16 when the adapter has `SHADER_F16` and the checkpoint stores its
     /// matrices as f16 (so nothing is rounded), else f32.

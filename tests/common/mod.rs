@@ -123,6 +123,7 @@ pub fn small_synth(seed: u64, objects: u32, views: u32, refs: u32) -> mfos::data
         ply_format: mfos::data::PlyFormat::BinaryLittleEndian,
         style: mfos::data::synth::SynthStyle::Classic,
         npy: Default::default(),
+        sequence: false,
     }
 }
 

@@ -42,12 +42,22 @@ export type ImageSource = ImageBitmap | ImageData | HTMLImageElement | HTMLCanva
  *  from that path to the image (only the selected views are asked for). */
 export type ImageProvider = Map<string, ImageSource> | Record<string, ImageSource>
   | ((path: string) => ImageSource | Promise<ImageSource>);
-/** Defaults are the Rust `EstimatorOptions` (see `Estimator.defaultOptions()`). */
+/** The Rust `RansacOptions` in camelCase (its `seed` is replaced by the estimator's). */
+export interface RansacOptions {
+  thresholdPx?: number; maxIterations?: number; confidence?: number; seed?: number;
+  refineLm?: boolean; lmIterations?: number;
+}
+/** The Rust `EstimatorOptions` in camelCase: any subset, the rest default (see
+ *  `Estimator.defaultOptions()`); an unknown key is an error. */
 export interface EstimatorOptions {
-  numRefs?: number; tauMin?: number; ransacThresholdPx?: number; ransacIterations?: number;
-  seed?: number; refineLm?: boolean; maxPoints?: number; cropScale?: number;
+  numRefs?: number; tauMin?: number; cropScale?: number; maxPoints?: number; minPoints?: number;
+  ransac?: RansacOptions; seed?: number; queryBatch?: number;
+  recropRounds?: number; recropTolerance?: number; weightPrecision?: "auto" | "f32" | "f16";
 }
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
+/** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean
+ *  confidence is `lost` (the next frame keeps the last good box). */
+export interface TrackOptions { minInliers?: number; minConfidence?: number }
 export interface Timings { cropMs: number; networkMs: number; pnpMs: number; totalMs: number; decodeMs: number }
 export interface EstimateResult {
   ok: boolean;
@@ -58,11 +68,15 @@ export interface EstimateResult {
   reason?: string;
   /** the query crop (x0, y0, side in query pixels) and the network's crop size */
   crop?: { x0: number; y0: number; side: number; size: number };
+  /** re-cropping rounds behind the result (option `recropRounds`; 0: the given box's crop) */
+  recrops: number;
   /** the 8 proxy-box corners projected at the estimate, query pixels ([x, y]) */
   boxCorners?: number[][];
   timingsMs: Timings;
   coordsImage?: ImageData; confidenceImage?: ImageData;
 }
+/** One frame of `track`: an estimate plus the box it was cropped around and whether it was lost. */
+export interface TrackedResult extends EstimateResult { box: number[]; lost: boolean }
 "#;
 
 /// The error every API call rejects with: the Rust error's whole message.
@@ -76,87 +90,84 @@ fn now_ms() -> f64 {
 
 // ---------------------------------------------------------------- options
 
-fn get_number(obj: &JsValue, key: &str, what: &str) -> Result<Option<f64>, JsError> {
-    let v = Reflect::get(obj, &key.into()).map_err(|_| js_err(format!("{what}.{key}: cannot be read")))?;
-    if v.is_undefined() || v.is_null() {
-        return Ok(None);
-    }
-    v.as_f64()
-        .filter(|x| x.is_finite())
-        .map(Some)
-        .ok_or_else(|| js_err(format!("{what}.{key}: expected a finite number, got {}", describe(&v))))
-}
+// The JS spelling of the Rust options: the same serde structs, keys in
+// camelCase. Converting the keys (both ways, recursively) is the whole
+// binding, so an option added to `EstimatorOptions` reaches JS unchanged.
 
-fn get_count(obj: &JsValue, key: &str, what: &str) -> Result<Option<usize>, JsError> {
-    match get_number(obj, key, what)? {
-        Some(x) if x >= 0.0 && x.fract() == 0.0 && x <= u32::MAX as f64 => Ok(Some(x as usize)),
-        Some(x) => Err(js_err(format!("{what}.{key}: expected a whole number >= 0, got {x}"))),
-        None => Ok(None),
-    }
-}
-
-const OPTION_KEYS: [&str; 8] =
-    ["numRefs", "tauMin", "ransacThresholdPx", "ransacIterations", "seed", "refineLm", "maxPoints", "cropScale"];
-
-/// JS options object -> `EstimatorOptions` (unknown keys are an error: a typo
-/// would otherwise silently keep a default).
-fn parse_options(v: &JsValue) -> Result<EstimatorOptions, JsError> {
-    let mut o = EstimatorOptions::default();
-    if v.is_undefined() || v.is_null() {
-        return Ok(o);
-    }
-    if !v.is_object() {
-        return Err(js_err(format!("options: expected an object, got {}", describe(v))));
-    }
-    for key in Object::keys(v.unchecked_ref::<Object>()).iter() {
-        let k = key.as_string().unwrap_or_default();
-        if !OPTION_KEYS.contains(&k.as_str()) {
-            return Err(js_err(format!("options.{k}: unknown option (known: {})", OPTION_KEYS.join(", "))));
+fn snake_case(key: &str) -> String {
+    let mut out = String::with_capacity(key.len() + 4);
+    for c in key.chars() {
+        if c.is_ascii_uppercase() {
+            out.push('_');
+            out.push(c.to_ascii_lowercase());
+        } else {
+            out.push(c);
         }
     }
-    let what = "options";
-    if let Some(n) = get_count(v, "numRefs", what)? {
-        o.num_refs = n;
+    out
+}
+
+fn camel_case(key: &str) -> String {
+    let mut out = String::with_capacity(key.len());
+    let mut upper = false;
+    for c in key.chars() {
+        match c {
+            '_' => upper = true,
+            c if upper => {
+                out.push(c.to_ascii_uppercase());
+                upper = false;
+            }
+            c => out.push(c),
+        }
     }
-    if let Some(x) = get_number(v, "tauMin", what)? {
-        o.tau_min = x as f32;
+    out
+}
+
+fn rename_keys(v: Value, f: fn(&str) -> String) -> Value {
+    match v {
+        Value::Object(m) => Value::Object(m.into_iter().map(|(k, v)| (f(&k), rename_keys(v, f))).collect()),
+        other => other,
     }
-    if let Some(x) = get_number(v, "ransacThresholdPx", what)? {
-        o.ransac.threshold_px = x;
+}
+
+/// A Rust message about options in the JS spelling: every snake_case word camelCase.
+fn camel_message(msg: &str) -> String {
+    let mut out = String::with_capacity(msg.len());
+    let mut word = String::new();
+    for c in msg.chars().chain(std::iter::once('\0')) {
+        if c.is_ascii_alphanumeric() || c == '_' {
+            word.push(c);
+            continue;
+        }
+        let all_lower = word.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
+        out.push_str(&if word.contains('_') && all_lower { camel_case(&word) } else { word.clone() });
+        word.clear();
+        if c != '\0' {
+            out.push(c);
+        }
     }
-    if let Some(n) = get_count(v, "ransacIterations", what)? {
-        o.ransac.max_iterations = n;
+    out
+}
+
+/// JS options object -> `EstimatorOptions` through serde (unknown keys are
+/// an error: a typo would otherwise silently keep a default).
+fn parse_options(v: &JsValue) -> Result<EstimatorOptions, JsError> {
+    if v.is_undefined() || v.is_null() {
+        return Ok(EstimatorOptions::default());
     }
-    if let Some(n) = get_count(v, "seed", what)? {
-        o.seed = n as u64;
+    if !v.is_object() || js_sys::Array::is_array(v) {
+        return Err(js_err(format!("options: expected an object, got {}", describe(v))));
     }
-    if let Some(n) = get_count(v, "maxPoints", what)? {
-        o.max_points = n;
-    }
-    if let Some(x) = get_number(v, "cropScale", what)? {
-        o.crop_scale = x;
-    }
-    let lm = Reflect::get(v, &"refineLm".into()).unwrap_or(JsValue::UNDEFINED);
-    if !lm.is_undefined() {
-        o.ransac.refine_lm = lm
-            .as_bool()
-            .ok_or_else(|| js_err(format!("options.refineLm: expected a boolean, got {}", describe(&lm))))?;
-    }
-    o.validate().map_err(js_err)?;
-    Ok(o)
+    let text = js_sys::JSON::stringify(v)
+        .ok()
+        .and_then(|s| s.as_string())
+        .ok_or_else(|| js_err("options: cannot be written as JSON"))?;
+    let json: Value = serde_json::from_str(&text).map_err(|e| js_err(format!("options: {e}")))?;
+    EstimatorOptions::from_json_value(rename_keys(json, snake_case)).map_err(|e| js_err(camel_message(&e.to_string())))
 }
 
 fn options_json(o: &EstimatorOptions) -> Value {
-    json!({
-        "numRefs": o.num_refs,
-        "tauMin": o.tau_min,
-        "ransacThresholdPx": o.ransac.threshold_px,
-        "ransacIterations": o.ransac.max_iterations,
-        "seed": o.seed,
-        "refineLm": o.ransac.refine_lm,
-        "maxPoints": o.max_points,
-        "cropScale": o.crop_scale,
-    })
+    rename_keys(o.to_json(), camel_case)
 }
 
 fn to_js(v: &Value) -> Result<JsValue, JsError> {
@@ -304,6 +315,41 @@ fn image_data(img: &RgbImage) -> Result<web_sys::ImageData, JsError> {
 }
 
 // ---------------------------------------------------------------- geometry helpers
+
+/// An estimate as the JS result object (without the maps).
+fn estimate_json(e: &est::Estimate, refs: &EncodedReferences, k: &Intrinsics, decode_ms: f64) -> Value {
+    let t = e.timings;
+    let mut v = json!({
+        "ok": e.result.is_ok(),
+        "recrops": e.recrops,
+        "timingsMs": {"cropMs": t.crop_ms, "networkMs": t.network_ms, "pnpMs": t.pnp_ms,
+                      "totalMs": t.total_ms + decode_ms, "decodeMs": decode_ms},
+    });
+    match &e.result {
+        Ok(p) => {
+            v["R"] = json!(p.pose.r_row_major());
+            v["t"] = json!(p.pose.t.to_array());
+            v["inliers"] = json!(p.inliers);
+            v["iterations"] = json!(p.iterations);
+            v["keptPixels"] = json!(p.kept_pixels);
+            v["sampledPoints"] = json!(p.sampled_points);
+            v["meanConfidence"] = json!(p.mean_confidence);
+            v["boxCorners"] = json!(project_corners(refs, &p.pose, k));
+        }
+        Err(why) => {
+            v["noPose"] = json!(why.tag());
+            v["reason"] = json!(why.to_string());
+        }
+    }
+    if let Some(c) = &e.crop {
+        v["crop"] = json!({"x0": c.crop.x0, "y0": c.crop.y0, "side": c.crop.side, "size": c.size});
+    }
+    v
+}
+
+fn js_box(bbox: &[f64], what: &str) -> Result<[f64; 4], JsError> {
+    bbox.try_into().map_err(|_| js_err(format!("{what}: expected 4 numbers (x, y, w, h), got {}", bbox.len())))
+}
 
 fn intrinsics(k: &[f64], what: &str) -> Result<Intrinsics, JsError> {
     let k = match k.len() {
@@ -485,10 +531,7 @@ impl Estimator {
         let image = load_image(&query, "query image").await.map_err(js_err)?;
         let decode_ms = now_ms() - t0;
         let k = intrinsics(&k, "K")?;
-        let bbox: [f64; 4] = bbox
-            .as_slice()
-            .try_into()
-            .map_err(|_| js_err(format!("box: expected 4 numbers (x, y, w, h), got {}", bbox.len())))?;
+        let bbox = js_box(&bbox, "box")?;
         let want_maps = if options.is_object() {
             Reflect::get(&options, &"maps".into()).ok().and_then(|v| v.as_bool()).unwrap_or(false)
         } else {
@@ -497,31 +540,7 @@ impl Estimator {
         let q = Query { image: &image, k, bbox };
         let mut out = self.inner.estimate(&refs.inner, &[q]).await.map_err(|e| js_err(error_chain(&e)))?;
         let e = out.pop().ok_or_else(|| js_err("internal: no estimate returned"))?;
-        let t = e.timings;
-        let mut v = json!({
-            "ok": e.result.is_ok(),
-            "timingsMs": {"cropMs": t.crop_ms, "networkMs": t.network_ms, "pnpMs": t.pnp_ms,
-                          "totalMs": t.total_ms + decode_ms, "decodeMs": decode_ms},
-        });
-        match &e.result {
-            Ok(p) => {
-                v["R"] = json!(p.pose.r_row_major());
-                v["t"] = json!(p.pose.t.to_array());
-                v["inliers"] = json!(p.inliers);
-                v["iterations"] = json!(p.iterations);
-                v["keptPixels"] = json!(p.kept_pixels);
-                v["sampledPoints"] = json!(p.sampled_points);
-                v["meanConfidence"] = json!(p.mean_confidence);
-                v["boxCorners"] = json!(project_corners(&refs.inner, &p.pose, &k));
-            }
-            Err(why) => {
-                v["noPose"] = json!(why.tag());
-                v["reason"] = json!(why.to_string());
-            }
-        }
-        if let Some(c) = &e.crop {
-            v["crop"] = json!({"x0": c.crop.x0, "y0": c.crop.y0, "side": c.crop.side, "size": c.size});
-        }
+        let v = estimate_json(&e, &refs.inner, &k, decode_ms);
         let js = to_js(&v)?;
         if let (true, Some(m)) = (want_maps, &e.maps) {
             let n = m.size;
@@ -536,5 +555,46 @@ impl Estimator {
                 .map_err(|_| js_err("internal: set"))?;
         }
         Ok(js)
+    }
+
+    /// Track the object through `frames` (in order, all with intrinsics `K`)
+    /// from the first frame's `box`: each next frame is cropped around the
+    /// proxy box projected at the previous pose (the Rust `Tracker`).
+    /// Resolves to one result per frame, each with `box` (the box its frame
+    /// was cropped around) and `lost`; `options`: the Rust `TrackOptions` in
+    /// camelCase (`minInliers`, `minConfidence`).
+    #[wasm_bindgen(unchecked_return_type = "TrackedResult[]")]
+    pub async fn track(
+        &self,
+        refs: &References,
+        #[wasm_bindgen(unchecked_param_type = "ImageSource[]")] frames: js_sys::Array,
+        #[wasm_bindgen(js_name = K)] k: Vec<f64>,
+        #[wasm_bindgen(js_name = box)] first_box: Vec<f64>,
+        #[wasm_bindgen(unchecked_optional_param_type = "TrackOptions")] options: Option<JsValue>,
+    ) -> Result<JsValue, JsError> {
+        let k = intrinsics(&k, "K")?;
+        let first_box = js_box(&first_box, "box")?;
+        let opts = match options.filter(|o| !o.is_undefined() && !o.is_null()) {
+            None => est::TrackOptions::default(),
+            Some(o) => {
+                let text = js_sys::JSON::stringify(&o).ok().and_then(|s| s.as_string()).unwrap_or_default();
+                let json: Value = serde_json::from_str(&text).map_err(|e| js_err(format!("options: {e}")))?;
+                let snake = rename_keys(json, snake_case).to_string();
+                est::TrackOptions::from_json(&snake).map_err(|e| js_err(camel_message(&e.to_string())))?
+            }
+        };
+        let mut tracker = est::Tracker::new(&self.inner, &refs.inner, first_box, opts);
+        let out = js_sys::Array::new();
+        for (i, f) in frames.iter().enumerate() {
+            let t0 = now_ms();
+            let image = load_image(&f, &format!("frames[{i}]")).await.map_err(js_err)?;
+            let decode_ms = now_ms() - t0;
+            let t = tracker.next(&image, k).await.map_err(|e| js_err(error_chain(&e)))?;
+            let mut v = estimate_json(&t.estimate, &refs.inner, &k, decode_ms);
+            v["box"] = json!(t.bbox);
+            v["lost"] = json!(t.lost);
+            out.push(&to_js(&v)?);
+        }
+        Ok(out.into())
     }
 }

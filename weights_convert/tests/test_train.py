@@ -147,12 +147,14 @@ SHARED = ROOT.parent / "shared" / "data"
 
 @pytest.mark.skipif(not (SHARED / "backgrounds" / "bsds500").is_dir() and not __import__("os").environ.get("CI"),
                     reason="no ../shared/data here")
-def test_smoke_training_on_the_photo_style_loss_decreases(tmp_path):
-    """The photo style (real photo textures and backgrounds, camera defects) as a training source:
-    rendered by the Rust synth example, read by train_data, a few dozen tiny steps: the loss falls."""
+@pytest.mark.parametrize("style", ["photo", "scan"])
+def test_smoke_training_on_the_photo_styles_loss_decreases(tmp_path, style):
+    """The photo style (real photo textures and backgrounds, camera defects) and the scan style
+    (the YCB scans with their photo atlases) as training sources: rendered by the Rust synth
+    example, read by train_data, a few dozen tiny steps: the loss falls."""
     import subprocess
-    data = tmp_path / "photo"
-    subprocess.run(["cargo", "run", "-q", "--release", "--example", "synth", "--", "--style", "photo", "--out",
+    data = tmp_path / style
+    subprocess.run(["cargo", "run", "-q", "--release", "--example", "synth", "--", "--style", style, "--out",
                     str(data), "--seed", "3", "--objects", "2", "--views", "12", "--refs", "12", "--size", "64",
                     "--min-fill", "0.45", "--max-fill", "0.85", "--quiet", "--photo-data", str(SHARED)],
                    cwd=ROOT, check=True, timeout=3000)  # a fresh clone compiles the release build here
@@ -160,10 +162,10 @@ def test_smoke_training_on_the_photo_style_loss_decreases(tmp_path):
     assert len(objs) == 2 and len(objs[0].images) == 12
     # Its training inputs, for tests/train_inputs.rs (the input-equality guarantee for this source).
     import shutil
-    pair = ROOT / "target" / "train_inputs" / "photo"
+    pair = ROOT / "target" / "train_inputs" / style
     shutil.rmtree(pair, ignore_errors=True)
     shutil.copytree(data, pair / "bop")
     td.write_fixture(pair / "bop", pair / "fixture.safetensors", n=64, views=((1, 0), (2, 7)), with_images=True)
     run = tmp_path / "run"
-    losses = smoke_losses(smoke_args(data, run, save_every=1000), run, "photo smoke")
+    losses = smoke_losses(smoke_args(data, run, save_every=1000), run, f"{style} smoke")
     assert np.mean(losses[-2:]) < losses[0] - 0.1, losses

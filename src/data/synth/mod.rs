@@ -32,11 +32,14 @@ use crate::geometry::{rasterize, Intrinsics, Mesh, Pose, ProxyKind, RasterOption
 
 mod mesh;
 mod photo;
+mod scan;
 mod texture;
 
 use mesh::*;
 pub use photo::PhotoAssets;
 use photo::*;
+use scan::sample_uv;
+pub use scan::{load_obj, load_scans, ScanMesh};
 use texture::*;
 pub use texture::{Pattern, PhotoMap, Texture};
 
@@ -61,6 +64,10 @@ pub struct SynthConfig {
     /// Also (or only) write each scene's images as one `rgb.npy` array
     /// `[views, H, W, 3]` uint8, for training machines without an image decoder.
     pub npy: NpyImages,
+    /// The queries (the views after `refs`) follow one smooth camera path
+    /// around the object in image order, as a video would (for tracking),
+    /// instead of independent random views.
+    pub sequence: bool,
 }
 
 /// Where a scene's RGB images go.
@@ -90,6 +97,10 @@ pub enum SynthStyle {
     /// backgrounds, and a camera's defects (blur, sensor noise, JPEG). Needs
     /// [`PhotoAssets`] ([`generate_with`]).
     Photo,
+    /// Scanned objects with their photo texture atlases (the YCB scans,
+    /// [`PhotoAssets::scans`]), object `i` the scan `(i - 1) % count`, under
+    /// the photo style's light, backgrounds and camera defects.
+    Scan,
 }
 
 impl Default for SynthConfig {
@@ -106,6 +117,7 @@ impl Default for SynthConfig {
             ply_format: PlyFormat::BinaryLittleEndian,
             style: SynthStyle::Classic,
             npy: NpyImages::No,
+            sequence: false,
         }
     }
 }
@@ -148,6 +160,8 @@ pub enum Shape {
     /// A box with one or two more primitives (box, cylinder, ellipsoid)
     /// attached at random offsets and orientations ([`SynthStyle::Rich`] only).
     Composite,
+    /// A scanned mesh ([`SynthStyle::Scan`]).
+    Scan,
 }
 
 const SHAPES: [Shape; 4] = [Shape::Cuboid, Shape::Cylinder, Shape::Ellipsoid, Shape::LShape];
@@ -161,6 +175,11 @@ pub struct SynthObject {
     pub normals: Vec<DVec3>,
     pub triangles: Vec<[u32; 3]>,
     pub texture: Texture,
+    /// Per-vertex UVs of a scanned mesh (empty for the primitives).
+    pub uvs: Vec<[f64; 2]>,
+    /// The scan's texture atlas instead of `texture`'s albedo: index into
+    /// [`PhotoAssets::scans`] and a per-channel gain.
+    pub scan: Option<(usize, [f64; 3])>,
 }
 
 impl SynthObject {
@@ -169,8 +188,8 @@ impl SynthObject {
         match style {
             SynthStyle::Classic => Self::random(obj_id, rng),
             SynthStyle::Rich => Self::random_rich(obj_id, rng),
-            // Without assets a photo object keeps its coloured noise.
-            SynthStyle::Photo => Self::random_photo(obj_id, rng, 0),
+            // Without assets a photo or scan object keeps its coloured noise.
+            SynthStyle::Photo | SynthStyle::Scan => Self::random_photo(obj_id, rng, 0),
         }
     }
 
@@ -192,6 +211,29 @@ impl SynthObject {
             o.texture.spots.truncate(rng.random_range(0..2));
         }
         o
+    }
+
+    /// A [`SynthStyle::Scan`] object: scan `(obj_id - 1) % scans.len()` (its
+    /// mesh and atlas with a small white-balance gain); the light comes from a
+    /// rich object's texture seed drawn from the same stream.
+    pub fn random_scan(obj_id: u32, rng: &mut ChaCha8Rng, scans: &[ScanMesh]) -> Self {
+        let base = Self::random_rich(obj_id, rng);
+        if scans.is_empty() {
+            return base;
+        }
+        let i = (obj_id.max(1) as usize - 1) % scans.len();
+        let m = &scans[i];
+        let gain = [0; 3].map(|_| rng.random_range(0.9..1.1));
+        SynthObject {
+            obj_id,
+            shape: Shape::Scan,
+            vertices: m.vertices.clone(),
+            normals: m.normals.clone(),
+            triangles: m.triangles.clone(),
+            texture: base.texture,
+            uvs: m.uvs.clone(),
+            scan: Some((i, gain)),
+        }
     }
 
     /// A [`SynthStyle::Rich`] object: a primitive (40 %) or a composition.
@@ -247,7 +289,21 @@ impl SynthObject {
         };
         let (min, max) = b.bounds();
         let texture = Texture::random_rich(rng, (min + max) / 2.0, (max - min).max_element());
-        SynthObject { obj_id, shape, vertices: b.vertices, normals: b.normals, triangles: b.triangles, texture }
+        Self::built(obj_id, shape, b, texture)
+    }
+
+    /// A primitive object from its built mesh (no UVs, no scan).
+    fn built(obj_id: u32, shape: Shape, b: MeshBuilder, texture: Texture) -> Self {
+        SynthObject {
+            obj_id,
+            shape,
+            vertices: b.vertices,
+            normals: b.normals,
+            triangles: b.triangles,
+            texture,
+            uvs: Vec::new(),
+            scan: None,
+        }
     }
 
     /// A random shape, size and texture.
@@ -268,14 +324,14 @@ impl SynthObject {
                 let axes = DVec3::new(dim(), dim(), dim()) / 2.0;
                 b.add_ellipsoid(axes, 20, 40);
             }
-            Shape::LShape | Shape::Composite => {
+            Shape::LShape | Shape::Composite | Shape::Scan => {
                 let (w, h, d) = (dim() + 0.03, dim() + 0.03, dim() * 0.6);
                 b.add_l_shape(w, h, d, 0.35 * w.min(h));
             }
         }
         let (min, max) = b.bounds();
         let texture = Texture::random(rng, (min + max) / 2.0, (max - min).max_element());
-        SynthObject { obj_id, shape, vertices: b.vertices, normals: b.normals, triangles: b.triangles, texture }
+        Self::built(obj_id, shape, b, texture)
     }
 
     /// Axis-aligned bounds `(min, max)` of the vertices.
@@ -319,13 +375,22 @@ impl SynthObject {
     }
 
     /// The rasterizer mesh: attributes are the object point and the normal.
+    /// The rasterizer's mesh; attributes per vertex: position, normal and,
+    /// for a scan, its UV (8 channels instead of 6).
     fn raster_mesh(&self) -> Result<Mesh> {
-        let mut attrs = Vec::with_capacity(self.vertices.len() * 6);
-        for (v, n) in self.vertices.iter().zip(&self.normals) {
+        let uv = self.uvs.len() == self.vertices.len() && !self.uvs.is_empty();
+        let per = if uv { 8 } else { 6 };
+        let mut attrs = Vec::with_capacity(self.vertices.len() * per);
+        for (i, (v, n)) in self.vertices.iter().zip(&self.normals).enumerate() {
             attrs.extend([v.x, v.y, v.z, n.x, n.y, n.z].map(|x| x as f32));
+            if uv {
+                attrs.extend(self.uvs[i].map(|x| x as f32));
+            }
         }
         let geo = |source| DataError::Geometry { what: format!("synthetic object {}", self.obj_id), source };
-        Mesh::new(self.vertices.clone(), self.triangles.clone()).and_then(|m| m.with_attributes(6, attrs)).map_err(geo)
+        Mesh::new(self.vertices.clone(), self.triangles.clone())
+            .and_then(|m| m.with_attributes(per, attrs))
+            .map_err(geo)
     }
 }
 
@@ -383,7 +448,7 @@ pub fn render_view_with(
             let light = DVec3::new(rng.random_range(-0.8..0.8), rng.random_range(-0.8..0.8), -1.0).normalize();
             (rgb, light, rng.random_range(0.25..0.45), [1.0; 3])
         }
-        SynthStyle::Rich | SynthStyle::Photo => {
+        SynthStyle::Rich | SynthStyle::Photo | SynthStyle::Scan => {
             // A static object under static light, as in a multi-view capture:
             // the light is fixed in the object frame (drawn from the object's
             // texture seed), so a surface point has the same shade in every
@@ -393,7 +458,7 @@ pub fn render_view_with(
             let ambient = obj_rng.random_range(0.45..0.7);
             let tint = [0; 3].map(|_| obj_rng.random_range(0.9..1.1));
             let rgb = match (style, assets) {
-                (SynthStyle::Photo, Some(a)) => photo_background(rng, a, w, h),
+                (SynthStyle::Photo | SynthStyle::Scan, Some(a)) => photo_background(rng, a, w, h),
                 _ => rich_background(rng, w, h),
             };
             let exposure = rng.random_range(0.9..1.1);
@@ -408,13 +473,20 @@ pub fn render_view_with(
         let x = DVec3::new(at(0, p), at(1, p), at(2, p));
         let n = pose.r * DVec3::new(at(3, p), at(4, p), at(5, p)).normalize_or_zero();
         let shade = ambient + (1.0 - ambient) * n.dot(light).max(0.0);
-        let albedo = obj.texture.albedo_with(x, DVec3::new(at(3, p), at(4, p), at(5, p)), assets);
+        let scan = obj.scan.and_then(|(i, gain)| Some((assets?.scans.get(i)?, gain))).filter(|_| out.attr_dim == 8);
+        let albedo = match scan {
+            Some((m, gain)) => {
+                let c = sample_uv(&m.texture, [at(6, p), at(7, p)]);
+                [0, 1, 2].map(|i| (c[i] * gain[i]).clamp(0.0, 1.0))
+            }
+            None => obj.texture.albedo_with(x, DVec3::new(at(3, p), at(4, p), at(5, p)), assets),
+        };
         let (u, v) = ((p % w as usize) as u32, (p / w as usize) as u32);
         let c = [0, 1, 2].map(|i| to_u8(albedo[i] * shade * tint[i]));
         rgb.put_pixel(u, v, Rgb(c));
         mask.put_pixel(u, v, Luma([255]));
     }
-    if style == SynthStyle::Photo {
+    if matches!(style, SynthStyle::Photo | SynthStyle::Scan) {
         camera_defects(&mut rgb, rng);
     }
     let mut annotation = ObjectAnnotation::new(obj.obj_id, *pose);
@@ -491,7 +563,7 @@ pub fn sample_pose(rng: &mut ChaCha8Rng, obj: &SynthObject, cfg: &SynthConfig) -
     let z = (aim - eye).normalize();
     let (x0, roll) = match cfg.style {
         SynthStyle::Classic => (z.any_orthonormal_vector(), rng.random_range(0.0..TAU)),
-        SynthStyle::Rich | SynthStyle::Photo => {
+        SynthStyle::Rich | SynthStyle::Photo | SynthStyle::Scan => {
             // An upright capture, as people photograph references: image up
             // (-y) follows the object's +z axis, within +-25 degrees of roll.
             let up = DVec3::Z - z * z.z;
@@ -502,6 +574,34 @@ pub fn sample_pose(rng: &mut ChaCha8Rng, obj: &SynthObject, cfg: &SynthConfig) -
     let x = x0 * roll.cos() + z.cross(x0) * roll.sin();
     let y = z.cross(x);
     // Columns are the camera axes in the object frame; transpose for m2c.
+    let r = DMat3::from_cols(x, y, z).transpose();
+    Pose::new(r, -(r * eye))
+}
+
+/// View `i` of `n` on a smooth path around the object: one turn in azimuth
+/// from a random start, elevation swinging between 10 and 50 degrees, the
+/// distance breathing by +-15 % about the one of the middle fill, upright
+/// with a slow roll of at most 10 degrees (the path's own draws come from
+/// `path`, drawn once per object).
+pub fn sequence_pose(obj: &SynthObject, cfg: &SynthConfig, path: [f64; 3], i: u32, n: u32) -> Pose {
+    let (min, max) = obj.bounds();
+    let centre = (min + max) / 2.0;
+    let radius = (max - min).length() / 2.0;
+    let side = cfg.width.min(cfg.height) as f64;
+    let fill = 0.5 * (cfg.fill.0 + cfg.fill.1);
+    let s = i as f64 / n.max(1) as f64;
+    let distance =
+        (cfg.focal * 2.0 * radius / (fill * side)).max(radius * 1.5) * (1.0 + 0.15 * (TAU * s * 1.5 + path[2]).sin());
+    let az = path[0] + TAU * s;
+    let el = (30.0 + 20.0 * (TAU * s * 2.0 + path[1]).sin()).to_radians();
+    let eye = centre + DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * distance;
+    let z = (centre - eye).normalize();
+    let up = DVec3::Z - z * z.z;
+    let y0 = -up.normalize();
+    let x0 = y0.cross(z);
+    let roll = (10.0 * (TAU * s).sin()).to_radians();
+    let x = x0 * roll.cos() + z.cross(x0) * roll.sin();
+    let y = z.cross(x);
     let r = DMat3::from_cols(x, y, z).transpose();
     Pose::new(r, -(r * eye))
 }
@@ -530,6 +630,9 @@ pub fn generate_with(
     if cfg.style == SynthStyle::Photo && assets.is_none() {
         return Err(DataError::invalid("synth config", "the photo style needs photo assets (textures, backgrounds)"));
     }
+    if cfg.style == SynthStyle::Scan && assets.is_none_or(|a| a.scans.is_empty()) {
+        return Err(DataError::invalid("synth config", "the scan style needs photo assets with scans (objects/ycb)"));
+    }
     let writer = BopWriter::create(out)?;
     let k = cfg.intrinsics();
     writer.write_camera(&BopCamera { k, width: cfg.width, height: cfg.height, depth_scale: None })?;
@@ -541,6 +644,7 @@ pub fn generate_with(
         rng.set_stream(obj_id as u64);
         let obj = match (cfg.style, assets) {
             (SynthStyle::Photo, Some(a)) => SynthObject::random_photo(obj_id, &mut rng, a.textures.len()),
+            (SynthStyle::Scan, Some(a)) => SynthObject::random_scan(obj_id, &mut rng, &a.scans),
             _ => SynthObject::random_styled(obj_id, &mut rng, cfg.style),
         };
         writer.write_model(obj_id, &obj.ply_mesh(), cfg.ply_format)?;
@@ -550,8 +654,14 @@ pub fn generate_with(
         let mut views = Vec::new();
         let (mut train_rgb, mut test_rgb) = (Vec::new(), Vec::new());
         let npy = cfg.npy == NpyImages::Only;
+        // Drawn only for sequences, so other sets keep their bytes for a seed.
+        let path = if cfg.sequence { [0; 3].map(|_| rng.random_range(0.0..TAU)) } else { [0.0; 3] };
         for view in 0..cfg.views {
-            let pose = sample_pose(&mut rng, &obj, cfg);
+            let pose = if cfg.sequence && view >= cfg.refs {
+                sequence_pose(&obj, cfg, path, view - cfg.refs, cfg.views - cfg.refs)
+            } else {
+                sample_pose(&mut rng, &obj, cfg)
+            };
             let r = render_view_with(&obj, &k, &pose, cfg.width, cfg.height, &mut rng, cfg.style, assets)?;
             let (scene, im_id) = if view < cfg.refs { (&mut train, view) } else { (&mut test, view - cfg.refs) };
             if npy {

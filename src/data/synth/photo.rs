@@ -8,11 +8,19 @@ use super::*;
 pub struct PhotoAssets {
     pub textures: Vec<RgbImage>,
     pub backgrounds: Vec<RgbImage>,
+    /// Scanned objects for [`SynthStyle::Scan`] (empty unless loaded).
+    pub scans: Vec<ScanMesh>,
 }
 
 impl std::fmt::Debug for PhotoAssets {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "PhotoAssets {{ {} textures, {} backgrounds }}", self.textures.len(), self.backgrounds.len())
+        write!(
+            f,
+            "PhotoAssets {{ {} textures, {} backgrounds, {} scans }}",
+            self.textures.len(),
+            self.backgrounds.len(),
+            self.scans.len()
+        )
     }
 }
 
@@ -48,15 +56,18 @@ impl PhotoAssets {
                 format!("{} textures and {} backgrounds found: the photo style needs both", tex.len(), bgs.len()),
             ));
         }
-        Ok(PhotoAssets { textures: tex, backgrounds: bgs })
+        Ok(PhotoAssets { textures: tex, backgrounds: bgs, scans: Vec::new() })
     }
 
     /// The shared data folder's layout: textures from `textures/dtd`,
     /// `textures/polyhaven` and the YCB scans' photo textures
-    /// (`objects/ycb`), backgrounds from `backgrounds/bsds500`.
+    /// (`objects/ycb`), backgrounds from `backgrounds/bsds500`, and the
+    /// YCB scans themselves (`objects/ycb/*.obj`) for [`SynthStyle::Scan`].
     pub fn from_shared(root: &Path) -> Result<PhotoAssets> {
         let t = ["textures/dtd", "textures/polyhaven", "objects/ycb"].map(|d| root.join(d));
-        Self::from_dirs(&t, &[root.join("backgrounds/bsds500")])
+        let mut a = Self::from_dirs(&t, &[root.join("backgrounds/bsds500")])?;
+        a.scans = load_scans(&root.join("objects/ycb"))?;
+        Ok(a)
     }
 }
 

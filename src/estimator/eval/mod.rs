@@ -54,7 +54,7 @@ pub enum SplitMode {
 }
 
 /// Which 2D box a query is cropped around.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum BoxSource {
     /// `bbox_obj` of `scene_gt_info.json` (the whole silhouette).
@@ -64,6 +64,26 @@ pub enum BoxSource {
     /// A BOP detections file (list of `{scene_id, image_id, category_id, bbox, score}`);
     /// the best-scoring box per image and object.
     Detections(PathBuf),
+    /// `bbox_obj` made a user's loose box: both sides times one factor drawn
+    /// from `[scale_min, scale_max]`, the centre moved by up to `shift` of the
+    /// box's width / height per axis. Drawn per (seed, scene, image, object),
+    /// so shards and reruns see the same boxes.
+    Jittered { scale_min: f64, scale_max: f64, shift: f64, seed: u64 },
+}
+
+/// [`BoxSource::Jittered`] of one box.
+pub fn jitter_box(b: [f64; 4], scale: [f64; 2], shift: f64, seed: u64, key: [u32; 3]) -> [f64; 4] {
+    use rand::{Rng, SeedableRng};
+    let mix = key
+        .iter()
+        .fold(seed ^ 0x9e37_79b9_7f4a_7c15, |h, &k| (h ^ u64::from(k)).wrapping_mul(0x0100_0000_01b3).rotate_left(29));
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(mix);
+    let s = if scale[1] > scale[0] { rng.random_range(scale[0]..scale[1]) } else { scale[0] };
+    let (dx, dy) =
+        if shift > 0.0 { (rng.random_range(-shift..shift), rng.random_range(-shift..shift)) } else { (0.0, 0.0) };
+    let [x, y, w, h] = b;
+    let (cx, cy) = (x + 0.5 * w + dx * w, y + 0.5 * h + dy * h);
+    [cx - 0.5 * s * w, cy - 0.5 * s * h, s * w, s * h]
 }
 
 /// Everything that determines the numbers of an evaluation (stored in the
@@ -77,21 +97,46 @@ pub struct EvalConfig {
     pub boxes: BoxSource,
     /// `"oracle"` or the weights file.
     pub method: String,
-    pub num_refs: usize,
-    pub tau_min: f32,
-    /// RANSAC inlier threshold in crop pixels (reports before it existed: 5).
-    #[serde(default = "default_ransac_px")]
-    pub ransac_px: f64,
-    pub crop_scale: f64,
-    pub seed: u64,
+    /// The estimator's options (for the network: equal to its own, checked).
+    pub options: EstimatorOptions,
     pub img_size: usize,
     pub proxy_kind: ProxyKind,
     /// Stop after this many queries (before sharding); `None` = all.
     pub max_queries: Option<usize>,
 }
 
-fn default_ransac_px() -> f64 {
-    5.0
+impl EvalConfig {
+    /// A config over every object, boxes from `bbox_obj`, cuboid proxy, all
+    /// queries; change the rest with struct update syntax.
+    pub fn new(
+        dataset: impl Into<PathBuf>,
+        split: SplitMode,
+        method: impl Into<String>,
+        options: EstimatorOptions,
+        img_size: usize,
+    ) -> Self {
+        EvalConfig {
+            dataset: dataset.into(),
+            split,
+            objects: Vec::new(),
+            boxes: BoxSource::Obj,
+            method: method.into(),
+            options,
+            img_size,
+            proxy_kind: ProxyKind::Cuboid,
+            max_queries: None,
+        }
+    }
+
+    /// The config of evaluating `e` (its options and crop size), named `method`.
+    pub fn for_estimator(
+        dataset: impl Into<PathBuf>,
+        split: SplitMode,
+        method: impl Into<String>,
+        e: &super::Estimator,
+    ) -> Self {
+        Self::new(dataset, split, method, e.options().clone(), e.img_size())
+    }
 }
 
 /// `index / count`: this process takes the queries whose global index `j`
@@ -134,7 +179,7 @@ fn nearest_ref_estimate(refs: &[Pose], proxy: &crate::geometry::ProxyBox, gt: &P
             mean_confidence: 0.0,
         })
         .ok_or_else(|| super::NoPose::InvalidQuery("no reference views".into()));
-    Estimate { crop: None, maps: None, result, timings: Default::default() }
+    Estimate { crop: None, maps: None, result, timings: Default::default(), recrops: 0 }
 }
 
 /// The box of a query for a box source (`None` when it has none).
@@ -148,27 +193,25 @@ fn query_box(
         BoxSource::Obj => view.bbox_obj,
         BoxSource::Visib => view.bbox_visib,
         BoxSource::Detections(_) => dets.get(&(view.scene_id, view.im_id, obj_id)).copied(),
+        &BoxSource::Jittered { scale_min, scale_max, shift, seed } => view
+            .bbox_obj
+            .map(|b| jitter_box(b, [scale_min, scale_max], shift, seed, [view.scene_id, view.im_id, obj_id])),
     }
 }
 
 /// The report must describe what ran: the estimator's options and crop size must be the config's.
 fn check_matches(cfg: &EvalConfig, e: &super::Estimator) -> Result<()> {
-    let o = e.options();
-    let same = o.num_refs == cfg.num_refs
-        && o.tau_min == cfg.tau_min
-        && o.ransac.threshold_px == cfg.ransac_px
-        && o.crop_scale == cfg.crop_scale
-        && o.seed == cfg.seed
-        && e.img_size() == cfg.img_size;
-    if same {
+    if cfg.options == *e.options() && cfg.img_size == e.img_size() {
         return Ok(());
     }
     Err(EstimatorError::Input {
         what: "evaluation config".into(),
         message: format!(
-            "differs from the estimator: num_refs {} vs {}, tau_min {} vs {}, ransac_px {} vs {}, crop_scale {} vs {}, seed {} vs {}, img_size {} vs {}",
-            cfg.num_refs, o.num_refs, cfg.tau_min, o.tau_min, cfg.ransac_px, o.ransac.threshold_px, cfg.crop_scale, o.crop_scale, cfg.seed, o.seed,
-            cfg.img_size, e.img_size()
+            "differs from the estimator: options {} vs {}, img_size {} vs {}",
+            cfg.options.to_json(),
+            e.options().to_json(),
+            cfg.img_size,
+            e.img_size()
         ),
     })
 }
@@ -234,17 +277,7 @@ pub async fn evaluate_journaled(
         _ => None,
     };
     let ds = BopDataset::open(&cfg.dataset).context(|| format!("dataset {}", cfg.dataset.display()))?;
-    let opts = EstimatorOptions {
-        num_refs: cfg.num_refs,
-        tau_min: cfg.tau_min,
-        crop_scale: cfg.crop_scale,
-        seed: cfg.seed,
-        ransac: crate::geometry::RansacOptions {
-            threshold_px: cfg.ransac_px,
-            ..estimator.map_or_else(EstimatorOptions::default, |e| e.options().clone()).ransac
-        },
-        ..estimator.map_or_else(EstimatorOptions::default, |e| e.options().clone())
-    };
+    let opts = cfg.options.clone();
     opts.validate()?;
     if let Some(e) = estimator {
         check_matches(cfg, e)?;

@@ -127,6 +127,9 @@ pub struct QueryRecord {
     pub inliers: Option<usize>,
     pub iterations: Option<usize>,
     pub mean_confidence: Option<f64>,
+    /// Re-cropping rounds behind the estimate (`Estimate::recrops`).
+    #[serde(default)]
+    pub recrops: usize,
     pub crop_ms: f64,
     pub network_ms: f64,
     pub pnp_ms: f64,
@@ -153,6 +156,7 @@ impl QueryRecord {
             inliers: None,
             iterations: None,
             mean_confidence: None,
+            recrops: 0,
             crop_ms: 0.0,
             network_ms: 0.0,
             pnp_ms: 0.0,
@@ -176,6 +180,7 @@ pub fn record(
         network_ms: t.network_ms,
         pnp_ms: t.pnp_ms,
         total_ms: t.total_ms,
+        recrops: est.recrops,
         ..QueryRecord::empty(index, view, obj_id, bbox)
     };
     match &est.result {
@@ -196,7 +201,7 @@ pub fn record(
 
 pub(super) fn no_box_record(index: usize, view: &BopView, obj_id: u32, source: &BoxSource) -> QueryRecord {
     let reason = match source {
-        BoxSource::Obj => "no bbox_obj for this instance".to_string(),
+        BoxSource::Obj | BoxSource::Jittered { .. } => "no bbox_obj for this instance".to_string(),
         BoxSource::Visib => "no bbox_visib for this instance (not visible)".to_string(),
         BoxSource::Detections(p) => format!("no detection in {}", p.display()),
     };

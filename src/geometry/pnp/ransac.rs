@@ -28,8 +28,10 @@ use super::{
 /// is ~0.05 px at f = 500 px, far below the inlier threshold.
 const MINIMAL_SQP_TOLERANCE: f64 = 1e-8;
 
-/// RANSAC options (defaults = SPEC 6).
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// RANSAC options (defaults = SPEC 6). Serde: missing fields default,
+/// unknown ones are an error (see `EstimatorOptions`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct RansacOptions {
     /// Inlier threshold on the reprojection error, pixels. Default 5.
     pub threshold_px: f64,

@@ -1,0 +1,99 @@
+//! Tracking (`mfos::estimator::Tracker`) with the shipped weights on a
+//! synthetic sequence: an object never trained on (rich style, seed 8; the
+//! training sets use seeds 100-600, the demo 7), 64 random reference views
+//! and 30 frames on one smooth camera path (`SynthConfig::sequence`), tracked
+//! from the first frame's ground-truth box only. The bounds come from the
+//! measurement printed by the test (see MIN_WITHIN), which also estimates
+//! every frame from its own ground-truth box for comparison.
+
+mod common;
+
+use std::path::Path;
+
+use mfos::data::synth::{generate, SynthConfig, SynthStyle};
+use mfos::data::{load_rgb, BopDataset};
+use mfos::estimator::eval::{candidates, object_views};
+use mfos::estimator::{Context, Estimator, EstimatorOptions, Query, TrackOptions, Tracker};
+use mfos::geometry::{rotation_error_deg, translation_error, ProxyKind};
+use mfos::model::{Checkpoint, Mfos};
+
+/// Frames of the 30 within 10 deg / 10 cm, the most frames lost, and how
+/// many fewer than from the frames' own ground-truth boxes tracking may get.
+/// Measured with the shipped weights (stage 5): 7 of 30 within, 0 lost, the
+/// same 7 from ground-truth boxes (the model's accuracy on this object, not
+/// the tracking, is the limit; demo/MODEL.md).
+const MIN_WITHIN: usize = 5;
+const MAX_LOST: usize = 3;
+const MAX_BELOW_GT_BOXES: usize = 2;
+
+#[test]
+fn tracking_a_synthetic_sequence_from_the_first_box() {
+    let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join("tracking_seq");
+    let _ = std::fs::remove_dir_all(&root);
+    let cfg = SynthConfig {
+        seed: 8,
+        objects: 1,
+        views: 94,
+        refs: 64,
+        width: 128,
+        height: 128,
+        focal: 140.8,
+        fill: (0.45, 0.85),
+        style: SynthStyle::Rich,
+        sequence: true,
+        ..SynthConfig::default()
+    };
+    generate(&root, &cfg, |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
+    let ds = BopDataset::open(&root).unwrap();
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo/mfos_demo.safetensors");
+    let ckpt = Checkpoint::from_file(&weights).unwrap_or_else(|e| panic!("{e}"));
+    let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
+    let refs_v = object_views(&ds, "train", 1).unwrap();
+    let proxy = ds.model_info(1).unwrap().proxy_box();
+    let refs = est
+        .build_references_with(&candidates(&refs_v), proxy, ProxyKind::Cuboid, |i| {
+            load_rgb(&refs_v[i].rgb_path).context(|| format!("reference {i}"))
+        })
+        .unwrap();
+    let frames = object_views(&ds, "test", 1).unwrap();
+    assert_eq!(frames.len(), 30);
+    // The path is smooth: consecutive frames differ by a few degrees.
+    let steps: Vec<f64> = frames.windows(2).map(|w| rotation_error_deg(&w[0].pose, &w[1].pose)).collect();
+    assert!(steps.iter().all(|&d| d < 20.0), "frame-to-frame rotation: {steps:?}");
+
+    let mut tracker = Tracker::new(&est, &refs, frames[0].bbox_obj.unwrap(), TrackOptions::default());
+    let (mut within, mut lost, mut curve) = (0, 0, Vec::new());
+    for f in &frames {
+        let img = load_rgb(&f.rgb_path).unwrap();
+        let t = pollster::block_on(tracker.next(&img, f.k)).unwrap();
+        lost += t.lost as usize;
+        let (deg, cm) = t.estimate.pose().map_or((f64::INFINITY, f64::INFINITY), |p| {
+            (rotation_error_deg(&f.pose, p), 100.0 * translation_error(&f.pose, p))
+        });
+        within += (deg <= 10.0 && cm <= 10.0) as usize;
+        curve.push(format!("{deg:.1}"));
+    }
+    eprintln!("per-frame rotation error (deg): {}", curve.join(" "));
+    // The same frames each from its own ground-truth box, for comparison.
+    let images: Vec<_> = frames.iter().map(|f| load_rgb(&f.rgb_path).unwrap()).collect();
+    let queries: Vec<Query<'_>> =
+        frames.iter().zip(&images).map(|(f, image)| Query { image, k: f.k, bbox: f.bbox_obj.unwrap() }).collect();
+    let gt_box = pollster::block_on(est.estimate(&refs, &queries)).unwrap();
+    let gt_within = gt_box
+        .iter()
+        .zip(&frames)
+        .filter(|(e, f)| {
+            e.pose().is_some_and(|p| rotation_error_deg(&f.pose, p) <= 10.0 && translation_error(&f.pose, p) <= 0.1)
+        })
+        .count();
+    eprintln!("the same frames from their ground-truth boxes: {gt_within} within 10 deg / 10 cm");
+    eprintln!(
+        "tracked {} frames: {within} within 10 deg / 10 cm (bound >= {MIN_WITHIN}), {lost} lost (bound <= {MAX_LOST})",
+        frames.len()
+    );
+    assert!(within >= MIN_WITHIN && lost <= MAX_LOST, "tracking regressed (see above)");
+    assert!(
+        within + MAX_BELOW_GT_BOXES >= gt_within,
+        "tracking loses against ground-truth boxes: {within} vs {gt_within}"
+    );
+}
