@@ -30,7 +30,9 @@ struct Args {
 fn main() -> ExitCode {
     let a = Args::parse();
     let mut b = wasm_bindgen_cli_support::Bindgen::new();
-    b.input_path(&a.input).typescript(!a.no_typescript);
+    // As the wasm-bindgen CLI's defaults: `init()` without arguments fetches
+    // `<name>_bg.wasm` next to the JS (the library's own default omits that path).
+    b.input_path(&a.input).typescript(!a.no_typescript).omit_default_module_path(false);
     if let Some(name) = &a.out_name {
         b.out_name(name);
     }
