@@ -19,9 +19,9 @@ use mfos::model::{Checkpoint, Mfos};
 
 /// Frames of the 30 within 10 deg / 10 cm, the most frames lost, and how
 /// many fewer than from the frames' own ground-truth boxes tracking may get.
-/// Measured with the shipped weights (stage 5): 7 of 30 within, 0 lost, the
-/// same 7 from ground-truth boxes (the model's accuracy on this object, not
-/// the tracking, is the limit; demo/MODEL.md).
+/// Measured with the shipped weights (the average of stages 4 and 5): 9 of 30
+/// within, 0 lost, 6 from the frames' ground-truth boxes (stage 5 alone: 7, 0,
+/// 7): the model's accuracy on this object, not the tracking, is the limit.
 const MIN_WITHIN: usize = 5;
 const MAX_LOST: usize = 3;
 const MAX_BELOW_GT_BOXES: usize = 2;
