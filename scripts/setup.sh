@@ -45,6 +45,7 @@ if ! "$VENV/bin/python" -c "import torch, numpy, safetensors, cv2, pytest, tqdm,
         python3 -m venv "$VENV"
         "$VENV/bin/pip" install -q --upgrade pip
     fi
-    "$VENV/bin/pip" install -q -r weights_convert/requirements.txt
+    # constraints.txt pins every transitive package too (pip freeze of the tested venv).
+    "$VENV/bin/pip" install -q -r weights_convert/requirements.txt -c weights_convert/constraints.txt
 fi
 echo "setup: ok (venv $VENV)"
