@@ -641,16 +641,7 @@ fn thin(points: Vec<DVec3>, max: usize) -> Vec<DVec3> {
     points.into_iter().step_by(k).collect()
 }
 
-/// Bounding rectangle `(x0, y0, x1, y1)` (edge coordinates) of the projected
-/// proxy corners; `None` when a corner is behind the camera.
-pub fn projected_rect(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox) -> Option<[f64; 4]> {
-    let mut r = [f64::MAX, f64::MAX, f64::MIN, f64::MIN];
-    for c in proxy.corners() {
-        let (u, v) = k.project(pose.apply(c))?;
-        r = [r[0].min(u + 0.5), r[1].min(v + 0.5), r[2].max(u + 0.5), r[3].max(v + 0.5)];
-    }
-    Some(r)
-}
+pub use crate::geometry::projected_proxy_rect as projected_rect;
 
 /// Write the BOP files (not the images); returns per frame whether it is in
 /// train and in test.

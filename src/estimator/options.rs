@@ -12,6 +12,26 @@ use super::error::{input_error, Result};
 use crate::geometry::{RansacOptions, DEFAULT_CROP_SCALE};
 use crate::model::WeightPrecision;
 
+/// JSON text of `what` options (`estimator`, `track`), parsed.
+pub(crate) fn parse_json(json: &str, what: &str) -> Result<serde_json::Value> {
+    serde_json::from_str(json).map_err(|e| input_error(format!("{what} options"), format!("not JSON: {e}")))
+}
+
+/// Options of type `T` from a JSON object (serde: missing fields default,
+/// unknown ones are errors); the error names the field as `{what} option
+/// <path>`, e.g. `estimator option ransac.threshold_px`.
+pub(crate) fn options_from_json<T: serde::de::DeserializeOwned>(v: serde_json::Value, what: &str) -> Result<T> {
+    // serde would also read a struct from an array, by field order.
+    if !v.is_object() {
+        return Err(input_error(format!("{what} options"), format!("expected a JSON object, got {v}")));
+    }
+    serde_path_to_error::deserialize(v).map_err(|e| {
+        let path = e.path().to_string();
+        let at = if path == "." { format!("{what} options") } else { format!("{what} option {path}") };
+        input_error(at, e.into_inner().to_string())
+    })
+}
+
 /// Default confidence threshold `tau_min` (SPEC 6.1).
 ///
 /// Training (SPEC 10) minimizes `tau |y^ - y| - log tau` per pixel, whose
@@ -87,22 +107,12 @@ impl EstimatorOptions {
     /// default), validated. The error names the field (`estimator option
     /// ransac.threshold_px: invalid type: ...`) or the unknown one.
     pub fn from_json(json: &str) -> Result<Self> {
-        let v: serde_json::Value =
-            serde_json::from_str(json).map_err(|e| input_error("estimator options", format!("not JSON: {e}")))?;
-        Self::from_json_value(v)
+        Self::from_json_value(parse_json(json, "estimator")?)
     }
 
     /// [`EstimatorOptions::from_json`] of a parsed value.
     pub fn from_json_value(v: serde_json::Value) -> Result<Self> {
-        // serde would also read a struct from an array, by field order.
-        if !v.is_object() {
-            return Err(input_error("estimator options", format!("expected a JSON object, got {v}")));
-        }
-        let o: Self = serde_path_to_error::deserialize(v).map_err(|e| {
-            let path = e.path().to_string();
-            let what = if path == "." { "estimator options".to_string() } else { format!("estimator option {path}") };
-            input_error(what, e.into_inner().to_string())
-        })?;
+        let o: Self = options_from_json(v, "estimator")?;
         o.validate()?;
         Ok(o)
     }

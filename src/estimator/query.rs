@@ -3,7 +3,7 @@
 use image::RgbImage;
 
 use super::error::NoPose;
-use crate::geometry::{crop_image, normalize_chw, CropBox, Intrinsics, Pose, ProxyBox};
+use crate::geometry::{crop_image, normalize_chw, projected_proxy_rect, CropBox, Intrinsics, Pose, ProxyBox};
 
 /// One query: the full image, its intrinsics and a 2D box of the object.
 #[derive(Clone, Copy, Debug)]
@@ -125,17 +125,9 @@ impl Timings {
 /// projected at `pose`: the box a re-crop is cut around. `None` when a corner
 /// is behind the camera.
 pub fn projected_proxy_box(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox) -> Option<[f64; 4]> {
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for c in proxy.corners() {
-        let (u, v) = k.project(pose.apply(c))?;
-        if !(u.is_finite() && v.is_finite()) {
-            return None;
-        }
-        lo = [lo[0].min(u), lo[1].min(v)];
-        hi = [hi[0].max(u), hi[1].max(v)];
-    }
-    // Pixel-centre coordinates -> edge coordinates, as CropBox::from_points.
-    Some([lo[0] + 0.5, lo[1] + 0.5, hi[0] - lo[0], hi[1] - lo[1]])
+    projected_proxy_rect(k, pose, proxy)
+        .filter(|r| r.iter().all(|x| x.is_finite()))
+        .map(|r| [r[0], r[1], r[2] - r[0], r[3] - r[1]])
 }
 
 /// How far a crop moved relative to `from`'s side: the largest of the centre

@@ -11,6 +11,7 @@
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
+use super::options::{options_from_json, parse_json};
 use super::query::projected_proxy_box;
 use super::{EncodedReferences, Estimate, Estimator, Query, Result};
 use crate::geometry::Intrinsics;
@@ -32,14 +33,14 @@ impl Default for TrackOptions {
 }
 
 impl TrackOptions {
-    /// From JSON (snake_case fields, any subset); the error names the field.
+    /// From JSON text (snake_case fields, any subset); the error names the field.
     pub fn from_json(json: &str) -> Result<Self> {
-        let what = |e: String| super::error::input_error("track options", e);
-        let v: serde_json::Value = serde_json::from_str(json).map_err(|e| what(format!("not JSON: {e}")))?;
-        if !v.is_object() {
-            return Err(what(format!("expected a JSON object, got {v}")));
-        }
-        serde_path_to_error::deserialize(v).map_err(|e| what(format!("{}: {}", e.path(), e.inner())))
+        Self::from_json_value(parse_json(json, "track")?)
+    }
+
+    /// [`TrackOptions::from_json`] of a parsed value.
+    pub fn from_json_value(v: serde_json::Value) -> Result<Self> {
+        options_from_json(v, "track")
     }
 }
 

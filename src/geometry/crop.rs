@@ -140,6 +140,17 @@ fn axis_taps(n: usize, start: f64, step: f64) -> Vec<(i64, f32, f32)> {
         .collect()
 }
 
+/// Bounding rectangle `(x0, y0, x1, y1)` (edge coordinates) of the projected
+/// proxy corners; `None` when a corner is behind the camera.
+pub fn projected_proxy_rect(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox) -> Option<[f64; 4]> {
+    let mut r = [f64::MAX, f64::MAX, f64::MIN, f64::MIN];
+    for c in proxy.corners() {
+        let (u, v) = k.project(pose.apply(c))?;
+        r = [r[0].min(u + 0.5), r[1].min(v + 0.5), r[2].max(u + 0.5), r[3].max(v + 0.5)];
+    }
+    Some(r)
+}
+
 /// Resample the crop to `n x n` RGB (bilinear, black outside the image).
 pub fn crop_image(img: &RgbImage, crop: &CropBox, n: usize) -> Result<RgbImage> {
     if n == 0 {

@@ -149,11 +149,10 @@ fn camel_message(msg: &str) -> String {
     out
 }
 
-/// JS options object -> `EstimatorOptions` through serde (unknown keys are
-/// an error: a typo would otherwise silently keep a default).
-fn parse_options(v: &JsValue) -> Result<EstimatorOptions, JsError> {
+/// A JS options object as snake_case JSON (`None` for undefined / null).
+fn js_options(v: &JsValue) -> Result<Option<Value>, JsError> {
     if v.is_undefined() || v.is_null() {
-        return Ok(EstimatorOptions::default());
+        return Ok(None);
     }
     if !v.is_object() || js_sys::Array::is_array(v) {
         return Err(js_err(format!("options: expected an object, got {}", describe(v))));
@@ -163,7 +162,16 @@ fn parse_options(v: &JsValue) -> Result<EstimatorOptions, JsError> {
         .and_then(|s| s.as_string())
         .ok_or_else(|| js_err("options: cannot be written as JSON"))?;
     let json: Value = serde_json::from_str(&text).map_err(|e| js_err(format!("options: {e}")))?;
-    EstimatorOptions::from_json_value(rename_keys(json, snake_case)).map_err(|e| js_err(camel_message(&e.to_string())))
+    Ok(Some(rename_keys(json, snake_case)))
+}
+
+/// JS options object -> `EstimatorOptions` through serde (unknown keys are
+/// an error: a typo would otherwise silently keep a default).
+fn parse_options(v: &JsValue) -> Result<EstimatorOptions, JsError> {
+    match js_options(v)? {
+        None => Ok(EstimatorOptions::default()),
+        Some(json) => EstimatorOptions::from_json_value(json).map_err(|e| js_err(camel_message(&e.to_string()))),
+    }
 }
 
 fn options_json(o: &EstimatorOptions) -> Value {
@@ -574,13 +582,10 @@ impl Estimator {
     ) -> Result<JsValue, JsError> {
         let k = intrinsics(&k, "K")?;
         let first_box = js_box(&first_box, "box")?;
-        let opts = match options.filter(|o| !o.is_undefined() && !o.is_null()) {
+        let opts = match js_options(&options.unwrap_or(JsValue::UNDEFINED))? {
             None => est::TrackOptions::default(),
-            Some(o) => {
-                let text = js_sys::JSON::stringify(&o).ok().and_then(|s| s.as_string()).unwrap_or_default();
-                let json: Value = serde_json::from_str(&text).map_err(|e| js_err(format!("options: {e}")))?;
-                let snake = rename_keys(json, snake_case).to_string();
-                est::TrackOptions::from_json(&snake).map_err(|e| js_err(camel_message(&e.to_string())))?
+            Some(json) => {
+                est::TrackOptions::from_json_value(json).map_err(|e| js_err(camel_message(&e.to_string())))?
             }
         };
         let mut tracker = est::Tracker::new(&self.inner, &refs.inner, first_box, opts);
