@@ -495,6 +495,7 @@ fn write_demo(root: &Path) -> AnyResult<()> {
         style: SynthStyle::Rich,
         npy: Default::default(),
         sequence: false,
+        hdri: 0.0,
     };
     for sub in ["train", "test", "models", "refsets"] {
         let _ = std::fs::remove_dir_all(root.join(sub));

@@ -56,6 +56,11 @@ struct Args {
     /// object in image order, like a video (for `estimate --track`).
     #[arg(long)]
     sequence: bool,
+    /// Fraction of the objects (photo / scan styles) placed in an HDR
+    /// environment of --photo-data's backgrounds/hdri, lit to match, instead
+    /// of over a background photo.
+    #[arg(long, default_value_t = 0.0)]
+    hdri: f64,
     /// Print only the summary line, not one line per object.
     #[arg(long)]
     quiet: bool,
@@ -91,6 +96,7 @@ fn main() {
         },
         npy: if a.npy { NpyImages::Only } else { NpyImages::No },
         sequence: a.sequence,
+        hdri: a.hdri,
     };
     let bar = ProgressBar::new((cfg.objects * cfg.views) as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} images {elapsed_precise} eta {eta}") {

@@ -191,6 +191,7 @@ fn bad_configs_are_refused() {
         SynthConfig { width: 0, ..small(1) },
         SynthConfig { focal: f64::NAN, ..small(1) },
         SynthConfig { fill: (0.8, 0.2), ..small(1) },
+        SynthConfig { hdri: 1.5, ..small(1) },
     ] {
         let e = generate(&root, &cfg, |_, _| {}).unwrap_err().to_string();
         assert!(e.starts_with("invalid synth config"), "{e}");
@@ -344,5 +345,85 @@ fn scan_style_renders_the_ycb_scans() {
                 assert!(distinct.len() > 20, "{}: {} distinct colours", e.rgb_path.display(), distinct.len());
             }
         }
+    }
+}
+
+/// An HDR environment's light: the key direction is the bright patch's, the
+/// ambient share falls when the patch holds more of the energy, the exposure
+/// maps the log-average to middle grey, and malformed maps are refused.
+#[test]
+fn hdr_environments_give_a_matching_light() {
+    use mfos::data::synth::EnvMap;
+    let (w, h) = (64, 32);
+    // Grey 0.1 everywhere, a bright patch around azimuth 90 deg, elevation 45 deg.
+    let map = |bright: f32| {
+        let mut r = vec![[0.1f32; 3]; w * h];
+        for y in 6..10 {
+            for x in 14..18 {
+                r[y * w + x] = [bright, bright * 0.8, bright * 0.6];
+            }
+        }
+        EnvMap::from_radiance("t".into(), w, h, r).unwrap()
+    };
+    let (dim, sun) = (map(2.0), map(200.0));
+    let want = glam::DVec3::new(0.0, 1.0, 1.0).normalize();
+    for e in [&dim, &sun] {
+        let angle = e.key_dir.angle_between(want).to_degrees();
+        assert!(angle < 8.0, "{e:?}: key {angle:.1} deg from the patch");
+        assert!(e.key_rgb[0] > e.key_rgb[2], "warm patch, warm key: {:?}", e.key_rgb);
+        assert!(e.sample(e.key_dir)[0] > 1.0, "the key direction samples the patch");
+    }
+    assert!(sun.ambient < dim.ambient && sun.ambient >= 0.3 && dim.ambient <= 0.8, "{dim:?} {sun:?}");
+    assert!((0.1 * dim.exposure - 0.18).abs() < 0.1, "mostly 0.1 grey: exposure {}", dim.exposure);
+    for (bad, what) in [
+        (EnvMap::from_radiance("b".into(), 9, 3, vec![[1.0; 3]; 27]), "equirectangular"),
+        (EnvMap::from_radiance("b".into(), 16, 8, vec![[-1.0; 3]; 128]), "negative"),
+        (EnvMap::from_radiance("b".into(), 16, 8, vec![[0.0; 3]; 128]), "black"),
+    ] {
+        let e = bad.unwrap_err();
+        assert!(e.contains(what), "{e}");
+    }
+}
+
+/// `hdri = 1`: every object of the scan style sits in one of the shared HDR
+/// environments: same bytes for a seed, backgrounds that differ from the photo
+/// backgrounds of `hdri = 0`, and the same geometry.
+#[test]
+fn hdri_places_objects_in_environments() {
+    use mfos::data::synth::{generate_with, PhotoAssets, SynthStyle};
+    let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    if !shared.join("backgrounds/hdri").is_dir() {
+        assert!(std::env::var_os("CI").is_none(), "../shared/data missing (CI is set: nothing may be skipped)");
+        return;
+    }
+    let assets = PhotoAssets::from_shared(&shared).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(assets.envs.len(), 12, "{assets:?}");
+    for e in &assets.envs {
+        assert!((e.key_dir.length() - 1.0).abs() < 1e-9 && e.exposure.is_finite() && e.exposure > 0.0, "{e:?}");
+    }
+    let cfg = SynthConfig { style: SynthStyle::Scan, objects: 2, views: 3, refs: 2, ..small(14) };
+    let (plain, a, b) = (tmp_dir("hdri_0"), tmp_dir("hdri_a"), tmp_dir("hdri_b"));
+    generate_with(&plain, &cfg, Some(&assets), |_, _| {}).unwrap();
+    let env_cfg = SynthConfig { hdri: 1.0, ..cfg.clone() };
+    generate_with(&a, &env_cfg, Some(&assets), |_, _| {}).unwrap();
+    generate_with(&b, &env_cfg, Some(&assets), |_, _| {}).unwrap();
+    assert!(files(&a) == files(&b), "same seed, same bytes");
+    let (fa, fp) = (files(&a), files(&plain));
+    let pngs: Vec<_> = fa.keys().filter(|p| p.to_string_lossy().contains("/rgb/")).collect();
+    assert_eq!(pngs.len(), 6);
+    let differ = pngs.iter().filter(|p| fa[**p] != fp[**p]).count();
+    assert_eq!(differ, 6, "every image has an environment instead of a photo");
+    // An object's first view has the same pose (drawn before any background),
+    // so the same mask: the surroundings do not move the geometry.
+    let firsts: Vec<_> = fa
+        .keys()
+        .filter(|p| {
+            p.to_string_lossy().ends_with("train/000001/mask_visib/000000_000000.png")
+                || p.to_string_lossy().ends_with("train/000002/mask_visib/000000_000000.png")
+        })
+        .collect();
+    assert_eq!(firsts.len(), 2);
+    for p in firsts {
+        assert!(fa[p] == fp[p], "{}: same mask", p.display());
     }
 }

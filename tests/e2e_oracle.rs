@@ -26,6 +26,7 @@ fn small_config() -> SynthConfig {
         style: Default::default(),
         npy: Default::default(),
         sequence: false,
+        hdri: 0.0,
     }
 }
 

@@ -124,6 +124,7 @@ pub fn small_synth(seed: u64, objects: u32, views: u32, refs: u32) -> mfos::data
         style: mfos::data::synth::SynthStyle::Classic,
         npy: Default::default(),
         sequence: false,
+        hdri: 0.0,
     }
 }
 

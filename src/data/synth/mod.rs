@@ -30,11 +30,13 @@ use super::ply::{PlyFormat, PlyMesh};
 use super::refset::{RefSet, RefView};
 use crate::geometry::{rasterize, Intrinsics, Mesh, Pose, ProxyKind, RasterOptions};
 
+mod hdri;
 mod mesh;
 mod photo;
 mod scan;
 mod texture;
 
+pub use hdri::{load_envs, EnvMap};
 use mesh::*;
 pub use photo::PhotoAssets;
 use photo::*;
@@ -68,6 +70,12 @@ pub struct SynthConfig {
     /// around the object in image order, as a video would (for tracking),
     /// instead of independent random views.
     pub sequence: bool,
+    /// Fraction of the objects (photo and scan styles) placed in one of the
+    /// HDR environments of [`PhotoAssets::envs`] instead of over a photo:
+    /// the background is the environment seen along each camera ray and the
+    /// light matches it (see `hdri.rs`). 0 draws nothing extra, so the
+    /// other sets keep their bytes for a seed.
+    pub hdri: f64,
 }
 
 /// Where a scene's RGB images go.
@@ -118,6 +126,7 @@ impl Default for SynthConfig {
             style: SynthStyle::Classic,
             npy: NpyImages::No,
             sequence: false,
+            hdri: 0.0,
         }
     }
 }
@@ -137,6 +146,9 @@ impl SynthConfig {
         }
         if self.refs > self.views {
             return bad("refs must not exceed views");
+        }
+        if !(0.0..=1.0).contains(&self.hdri) {
+            return bad("hdri must be a fraction between 0 and 1");
         }
         if self.objects > 999_999 {
             return bad("at most 999999 objects");
@@ -424,10 +436,11 @@ pub fn render_view_styled(
     rng: &mut ChaCha8Rng,
     style: SynthStyle,
 ) -> Result<RenderedView> {
-    render_view_with(obj, k, pose, w, h, rng, style, None)
+    render_view_with(obj, k, pose, w, h, rng, style, None, 0.0)
 }
 
-/// [`render_view_styled`] with the photographs of the photo style.
+/// [`render_view_styled`] with the photographs of the photo style; `hdri` is
+/// [`SynthConfig::hdri`].
 #[allow(clippy::too_many_arguments)]
 pub fn render_view_with(
     obj: &SynthObject,
@@ -438,10 +451,14 @@ pub fn render_view_with(
     rng: &mut ChaCha8Rng,
     style: SynthStyle,
     assets: Option<&PhotoAssets>,
+    hdri: f64,
 ) -> Result<RenderedView> {
     let mesh = obj.raster_mesh()?;
     let geo = |source| DataError::Geometry { what: format!("rendering object {}", obj.obj_id), source };
     let out = rasterize(&mesh, k, pose, w as usize, h as usize, &RasterOptions::default()).map_err(geo)?;
+    // Per-channel colour of the ambient and key light: white unless the
+    // object sits in an HDR environment.
+    let (mut ambient_rgb, mut key_rgb) = ([1.0; 3], [1.0; 3]);
     let (mut rgb, light, ambient, tint) = match style {
         SynthStyle::Classic => {
             let rgb = background(rng, w, h);
@@ -454,11 +471,31 @@ pub fn render_view_with(
             // texture seed), so a surface point has the same shade in every
             // view; each view adds only a small exposure and white-balance change.
             let mut obj_rng = ChaCha8Rng::seed_from_u64(obj.texture.noise_seed as u64 ^ 0x11_9e37);
-            let light_obj = random_unit(&mut obj_rng);
-            let ambient = obj_rng.random_range(0.45..0.7);
+            let mut light_obj = random_unit(&mut obj_rng);
+            let mut ambient = obj_rng.random_range(0.45..0.7);
             let tint = [0; 3].map(|_| obj_rng.random_range(0.9..1.1));
-            let rgb = match (style, assets) {
-                (SynthStyle::Photo | SynthStyle::Scan, Some(a)) => photo_background(rng, a, w, h),
+            // The environment is the object's, so it is drawn from the
+            // object's stream (after its other draws: hdri = 0 changes nothing).
+            let env = match assets {
+                Some(a) if hdri > 0.0 && !a.envs.is_empty() && style != SynthStyle::Rich => {
+                    obj_rng.random_bool(hdri).then(|| {
+                        (
+                            &a.envs[obj_rng.random_range(0..a.envs.len())],
+                            obj_rng.random_range(0.0..TAU),
+                            obj_rng.random_range(0.6..1.5),
+                        )
+                    })
+                }
+                _ => None,
+            };
+            let rgb = match (style, assets, env) {
+                (_, _, Some((e, yaw, gain))) => {
+                    light_obj = DMat3::from_rotation_z(-yaw) * e.key_dir;
+                    ambient = e.ambient;
+                    (ambient_rgb, key_rgb) = (e.ambient_rgb, e.key_rgb);
+                    e.background(k, pose.r, yaw, gain * rng.random_range(0.9..1.1), w, h)
+                }
+                (SynthStyle::Photo | SynthStyle::Scan, Some(a), None) => photo_background(rng, a, w, h),
                 _ => rich_background(rng, w, h),
             };
             let exposure = rng.random_range(0.9..1.1);
@@ -472,7 +509,7 @@ pub fn render_view_with(
     for p in (0..npix).filter(|&p| out.mask[p]) {
         let x = DVec3::new(at(0, p), at(1, p), at(2, p));
         let n = pose.r * DVec3::new(at(3, p), at(4, p), at(5, p)).normalize_or_zero();
-        let shade = ambient + (1.0 - ambient) * n.dot(light).max(0.0);
+        let direct = (1.0 - ambient) * n.dot(light).max(0.0);
         let scan = obj.scan.and_then(|(i, gain)| Some((assets?.scans.get(i)?, gain))).filter(|_| out.attr_dim == 8);
         let albedo = match scan {
             Some((m, gain)) => {
@@ -482,7 +519,7 @@ pub fn render_view_with(
             None => obj.texture.albedo_with(x, DVec3::new(at(3, p), at(4, p), at(5, p)), assets),
         };
         let (u, v) = ((p % w as usize) as u32, (p / w as usize) as u32);
-        let c = [0, 1, 2].map(|i| to_u8(albedo[i] * shade * tint[i]));
+        let c = [0, 1, 2].map(|i| to_u8(albedo[i] * (ambient * ambient_rgb[i] + direct * key_rgb[i]) * tint[i]));
         rgb.put_pixel(u, v, Rgb(c));
         mask.put_pixel(u, v, Luma([255]));
     }
@@ -662,7 +699,7 @@ pub fn generate_with(
             } else {
                 sample_pose(&mut rng, &obj, cfg)
             };
-            let r = render_view_with(&obj, &k, &pose, cfg.width, cfg.height, &mut rng, cfg.style, assets)?;
+            let r = render_view_with(&obj, &k, &pose, cfg.width, cfg.height, &mut rng, cfg.style, assets, cfg.hdri)?;
             let (scene, im_id) = if view < cfg.refs { (&mut train, view) } else { (&mut test, view - cfg.refs) };
             if npy {
                 let buf = if view < cfg.refs { &mut train_rgb } else { &mut test_rgb };

@@ -10,16 +10,19 @@ pub struct PhotoAssets {
     pub backgrounds: Vec<RgbImage>,
     /// Scanned objects for [`SynthStyle::Scan`] (empty unless loaded).
     pub scans: Vec<ScanMesh>,
+    /// HDR environments for [`SynthConfig::hdri`] (empty unless loaded).
+    pub envs: Vec<EnvMap>,
 }
 
 impl std::fmt::Debug for PhotoAssets {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "PhotoAssets {{ {} textures, {} backgrounds, {} scans }}",
+            "PhotoAssets {{ {} textures, {} backgrounds, {} scans, {} environments }}",
             self.textures.len(),
             self.backgrounds.len(),
-            self.scans.len()
+            self.scans.len(),
+            self.envs.len()
         )
     }
 }
@@ -56,17 +59,20 @@ impl PhotoAssets {
                 format!("{} textures and {} backgrounds found: the photo style needs both", tex.len(), bgs.len()),
             ));
         }
-        Ok(PhotoAssets { textures: tex, backgrounds: bgs, scans: Vec::new() })
+        Ok(PhotoAssets { textures: tex, backgrounds: bgs, scans: Vec::new(), envs: Vec::new() })
     }
 
     /// The shared data folder's layout: textures from `textures/dtd`,
     /// `textures/polyhaven` and the YCB scans' photo textures
-    /// (`objects/ycb`), backgrounds from `backgrounds/bsds500`, and the
-    /// YCB scans themselves (`objects/ycb/*.obj`) for [`SynthStyle::Scan`].
+    /// (`objects/ycb`), backgrounds from `backgrounds/bsds500`, the YCB
+    /// scans themselves (`objects/ycb/*.obj`) for [`SynthStyle::Scan`], and
+    /// the HDR environments of `backgrounds/hdri` (if present) for
+    /// [`SynthConfig::hdri`].
     pub fn from_shared(root: &Path) -> Result<PhotoAssets> {
         let t = ["textures/dtd", "textures/polyhaven", "objects/ycb"].map(|d| root.join(d));
         let mut a = Self::from_dirs(&t, &[root.join("backgrounds/bsds500")])?;
         a.scans = load_scans(&root.join("objects/ycb"))?;
+        a.envs = load_envs(&root.join("backgrounds/hdri"))?;
         Ok(a)
     }
 }
