@@ -61,6 +61,10 @@ struct ImportArgs {
     /// Which frame of every N is the query (default N/2).
     #[arg(long, requires = "every")]
     offset: Option<usize>,
+    /// The every-N-th frames are the references and all the others the
+    /// queries (in capture order: a sequence for `track`).
+    #[arg(long, requires = "every")]
+    invert: bool,
     /// Write a BOP folder: train = references, test = held-out queries with ground truth.
     #[arg(long)]
     bop: Option<PathBuf>,
@@ -92,6 +96,7 @@ fn main() -> ExitCode {
         max_side: a.max_side,
         every: a.every,
         offset: a.offset,
+        invert: a.invert,
         bop: a.bop,
         copy_task: a.copy_task,
         scale: a.scale,

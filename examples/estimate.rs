@@ -21,8 +21,8 @@ use mfos::data::{load_rgb, save_rgb, BopDataset, PlyFormat, RefSet};
 use mfos::error_chain;
 use mfos::estimator::eval::{candidates, query_metrics, scene_views, ObjectModel, PoseJson};
 use mfos::estimator::{
-    estimate_oracle, prepare_references, Context, EncodedView, Estimate, Estimator, EstimatorError, EstimatorOptions,
-    Query, ReferenceCandidate,
+    estimate_oracle, prepare_references, Context, DetectOptions, EncodedView, Estimate, Estimator, EstimatorError,
+    EstimatorOptions, Query, ReferenceCandidate,
 };
 use mfos::geometry::{Intrinsics, Pose, ProxyBox, ProxyKind};
 use mfos::viz::{self, EstimateParts, MapView, RefThumb};
@@ -58,9 +58,14 @@ struct Args {
     /// Query intrinsics: fx,fy,cx,cy or the 9 numbers of K row-major.
     #[arg(long)]
     k: Option<String>,
-    /// Query 2D box x,y,w,h (pixels).
+    /// Query 2D box x,y,w,h (pixels). Without it (or with --detect) the
+    /// object is found from the references (`Estimator::detect`).
     #[arg(long = "box")]
     bbox: Option<String>,
+    /// Ignore the box (a BOP query's too) and detect the object, optionally
+    /// with DetectOptions JSON (e.g. '{"scales": [0.9, 0.6, 0.4]}').
+    #[arg(long, value_name = "JSON", num_args = 0..=1, default_missing_value = "{}", conflicts_with = "oracle")]
+    detect: Option<String>,
     /// Query = this image id of --query-split/--query-scene of the BOP dataset (gives K, box and the GT pose).
     #[arg(long, requires = "bop")]
     bop_image: Option<u32>,
@@ -261,13 +266,18 @@ fn run(a: &Args) -> AnyResult<()> {
             bop_query(ds, &a.query_split, scene, obj, im, a.visib_box)?
         }
         _ => {
-            let (Some(image), Some(k), Some(b)) = (&a.image, &a.k, &a.bbox) else {
-                return Err("give the query with --image, --k and --box (or --bop-image ID)".into());
+            let (Some(image), Some(k)) = (&a.image, &a.k) else {
+                return Err(
+                    "give the query with --image and --k (and --box, or detection finds it), or --bop-image ID".into(),
+                );
             };
+            if a.bbox.is_none() && a.oracle {
+                return Err("--oracle needs the ground truth: use a BOP query (--bop-image)".into());
+            }
             QuerySource {
                 image: load_rgb(image)?,
                 k: parse_k(k)?,
-                bbox: parse_box(b)?,
+                bbox: a.bbox.as_deref().map(parse_box).transpose()?.unwrap_or_default(),
                 gt: None,
                 model: None,
                 label: image.display().to_string(),
@@ -275,6 +285,13 @@ fn run(a: &Args) -> AnyResult<()> {
         }
     };
     let opts = options(a)?;
+    // Detection: asked for, or an image query without a box.
+    let detect = match (&a.detect, a.bop_image.is_none() && a.bbox.is_none()) {
+        (Some(j), _) => Some(DetectOptions::from_json(j)?),
+        (None, true) => Some(DetectOptions::default()),
+        (None, false) => None,
+    };
+    let mut query = query;
     let (report, figure) = if a.oracle {
         let gt = query.gt.ok_or("--oracle needs the ground-truth pose: use a BOP query (--bop-image)")?;
         let n = a.img_size;
@@ -284,8 +301,12 @@ fn run(a: &Args) -> AnyResult<()> {
         (describe(&e, &query, "oracle")?, figure(&e, &query, &refs, &views, &opts)?)
     } else {
         let weights = a.weights.clone().ok_or("--weights FILE is required (or --oracle)")?;
-        let (e, views, _) = network_estimate(&weights, &opts, &refs, &query)?;
-        (describe(&e, &query, "network")?, figure(&e, &query, &refs, &views, &opts)?)
+        let (e, views, _) = network_estimate(&weights, &opts, &refs, &mut query, detect.as_ref())?;
+        let mut report = describe(&e, &query, "network")?;
+        if detect.is_some() {
+            report["detected"] = json!(true);
+        }
+        (report, figure(&e, &query, &refs, &views, &opts)?)
     };
     println!("{}", serde_json::to_string_pretty(&report)?);
     save_rgb(&figure, &a.out)?;
@@ -297,11 +318,14 @@ fn query_of(q: &QuerySource) -> Query<'_> {
     Query { image: &q.image, k: q.k, bbox: q.bbox }
 }
 
+/// The network's estimate of `query`; with `detect`, the object is found
+/// first and `query.bbox` becomes the detected box.
 fn network_estimate(
     weights: &Path,
     opts: &EstimatorOptions,
     refs: &RefSource,
-    query: &QuerySource,
+    query: &mut QuerySource,
+    detect: Option<&DetectOptions>,
 ) -> AnyResult<(Estimate, Vec<EncodedView>, f64)> {
     eprintln!("starting the GPU...");
     let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
@@ -311,9 +335,19 @@ fn network_estimate(
     eprintln!("encoding up to {} of {} reference views...", opts.num_refs, refs.candidates.len());
     let encoded = est.build_references_with(&refs.candidates, refs.proxy, refs.kind, |i| refs.load(i))?;
     eprintln!("  {} views in {:.0} ms", encoded.views.len(), encoded.encode_ms);
-    eprintln!("estimating {}...", query.label);
-    let mut out = pollster::block_on(est.estimate(&encoded, &[query_of(query)]))?;
-    let e = out.pop().ok_or("no estimate returned")?;
+    let e = if let Some(d) = detect {
+        let n = mfos::estimator::candidate_boxes(query.image.width(), query.image.height(), d, opts.crop_scale).len();
+        eprintln!("detecting in {} ({n} candidate crops, {} refined)...", query.label, d.refine);
+        let best = pollster::block_on(est.detect(&encoded, &query.image, query.k, d))?.into_iter().next();
+        let best = best.ok_or("detection: no candidate crop of the image gave a pose (is the object in it?)")?;
+        eprintln!("  box {:.0?}, score {:.3}", best.bbox, best.score);
+        query.bbox = best.bbox;
+        best.estimate
+    } else {
+        eprintln!("estimating {}...", query.label);
+        let mut out = pollster::block_on(est.estimate(&encoded, &[query_of(query)]))?;
+        out.pop().ok_or("no estimate returned")?
+    };
     Ok((e, encoded.views, encoded.encode_ms))
 }
 
@@ -429,7 +463,7 @@ fn run_demo() -> AnyResult<()> {
     let root = Path::new(DEMO_DIR);
     let ds = BopDataset::open(root).map_err(|e| format!("demo data missing ({e}); regenerate with --write-demo"))?;
     let refs = RefSource::from_refset(&root.join("refsets/obj_000001.json"))?;
-    let query = demo_query(&ds)?;
+    let mut query = demo_query(&ds)?;
     let opts = EstimatorOptions::default();
     let trained = Path::new(DEMO_WEIGHTS).is_file();
     let weights = if trained {
@@ -441,7 +475,7 @@ fn run_demo() -> AnyResult<()> {
         eprintln!("      The oracle estimate after it (ground-truth pointmap -> PnP) shows the correct pose.");
         PathBuf::from(TINY_WEIGHTS)
     };
-    let net = network_estimate(&weights, &opts, &refs, &query);
+    let net = network_estimate(&weights, &opts, &refs, &mut query, None);
     let mut report = json!({"weights": weights, "trained_weights": trained});
     let mut panels = Vec::new();
     let net_ok = match &net {
@@ -496,6 +530,7 @@ fn write_demo(root: &Path) -> AnyResult<()> {
         npy: Default::default(),
         sequence: false,
         hdri: 0.0,
+        scatter: false,
     };
     for sub in ["train", "test", "models", "refsets"] {
         let _ = std::fs::remove_dir_all(root.join(sub));

@@ -19,10 +19,10 @@ use std::process::ExitCode;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use mfos::estimator::eval::{
-    evaluate_journaled, markdown, merge_reports, BoxSource, EvalConfig, EvalReport, Journal, Method, Row, Shard,
-    SplitMode,
+    detection_rate, evaluate_journaled, markdown, merge_reports, BoxSource, EvalConfig, EvalReport, Journal, Method,
+    Row, Shard, SplitMode,
 };
-use mfos::estimator::{Estimator, EstimatorOptions};
+use mfos::estimator::{DetectOptions, Estimator, EstimatorOptions};
 use mfos::geometry::ProxyKind;
 
 #[derive(Parser, Debug)]
@@ -59,6 +59,13 @@ struct Args {
     /// seeded by --seed per query, e.g. 0.7,1.5,0.25.
     #[arg(long, value_name = "MIN,MAX,SHIFT", value_delimiter = ',', conflicts_with = "boxes")]
     jitter_box: Vec<f64>,
+    /// No box at all: find the object in the whole query image from the
+    /// references (`Estimator::detect`), optionally with DetectOptions JSON
+    /// (e.g. '{"scales": [0.9, 0.6, 0.4]}'); prints the detection rate
+    /// (IoU >= 0.5 with bbox_obj).
+    #[arg(long, value_name = "JSON", num_args = 0..=1, default_missing_value = "{}",
+          conflicts_with_all = ["boxes", "jitter_box", "compare"])]
+    detect: Option<String>,
     /// Network weights.
     #[arg(long, conflicts_with = "oracle")]
     weights: Option<PathBuf>,
@@ -197,6 +204,10 @@ fn config(a: &Args, dataset: &Path, opts: &EstimatorOptions, img_size: usize) ->
         },
         objects: a.obj.clone(),
         boxes: match (&a.boxes, a.gt_box) {
+            // Parsed (and its errors reported) in evaluate_dataset.
+            _ if a.detect.is_some() => BoxSource::Detect(
+                a.detect.as_deref().and_then(|j| DetectOptions::from_json(j).ok()).unwrap_or_default(),
+            ),
             (Some(p), _) => BoxSource::Detections(p.clone()),
             (None, _) if a.jitter_box.len() == 3 => BoxSource::Jittered {
                 scale_min: a.jitter_box[0],
@@ -235,6 +246,12 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
     if let [lo, hi, shift] = a.jitter_box[..] {
         if !(lo > 0.0 && hi >= lo && shift >= 0.0 && hi.is_finite() && shift.is_finite()) {
             return Err(format!("--jitter-box {lo},{hi},{shift}: need 0 < MIN <= MAX and SHIFT >= 0").into());
+        }
+    }
+    if let Some(j) = &a.detect {
+        DetectOptions::from_json(j)?;
+        if a.weights.is_none() {
+            return Err("--detect needs --weights (the network is the detector)".into());
         }
     }
     let estimator = match (&a.weights, a.oracle || a.baseline.is_some()) {
@@ -312,6 +329,10 @@ fn run_method_journaled(
     let shard_note =
         shard.map_or(String::new(), |s| format!(" (shard {}/{} of {})", s.index, s.count, report.total_queries));
     eprintln!("{}: {} queries evaluated{shard_note}", method.name().unwrap_or("network"), report.records.len());
+    if let Some((hit, n)) = detection_rate(&report.records, matches!(cfg.boxes, BoxSource::Detect(_))) {
+        let pct = 100.0 * hit as f64 / n.max(1) as f64;
+        println!("detection: {hit} of {n} queries with IoU >= 0.5 against bbox_obj ({pct:.1} %)");
+    }
     Ok(report)
 }
 

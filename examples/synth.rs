@@ -61,6 +61,10 @@ struct Args {
     /// of over a background photo.
     #[arg(long, default_value_t = 0.0)]
     hdri: f64,
+    /// The queries (test split) put the object anywhere in the image, not
+    /// centred (uncropped photos, to measure detection).
+    #[arg(long)]
+    scatter: bool,
     /// Print only the summary line, not one line per object.
     #[arg(long)]
     quiet: bool,
@@ -97,6 +101,7 @@ fn main() {
         npy: if a.npy { NpyImages::Only } else { NpyImages::No },
         sequence: a.sequence,
         hdri: a.hdri,
+        scatter: a.scatter,
     };
     let bar = ProgressBar::new((cfg.objects * cfg.views) as u64);
     if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} images {elapsed_precise} eta {eta}") {

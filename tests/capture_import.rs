@@ -309,3 +309,31 @@ fn malformed_captures_are_refused_by_name() {
     std::fs::write(d.join("poses_bounds.npy"), &b).unwrap();
     refused(&d, "row 40");
 }
+
+/// `invert`: the every-4th frames are the references and the others the
+/// queries (a sequence to track through), the roles exactly the complement
+/// of the plain import; `invert` without `every` is refused.
+#[test]
+fn inverted_split_makes_the_other_frames_the_queries() {
+    let Some(root) = captures() else { return };
+    let out = out_dir("milk_inverted");
+    let opts = ImportOptions { every: Some(4), invert: true, max_side: Some(200), figure: false, ..Default::default() };
+    let r = import(&root.join("milk"), &out.join("refset.json"), &opts, &mut |_, _, _| {})
+        .unwrap_or_else(|e| panic!("{}", mfos::error_chain(&e)));
+    for (i, f) in r.frames.iter().enumerate() {
+        let want = if i % 4 == 2 { Role::Reference } else { Role::Query };
+        assert_eq!(f.role, want, "frame {i}");
+    }
+    let refs = r.frames.iter().filter(|f| f.role == Role::Reference).count();
+    assert_eq!(refs, (r.frames.len() + 1) / 4);
+    let e = import(
+        &root.join("milk"),
+        &out.join("x.json"),
+        &ImportOptions { invert: true, ..Default::default() },
+        &mut |_, _, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("--invert needs --every"), "{e}");
+    let _ = std::fs::remove_dir_all(&out);
+}

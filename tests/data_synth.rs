@@ -427,3 +427,47 @@ fn hdri_places_objects_in_environments() {
         assert!(fa[p] == fp[p], "{}: same mask", p.display());
     }
 }
+
+/// `scatter`: the queries put the object anywhere in the image (boxes spread
+/// over it, centres inside it), the references stay byte for byte the same.
+#[test]
+fn scattered_queries_put_the_object_anywhere() {
+    use mfos::data::synth::SynthStyle;
+    use mfos::estimator::eval::object_views;
+    let base = SynthConfig {
+        style: SynthStyle::Rich,
+        objects: 2,
+        views: 14,
+        refs: 2,
+        width: 128,
+        height: 96,
+        focal: 120.0,
+        fill: (0.2, 0.3),
+        ..small(15)
+    };
+    let (a, b) = (tmp_dir("scatter_no"), tmp_dir("scatter"));
+    generate(&a, &base, |_, _| {}).unwrap();
+    generate(&b, &SynthConfig { scatter: true, ..base.clone() }, |_, _| {}).unwrap();
+    let (fa, fb) = (files(&a), files(&b));
+    let refs: Vec<_> = fa.keys().filter(|p| p.starts_with("train")).collect();
+    assert!(refs.len() >= 4);
+    for p in refs {
+        assert!(fa[p] == fb[p], "{}: references unchanged", p.display());
+    }
+    // Mean and largest horizontal offset of the query box centres from the image centre.
+    let spread = |root: &Path| {
+        let ds = BopDataset::open(root).unwrap();
+        let mut dx = Vec::new();
+        for obj in ds.object_ids() {
+            for v in object_views(&ds, "test", obj).unwrap() {
+                let [x, y, w, h] = v.bbox_obj.unwrap();
+                let (cx, cy) = (x + 0.5 * w, y + 0.5 * h);
+                assert!((0.0..128.0).contains(&cx) && (0.0..96.0).contains(&cy), "centre ({cx}, {cy}) off the image");
+                dx.push((cx - 64.0).abs());
+            }
+        }
+        (dx.iter().sum::<f64>() / dx.len() as f64, dx.iter().cloned().fold(0.0, f64::max))
+    };
+    let ((mean0, _), (mean1, max1)) = (spread(&a), spread(&b));
+    assert!(max1 > 0.25 * 128.0 && mean1 > 2.0 * mean0, "centred {mean0:.1} px, scattered {mean1:.1} / {max1:.1} px");
+}

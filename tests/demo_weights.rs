@@ -119,12 +119,13 @@ fn shipped_weights_on_a_real_capture() {
 /// Re-cropping (EstimatorOptions::recrop_rounds) does what it says: from a
 /// loose box (1.5x the object, centre off by 20 % of the box on both axes),
 /// one round crops again around the proxy box projected at the first pose,
-/// and its result is exactly the estimate of that box; without rounds nothing
-/// changes. (Whether it helps is measured on the synthetic test set, see
+/// and its result is exactly the estimate of that box (the same with
+/// `recrop_box = footprint` and the first estimate's confident footprint);
+/// without rounds nothing changes. (Whether it helps is measured on the synthetic test set, see
 /// demo/MODEL.md; it prints how far each crop is from the ideal one.)
 #[test]
 fn recropping_estimates_again_around_the_projected_box() {
-    use mfos::estimator::projected_proxy_box;
+    use mfos::estimator::{footprint_box, projected_proxy_box, RecropBox};
     use mfos::geometry::CropBox;
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
     let ckpt = Checkpoint::from_file(&root.join("mfos_demo.safetensors")).unwrap_or_else(|e| panic!("{e}"));
@@ -148,6 +149,9 @@ fn recropping_estimates_again_around_the_projected_box() {
         .collect();
     let a = pollster::block_on(plain.estimate(&refs, &queries)).unwrap();
     let b = pollster::block_on(recrop.estimate(&refs, &queries)).unwrap();
+    let foot_opts = EstimatorOptions { recrop_box: RecropBox::Footprint, ..opts(1) };
+    let foot = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), foot_opts).unwrap();
+    let f = pollster::block_on(foot.estimate(&refs, &queries)).unwrap();
     let dist = |c: &CropBox, d: &CropBox| {
         let (dx, dy) = (c.x0 + 0.5 * c.side - d.x0 - 0.5 * d.side, c.y0 + 0.5 * c.side - d.y0 - 0.5 * d.side);
         dx.abs().max(dy.abs()).max((c.side - d.side).abs()) / d.side
@@ -163,14 +167,72 @@ fn recropping_estimates_again_around_the_projected_box() {
         // ...and its result is that box's estimate, bit for bit.
         let direct = pollster::block_on(plain.estimate(&refs, &[Query { bbox, ..queries[i] }])).unwrap();
         assert_eq!(eb.pose(), direct[0].pose(), "query {i}");
+        // With recrop_box = footprint the round's box is the first estimate's
+        // confident footprint, and again its result is that box's estimate.
+        let (c0, m0) = (ea.crop.unwrap(), ea.maps.as_ref().unwrap());
+        let fbox = footprint_box(&c0, m0, plain.options().tau_min, plain.options().min_points).unwrap();
+        let ef = &f[i];
+        assert_eq!(ef.recrops, 1, "query {i}: one footprint round");
+        assert_eq!(ef.crop.unwrap().crop, CropBox::from_bbox(fbox, plain.options().crop_scale).unwrap(), "query {i}");
+        let direct = pollster::block_on(plain.estimate(&refs, &[Query { bbox: fbox, ..queries[i] }])).unwrap();
+        assert_eq!(ef.pose(), direct[0].pose(), "query {i}");
         let ideal = CropBox::for_proxy(&v.k, &v.pose, &refs.proxy, plain.options().crop_scale).unwrap();
         let err = |e: &mfos::estimator::Estimate| e.pose().map_or(f64::INFINITY, |p| rotation_error_deg(&v.pose, p));
         eprintln!(
-            "query {i}: loose crop {:.1} % off the ideal, re-cropped {:.1} % off; rotation error {:.2} -> {:.2} deg",
+            "query {i}: loose crop {:.1} % off the ideal, re-cropped {:.1} % off (footprint {:.1} %); rotation error \
+             {:.2} -> {:.2} deg (footprint {:.2})",
             100.0 * dist(&ea.crop.unwrap().crop, &ideal),
             100.0 * dist(&eb.crop.unwrap().crop, &ideal),
+            100.0 * dist(&ef.crop.unwrap().crop, &ideal),
             err(ea),
-            err(eb)
+            err(eb),
+            err(ef)
         );
+    }
+}
+
+/// Detection without a box (`Estimator::detect`) on the demo queries: the
+/// best detection's box overlaps `bbox_obj` (IoU >= 0.5), and its estimate is
+/// what `estimate` gives for the crop it came from (the detector is the
+/// estimator's own path, not a second one). Prints the boxes, scores and
+/// rotation errors.
+#[test]
+fn detection_finds_the_demo_object_without_a_box() {
+    use mfos::estimator::{box_iou, candidate_boxes, DetectOptions};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
+    let ckpt = Checkpoint::from_file(&root.join("mfos_demo.safetensors")).unwrap_or_else(|e| panic!("{e}"));
+    let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
+    let set = RefSet::load(root.join("refsets/obj_000001.json")).unwrap();
+    let refs = est.references_from_refset(&set).unwrap();
+    let ds = BopDataset::open(&root).unwrap();
+    let opts = DetectOptions::default();
+    for (i, v) in object_views(&ds, "test", 1).unwrap().iter().enumerate() {
+        let img = load_rgb(&v.rgb_path).unwrap();
+        let n = candidate_boxes(img.width(), img.height(), &opts, est.options().crop_scale).len();
+        let found = pollster::block_on(est.detect(&refs, &img, v.k, &opts)).unwrap();
+        let best = found.first().unwrap_or_else(|| panic!("query {i}: nothing detected"));
+        let gt = v.bbox_obj.unwrap();
+        let iou = box_iou(&best.bbox, &gt);
+        let err = best.estimate.pose().map_or(f64::INFINITY, |p| rotation_error_deg(&v.pose, p));
+        eprintln!(
+            "demo query {i}: {n} candidates, {} detections, best box {:.1?} (bbox_obj {gt:.1?}, IoU {iou:.2}), \
+             score {:.3}, {} refinement rounds, rotation error {err:.2} deg",
+            found.len(),
+            best.bbox,
+            best.score,
+            best.estimate.recrops
+        );
+        assert!(iou >= 0.5, "query {i}: IoU {iou:.2}");
+        assert!(found.windows(2).all(|w| w[0].score >= w[1].score), "best first");
+        // The detection's estimate is the estimator's for its crop.
+        let crop = best.estimate.crop.unwrap().crop;
+        let b = crop.side / est.options().crop_scale;
+        let bbox = [crop.x0 + 0.5 * (crop.side - b), crop.y0 + 0.5 * (crop.side - b), b, b];
+        let direct = pollster::block_on(est.estimate(&refs, &[Query { image: &img, k: v.k, bbox }])).unwrap();
+        // (The box is rebuilt from the crop, so equal up to rounding.)
+        let c = direct[0].crop.unwrap().crop;
+        assert!((c.x0 - crop.x0).abs() + (c.y0 - crop.y0).abs() + (c.side - crop.side).abs() < 1e-9, "query {i}");
+        let (p, q) = (direct[0].pose().unwrap(), best.estimate.pose().unwrap());
+        assert!(rotation_error_deg(p, q) < 0.01 && translation_error(p, q) < 1e-5, "query {i}: the same pose");
     }
 }

@@ -27,6 +27,7 @@ fn small_config() -> SynthConfig {
         npy: Default::default(),
         sequence: false,
         hdri: 0.0,
+        scatter: false,
     }
 }
 

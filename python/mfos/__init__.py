@@ -90,9 +90,11 @@ class EstimateResult:
     crop: Optional[Dict[str, float]] = None
     #: re-cropping rounds behind the result (option ``recrop_rounds``; 0: the given box's crop)
     recrops: int = 0
-    #: with ``Estimator.track``: the box the frame was cropped around, and whether it was lost
+    #: with ``Estimator.track``: the box the frame was cropped around, and whether it was lost;
+    #: with ``Estimator.detect`` (or ``estimate`` without a box): the detected box and its score
     box: Optional[List[float]] = None
     lost: bool = False
+    score: Optional[float] = None
     #: crop, network, pnp, total (the Rust side's wall times) and binding (this call's
     #: wall time minus the Rust total: conversions and the Python/Rust crossing)
     timings_ms: Dict[str, float] = field(default_factory=dict)
@@ -233,14 +235,39 @@ class Estimator:
             boxes.append(None if v.get("box") is None else as_box(v["box"], f"{what}.box"))
         return References(self._native.encode_views(images, ks, rs, ts, boxes, centre, size, kind))
 
-    def estimate(self, refs: References, image: np.ndarray, K: Any, box: Sequence[float], *,
+    def estimate(self, refs: References, image: np.ndarray, K: Any, box: Optional[Sequence[float]] = None, *,
                  bgr: bool = False, maps: bool = False) -> EstimateResult:
         """Estimate the object's pose in one query image.
 
-        ``K``: the query's intrinsics; ``box``: the object's 2D box (x, y, w, h).
-        No pose is a result (``ok`` False), not an exception.
+        ``K``: the query's intrinsics; ``box``: the object's 2D box (x, y, w, h), or
+        ``None`` to find the object first (``detect``; the result's ``box`` is the
+        detected one). No pose is a result (``ok`` False), not an exception.
         """
+        if box is None:
+            found = self.detect(refs, image, K, bgr=bgr, maps=maps)
+            if found:
+                return found[0]
+            return EstimateResult(ok=False, no_pose="invalid_query",
+                                  reason="no detection: no candidate crop of the image gave a pose")
         return self.estimate_batch(refs, [image], [K], [box], bgr=bgr, maps=maps)[0]
+
+    def detect(self, refs: References, image: np.ndarray, K: Any, *, bgr: bool = False,
+               maps: bool = False, **options: Any) -> List[EstimateResult]:
+        """Find the object in the whole image from the references, without a box:
+        square candidate crops on a multi-scale grid go through the network, the best
+        (confident share x inlier share) are re-cropped around their confident
+        footprint. Returns the detections best first (empty if no crop gave a pose),
+        each with ``box`` and ``score``. ``options``: the Rust ``DetectOptions``
+        (``scales``, ``stride``, ``refine``, ``refine_rounds``, ``nms_iou``)."""
+        if not isinstance(refs, References):
+            raise ValueError(f"refs: expected the References from encode_references, got {type(refs).__name__}")
+        img = as_image(image, "image", bgr)
+        out = []
+        for d in self._native.detect(refs._native, img, as_k(K, "K"), _options_json(options), bool(maps)):
+            r = EstimateResult._from_native(d)
+            r.box, r.score = list(d["box"]), float(d["score"])
+            out.append(r)
+        return out
 
     def estimate_batch(self, refs: References, images: Sequence[np.ndarray], Ks: Sequence[Any],
                        boxes: Sequence[Sequence[float]], *, bgr: bool = False,

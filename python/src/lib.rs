@@ -420,6 +420,34 @@ impl Estimator {
         out.iter().map(|e| estimate_dict(py, e, maps)).collect()
     }
 
+    /// Find the object in a whole image from the references (`Estimator::detect`):
+    /// the detections best first, each an estimate dict with `box` (the
+    /// detected box) and `score`. `options_json`: `DetectOptions` as JSON.
+    fn detect<'py>(
+        &self,
+        py: Python<'py>,
+        refs: &References,
+        image: PyReadonlyArray3<'py, u8>,
+        k: Vec<f64>,
+        options_json: &str,
+        maps: bool,
+    ) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        let opts = est::DetectOptions::from_json(options_json).map_err(|e| to_py_err(&e))?;
+        let img = rgb_image(&image, "image")?;
+        let k = intrinsics(&k, "K")?;
+        let found = py
+            .detach(|| pollster::block_on(self.inner.detect(&refs.inner, &img, k, &opts)).map_err(|e| to_py_err(&e)))?;
+        found
+            .iter()
+            .map(|d| {
+                let out = estimate_dict(py, &d.estimate, maps)?;
+                out.set_item("box", d.bbox.to_vec())?;
+                out.set_item("score", d.score)?;
+                Ok(out)
+            })
+            .collect()
+    }
+
     /// Track through frames in order from the first frame's box (`est::Tracker`):
     /// one estimate dict per frame, with `box` (the box it was cropped around)
     /// and `lost`. `options_json`: `TrackOptions` as JSON.
@@ -672,7 +700,19 @@ fn capture_import(
         (false, Some(d)) => MaskSource::Dir(d),
         (false, None) => MaskSource::Auto,
     };
-    let opts = ImportOptions { format, masks, object_box, max_side, every, offset, bop, copy_task, scale, figure };
+    let opts = ImportOptions {
+        format,
+        masks,
+        object_box,
+        max_side,
+        every,
+        offset,
+        invert: false,
+        bop,
+        copy_task,
+        scale,
+        figure,
+    };
     let report = py.detach(|| import(&folder, &out, &opts, &mut |_, _, _| {})).map_err(|e| to_py_err(&e))?;
     std::fs::read_to_string(&report.summary).map_err(|e| to_py_err(&e))
 }

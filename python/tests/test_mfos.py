@@ -327,6 +327,27 @@ def test_track_follows_the_first_box_and_then_the_pose(est, refs, demo_queries):
         est.track(refs, [img0], v0["K"], v0["bbox_obj"], bgr=True, min_inlier=3)
 
 
+def test_detect_finds_the_object_without_a_box(est, refs, demo_queries):
+    """est.detect: the best detection overlaps bbox_obj; est.estimate without a box
+    returns that detection; unknown detect options are a ValueError naming them."""
+    img, v = demo_queries[0]
+    found = est.detect(refs, img, v["K"], bgr=True, scales=[0.9, 0.6])
+    assert found and found[0].ok and found[0].score > 0
+    assert all(a.score >= b.score for a, b in zip(found, found[1:]))
+    x, y, w, h = found[0].box
+    gx, gy, gw, gh = v["bbox_obj"]
+    ix = max(0.0, min(x + w, gx + gw) - max(x, gx))
+    iy = max(0.0, min(y + h, gy + gh) - max(y, gy))
+    iou = ix * iy / (w * h + gw * gh - ix * iy)
+    assert iou >= 0.5, (found[0].box, v["bbox_obj"])
+    # Without a box, estimate is detection with the default grid: its best result.
+    best = est.estimate(refs, img, v["K"], bgr=True)
+    default = est.detect(refs, img, v["K"], bgr=True)
+    assert best.ok and best.box == default[0].box and np.array_equal(best.R, default[0].R)
+    with pytest.raises(ValueError, match="strid"):
+        est.detect(refs, img, v["K"], bgr=True, strid=0.5)
+
+
 def test_native_stubs_match_the_extension():
     """_native.pyi names the parameters the compiled extension takes."""
     import ast

@@ -84,6 +84,10 @@ pub struct ImportOptions {
     /// `i % n == offset` (default offset `n / 2`: with `n = 4` the 3rd, 7th, ...).
     pub every: Option<usize>,
     pub offset: Option<usize>,
+    /// With `every`: the other way round, the every-`n`-th frames are the
+    /// references and all others the queries (a sequence to track through in
+    /// capture order from the references of a sparse subset).
+    pub invert: bool,
     /// Write a BOP folder here.
     pub bop: Option<PathBuf>,
     /// The copy task in the BOP folder: train = `k` references by FPS, test =
@@ -105,6 +109,7 @@ impl Default for ImportOptions {
             max_side: None,
             every: None,
             offset: None,
+            invert: false,
             bop: None,
             copy_task: None,
             scale: 1.0,
@@ -258,6 +263,9 @@ pub fn import(folder: &Path, out: &Path, opts: &ImportOptions, progress: Progres
     if !(opts.scale.is_finite() && opts.scale > 0.0) {
         return Err(CaptureError::Options(format!("--scale {}: must be a positive number", opts.scale)));
     }
+    if opts.invert && opts.every.is_none() {
+        return Err(CaptureError::Options("--invert needs --every (which frames are the references)".into()));
+    }
     if opts.every == Some(0) || opts.every == Some(1) {
         return Err(CaptureError::Options("--every must be at least 2 (every n-th frame a query)".into()));
     }
@@ -282,7 +290,7 @@ pub fn import(folder: &Path, out: &Path, opts: &ImportOptions, progress: Progres
     let n = capture.frames.len();
     let roles: Vec<Role> = (0..n)
         .map(|i| match opts.every {
-            Some(e) if i % e == opts.offset.unwrap_or(e / 2) % e => Role::Query,
+            Some(e) if (i % e == opts.offset.unwrap_or(e / 2) % e) != opts.invert => Role::Query,
             _ => Role::Reference,
         })
         .collect();

@@ -66,6 +66,7 @@
 
 pub mod baseline;
 mod clock;
+mod detect;
 mod error;
 pub mod eval;
 mod options;
@@ -79,12 +80,14 @@ use std::path::Path;
 
 use image::RgbImage;
 
+pub use detect::{box_iou, candidate_boxes, detection_score, DetectOptions, Detection};
 pub use error::{Context, EstimatorError, NoPose, Result};
-pub use options::{EstimatorOptions, DEFAULT_TAU_MIN};
+pub use options::{EstimatorOptions, RecropBox, DEFAULT_TAU_MIN};
 pub use oracle::{estimate_oracle, oracle_maps, ORACLE_CONFIDENCE};
 pub use pnp_stage::{estimate_from_maps, solve_from_maps, MAX_PROXY_COORD};
 pub use query::{
-    prepare_query, projected_proxy_box, query_input, Estimate, Maps, PoseEstimate, Query, QueryCrop, Timings,
+    footprint_box, prepare_query, projected_proxy_box, query_input, Estimate, Maps, PoseEstimate, Query, QueryCrop,
+    Timings,
 };
 pub use references::{
     prepare_references, select_reference_views, EncodedReferences, EncodedView, PreparedReference, ReferenceCandidate,
@@ -195,12 +198,34 @@ impl Estimator {
     /// round without a pose keeps the previous one.
     pub async fn estimate(&self, refs: &EncodedReferences, queries: &[Query<'_>]) -> Result<Vec<Estimate>> {
         let mut out = self.estimate_crops(refs, queries).await?;
+        let (rounds, kind) = (self.options.recrop_rounds, self.options.recrop_box);
+        self.recrop(refs, queries, &mut out, rounds, kind).await?;
+        Ok(out)
+    }
+
+    /// Up to `rounds` re-cropping rounds over `out` (the estimates of
+    /// `queries`), each query's new box from `kind`; see [`Estimator::estimate`].
+    async fn recrop(
+        &self,
+        refs: &EncodedReferences,
+        queries: &[Query<'_>],
+        out: &mut [Estimate],
+        rounds: usize,
+        kind: RecropBox,
+    ) -> Result<()> {
         let mut active: Vec<usize> = (0..queries.len()).collect();
-        for round in 1..=self.options.recrop_rounds {
+        for _ in 0..rounds {
             let mut again = Vec::new();
             for &i in &active {
                 let (Some(pose), Some(crop)) = (out[i].pose(), out[i].crop) else { continue };
-                let Some(bbox) = projected_proxy_box(&queries[i].k, pose, &refs.proxy) else { continue };
+                let bbox = match kind {
+                    RecropBox::Proxy => projected_proxy_box(&queries[i].k, pose, &refs.proxy),
+                    RecropBox::Footprint => out[i]
+                        .maps
+                        .as_ref()
+                        .and_then(|m| footprint_box(&crop, m, self.options.tau_min, self.options.min_points)),
+                };
+                let Some(bbox) = bbox else { continue };
                 let q = Query { bbox, ..queries[i] };
                 let Ok(next) = prepare_query(&q, self.options.crop_scale, crop.size) else { continue };
                 if crop_motion(&crop.crop, &next.crop) >= self.options.recrop_tolerance {
@@ -217,7 +242,8 @@ impl Estimator {
                 let spent = out[i].timings.add(&e.timings);
                 if e.result.is_ok() {
                     e.timings = spent;
-                    e.recrops = round;
+                    // Only queries re-cropped in every earlier round are active.
+                    e.recrops = out[i].recrops + 1;
                     out[i] = e;
                     active.push(i);
                 } else {
@@ -225,7 +251,7 @@ impl Estimator {
                 }
             }
         }
-        Ok(out)
+        Ok(())
     }
 
     /// One pass: crop every query around its box, the network, PnP.

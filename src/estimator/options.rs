@@ -43,6 +43,21 @@ pub(crate) fn options_from_json<T: serde::de::DeserializeOwned>(v: serde_json::V
 /// at 1.2 vs 39.6 at 1.0 and 37.5 at 1.5 and 2.0, RANSAC 5 crop px; demo/MODEL.md).
 pub const DEFAULT_TAU_MIN: f32 = 1.2;
 
+/// The box a re-cropping round crops around ([`EstimatorOptions::recrop_rounds`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RecropBox {
+    /// The proxy box's 8 corners projected at the pose (the reference crop
+    /// rule). It is larger than the object's silhouette, which the network's
+    /// training crops are cut around.
+    #[default]
+    Proxy,
+    /// The confident footprint: the crop pixels above `tau_min`, 2nd to 98th
+    /// percentile per axis, mapped back to the image (close to the
+    /// silhouette's box; [`footprint_box`](super::footprint_box)).
+    Footprint,
+}
+
 /// Estimator settings. Defaults follow SPEC 6 and the paper's K = 16 setting.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -78,6 +93,8 @@ pub struct EstimatorOptions {
     /// Stop re-cropping a query once its crop moves (centre or side) by less
     /// than this fraction of the side. Default 0.05.
     pub recrop_tolerance: f64,
+    /// What a re-crop is cut around. Default [`RecropBox::Proxy`].
+    pub recrop_box: RecropBox,
     /// Storage of the weight matrices when [`Estimator::from_checkpoint`](super::Estimator::from_checkpoint)
     /// loads them. Default [`WeightPrecision::Auto`] (f16 for f16 checkpoints
     /// on adapters with `SHADER_F16`).
@@ -97,6 +114,7 @@ impl Default for EstimatorOptions {
             query_batch: 16,
             recrop_rounds: 0,
             recrop_tolerance: 0.05,
+            recrop_box: RecropBox::Proxy,
             weight_precision: WeightPrecision::Auto,
         }
     }

@@ -130,6 +130,35 @@ pub fn projected_proxy_box(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox) -> Opt
         .map(|r| [r[0], r[1], r[2] - r[0], r[3] - r[1]])
 }
 
+/// The box (x, y, w, h, full-image edge coordinates) of a query's confident
+/// footprint: the crop pixels with confidence above `tau_min`, from the 2nd to
+/// the 98th percentile per axis (a few stray confident pixels do not stretch
+/// it), mapped back through the crop. `None` with fewer than `min_pixels`
+/// (at least 4) such pixels or maps that do not match the crop.
+pub fn footprint_box(crop: &QueryCrop, maps: &Maps, tau_min: f32, min_pixels: usize) -> Option<[f64; 4]> {
+    let n = maps.size;
+    if maps.check().is_err() || n != crop.size {
+        return None;
+    }
+    let (mut us, mut vs) = (Vec::new(), Vec::new());
+    for (p, &t) in maps.conf.iter().enumerate() {
+        if t > tau_min && t.is_finite() {
+            us.push(p % n);
+            vs.push(p / n);
+        }
+    }
+    if us.len() < min_pixels.max(4) {
+        return None;
+    }
+    us.sort_unstable();
+    vs.sort_unstable();
+    let at = |v: &[usize], f: f64| v[((v.len() - 1) as f64 * f).round() as usize] as f64;
+    let (u0, u1) = (at(&us, 0.02), at(&us, 0.98) + 1.0);
+    let (v0, v1) = (at(&vs, 0.02), at(&vs, 0.98) + 1.0);
+    let s = crop.crop.side / n as f64;
+    Some([crop.crop.x0 + u0 * s, crop.crop.y0 + v0 * s, (u1 - u0) * s, (v1 - v0) * s])
+}
+
 /// How far a crop moved relative to `from`'s side: the largest of the centre
 /// shift (per axis) and the side change.
 pub(crate) fn crop_motion(from: &CropBox, to: &CropBox) -> f64 {
@@ -177,4 +206,32 @@ pub(crate) fn crop_query(
 ) -> std::result::Result<(QueryCrop, Vec<f32>), NoPose> {
     let img = crop_image(q.image, &c.crop, c.size).map_err(|e| NoPose::InvalidQuery(format!("query {index}: {e}")))?;
     Ok((c, normalize_chw(&img)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn footprint_box_maps_the_confident_pixels_back_to_the_image() {
+        // A 10 x 10 crop of side 50 at (100, 200): 5 image pixels per crop pixel.
+        let crop = QueryCrop {
+            crop: CropBox::new(100.0, 200.0, 50.0).unwrap(),
+            k: Intrinsics::new(10.0, 10.0, 5.0, 5.0),
+            size: 10,
+        };
+        let mut conf = vec![1.0f32; 100];
+        for v in 2..6 {
+            for u in 3..8 {
+                conf[v * 10 + u] = 5.0;
+            }
+        }
+        let maps = Maps { size: 10, coords: vec![0.0; 300], conf };
+        // Columns 3..=7, rows 2..=5 -> x 115..140, y 210..230.
+        assert_eq!(footprint_box(&crop, &maps, 1.2, 16), Some([115.0, 210.0, 25.0, 20.0]));
+        assert_eq!(footprint_box(&crop, &maps, 1.2, 21), None, "20 pixels < 21");
+        assert_eq!(footprint_box(&crop, &maps, 6.0, 4), None, "none above 6");
+        let bad = Maps { size: 9, ..maps };
+        assert_eq!(footprint_box(&crop, &bad, 1.2, 4), None);
+    }
 }

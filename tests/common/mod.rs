@@ -125,6 +125,7 @@ pub fn small_synth(seed: u64, objects: u32, views: u32, refs: u32) -> mfos::data
         npy: Default::default(),
         sequence: false,
         hdri: 0.0,
+        scatter: false,
     }
 }
 

@@ -52,7 +52,8 @@ export interface RansacOptions {
 export interface EstimatorOptions {
   numRefs?: number; tauMin?: number; cropScale?: number; maxPoints?: number; minPoints?: number;
   ransac?: RansacOptions; seed?: number; queryBatch?: number;
-  recropRounds?: number; recropTolerance?: number; weightPrecision?: "auto" | "f32" | "f16";
+  recropRounds?: number; recropTolerance?: number; recropBox?: "proxy" | "footprint";
+  weightPrecision?: "auto" | "f32" | "f16";
 }
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
 /** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean
@@ -77,6 +78,12 @@ export interface EstimateResult {
 }
 /** One frame of `track`: an estimate plus the box it was cropped around and whether it was lost. */
 export interface TrackedResult extends EstimateResult { box: number[]; lost: boolean }
+/** The Rust `DetectOptions` in camelCase: candidate crop sides as fractions of the image's
+ *  shorter side, grid step as a fraction of the side, how many of the best are re-cropped
+ *  around their confident footprint and how often, and the overlap that suppresses one. */
+export interface DetectOptions { scales?: number[]; stride?: number; refine?: number; refineRounds?: number; nmsIou?: number }
+/** One detection of `detect`, best first: an estimate plus the detected box and its score. */
+export interface DetectedResult extends EstimateResult { box: number[]; score: number }
 "#;
 
 /// The error every API call rejects with: the Rust error's whole message.
@@ -563,6 +570,41 @@ impl Estimator {
                 .map_err(|_| js_err("internal: set"))?;
         }
         Ok(js)
+    }
+
+    /// Find the object in the whole `query` image without a box (the Rust
+    /// `Estimator::detect`: square candidate crops on a multi-scale grid
+    /// through the network, the best re-cropped around their confident
+    /// footprint). Resolves to the detections best first (empty when no crop
+    /// gave a pose), each with `box` and `score`; the first one's pose is the
+    /// estimate. `options`: the Rust `DetectOptions` in camelCase.
+    #[wasm_bindgen(unchecked_return_type = "DetectedResult[]")]
+    pub async fn detect(
+        &self,
+        refs: &References,
+        #[wasm_bindgen(unchecked_param_type = "ImageSource")] query: JsValue,
+        #[wasm_bindgen(js_name = K)] k: Vec<f64>,
+        #[wasm_bindgen(unchecked_optional_param_type = "DetectOptions")] options: Option<JsValue>,
+    ) -> Result<JsValue, JsError> {
+        let t0 = now_ms();
+        let image = load_image(&query, "query image").await.map_err(js_err)?;
+        let decode_ms = now_ms() - t0;
+        let k = intrinsics(&k, "K")?;
+        let opts = match js_options(&options.unwrap_or(JsValue::UNDEFINED))? {
+            None => est::DetectOptions::default(),
+            Some(json) => {
+                est::DetectOptions::from_json_value(json).map_err(|e| js_err(camel_message(&e.to_string())))?
+            }
+        };
+        let found = self.inner.detect(&refs.inner, &image, k, &opts).await.map_err(|e| js_err(error_chain(&e)))?;
+        let out = js_sys::Array::new();
+        for d in &found {
+            let mut v = estimate_json(&d.estimate, &refs.inner, &k, decode_ms);
+            v["box"] = json!(d.bbox);
+            v["score"] = json!(d.score);
+            out.push(&to_js(&v)?);
+        }
+        Ok(out.into())
     }
 
     /// Track the object through `frames` (in order, all with intrinsics `K`)

@@ -76,6 +76,12 @@ pub struct SynthConfig {
     /// light matches it (see `hdri.rs`). 0 draws nothing extra, so the
     /// other sets keep their bytes for a seed.
     pub hdri: f64,
+    /// The queries (views after `refs`) put the object anywhere in the
+    /// image, as an uncropped photo does: the camera turns about its centre
+    /// so that the object's centre projects to a random pixel at least its
+    /// projected radius (at most 45 % of the side) from the edges. For
+    /// detection; the references stay centred.
+    pub scatter: bool,
 }
 
 /// Where a scene's RGB images go.
@@ -127,6 +133,7 @@ impl Default for SynthConfig {
             npy: NpyImages::No,
             sequence: false,
             hdri: 0.0,
+            scatter: false,
         }
     }
 }
@@ -643,6 +650,26 @@ pub fn sequence_pose(obj: &SynthObject, cfg: &SynthConfig, path: [f64; 3], i: u3
     Pose::new(r, -(r * eye))
 }
 
+/// [`SynthConfig::scatter`]: `pose` turned about the camera centre so that
+/// the object's centre lands on a random pixel away from the edges.
+pub fn scatter_pose(rng: &mut ChaCha8Rng, obj: &SynthObject, cfg: &SynthConfig, k: &Intrinsics, pose: Pose) -> Pose {
+    let (min, max) = obj.bounds();
+    let c = pose.apply((min + max) / 2.0);
+    let radius_px = k.fx * (max - min).length() / 2.0 / c.z.max(1e-9);
+    let mut pick = |extent: f64| {
+        let m = radius_px.min(0.45 * extent);
+        if 2.0 * m >= extent {
+            0.5 * extent
+        } else {
+            rng.random_range(m..extent - m)
+        }
+    };
+    let (u, v) = (pick(cfg.width as f64), pick(cfg.height as f64));
+    let to = DVec3::new((u - 0.5 - k.cx) / k.fx, (v - 0.5 - k.cy) / k.fy, 1.0).normalize();
+    let q = DMat3::from_quat(glam::DQuat::from_rotation_arc(c.normalize(), to));
+    Pose::new(q * pose.r, q * pose.t)
+}
+
 /// What [`generate`] wrote.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SynthSummary {
@@ -699,6 +726,8 @@ pub fn generate_with(
             } else {
                 sample_pose(&mut rng, &obj, cfg)
             };
+            // Drawn only for scattered queries, so other sets keep their bytes.
+            let pose = if cfg.scatter && view >= cfg.refs { scatter_pose(&mut rng, &obj, cfg, &k, pose) } else { pose };
             let r = render_view_with(&obj, &k, &pose, cfg.width, cfg.height, &mut rng, cfg.style, assets, cfg.hdri)?;
             let (scene, im_id) = if view < cfg.refs { (&mut train, view) } else { (&mut test, view - cfg.refs) };
             if npy {

@@ -69,6 +69,10 @@ pub enum BoxSource {
     /// box's width / height per axis. Drawn per (seed, scene, image, object),
     /// so shards and reruns see the same boxes.
     Jittered { scale_min: f64, scale_max: f64, shift: f64, seed: u64 },
+    /// No box: [`Estimator::detect`](crate::estimator::Estimator::detect) on
+    /// the whole query image (network only); the record keeps the detected
+    /// box and its IoU with `bbox_obj` (`detect_iou`).
+    Detect(crate::estimator::DetectOptions),
 }
 
 /// [`BoxSource::Jittered`] of one box.
@@ -193,6 +197,9 @@ fn query_box(
         BoxSource::Obj => view.bbox_obj,
         BoxSource::Visib => view.bbox_visib,
         BoxSource::Detections(_) => dets.get(&(view.scene_id, view.im_id, obj_id)).copied(),
+        // Detection finds its own box; the ground truth only gates the query
+        // as for `Obj`, so both evaluate the same queries.
+        BoxSource::Detect(_) => view.bbox_obj,
         &BoxSource::Jittered { scale_min, scale_max, shift, seed } => view
             .bbox_obj
             .map(|b| jitter_box(b, [scale_min, scale_max], shift, seed, [view.scene_id, view.im_id, obj_id])),
@@ -282,6 +289,12 @@ pub async fn evaluate_journaled(
     if let Some(e) = estimator {
         check_matches(cfg, e)?;
     }
+    if let BoxSource::Detect(o) = &cfg.boxes {
+        o.validate()?;
+        if estimator.is_none() {
+            return Err(crate::estimator::error::input_error("boxes", "detection needs the network (--weights)"));
+        }
+    }
     let dets = match &cfg.boxes {
         BoxSource::Detections(p) => load_detections(p)?,
         _ => HashMap::new(),
@@ -352,8 +365,29 @@ pub async fn evaluate_journaled(
                 .iter()
                 .map(|&i| Query { image: &images[i], k: chunk[i].1.k, bbox: boxes[i].unwrap_or_default() })
                 .collect();
-            let estimates: Vec<Estimate> = match (&refs, estimator) {
-                (Some(r), Some(e)) => e.estimate(r, &queries).await?,
+            // Detection: the detected box replaces the ground truth one.
+            let mut detected: Vec<Option<[f64; 4]>> = vec![None; chunk.len()];
+            let estimates: Vec<Estimate> = match (&refs, estimator, &cfg.boxes) {
+                (Some(r), Some(e), BoxSource::Detect(o)) => {
+                    let mut out = Vec::with_capacity(queries.len());
+                    for (&i, q) in with_box.iter().zip(&queries) {
+                        let best = e.detect(r, q.image, q.k, o).await?.into_iter().next();
+                        out.push(match best {
+                            Some(d) => {
+                                detected[i] = Some(d.bbox);
+                                d.estimate
+                            }
+                            None => Estimate::invalid(
+                                crate::estimator::NoPose::InvalidQuery(
+                                    "no detection: no candidate crop gave a pose".into(),
+                                ),
+                                0.0,
+                            ),
+                        });
+                    }
+                    out
+                }
+                (Some(r), Some(e), _) => e.estimate(r, &queries).await?,
                 _ if matches!(method, Method::NearestRef) => {
                     with_box.iter().map(|&i| nearest_ref_estimate(&baseline_refs, &proxy, &chunk[i].1.pose)).collect()
                 }
@@ -368,9 +402,13 @@ pub async fn evaluate_journaled(
                 by_slot[i] = Some(e);
             }
             for (slot, (j, v)) in chunk.iter().enumerate() {
-                let rec = match &by_slot[slot] {
-                    Some(e) => record(*j, v, p.obj_id, boxes[slot], e, &model)?,
-                    None => no_box_record(*j, v, p.obj_id, &cfg.boxes),
+                let rec = match (&by_slot[slot], detected[slot]) {
+                    (Some(e), Some(d)) => QueryRecord {
+                        detect_iou: v.bbox_obj.map(|g| crate::estimator::box_iou(&d, &g)),
+                        ..record(*j, v, p.obj_id, Some(d), e, &model)?
+                    },
+                    (Some(e), None) => record(*j, v, p.obj_id, boxes[slot], e, &model)?,
+                    (None, _) => no_box_record(*j, v, p.obj_id, &cfg.boxes),
                 };
                 if let Some(jn) = journal.as_deref_mut() {
                     jn.record(&rec)?;

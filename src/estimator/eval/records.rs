@@ -130,6 +130,10 @@ pub struct QueryRecord {
     /// Re-cropping rounds behind the estimate (`Estimate::recrops`).
     #[serde(default)]
     pub recrops: usize,
+    /// With detection ([`BoxSource::Detect`]): IoU of the detected box with
+    /// `bbox_obj`; `None` otherwise or when nothing was detected.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detect_iou: Option<f64>,
     pub crop_ms: f64,
     pub network_ms: f64,
     pub pnp_ms: f64,
@@ -157,6 +161,7 @@ impl QueryRecord {
             iterations: None,
             mean_confidence: None,
             recrops: 0,
+            detect_iou: None,
             crop_ms: 0.0,
             network_ms: 0.0,
             pnp_ms: 0.0,
@@ -204,10 +209,20 @@ pub(super) fn no_box_record(index: usize, view: &BopView, obj_id: u32, source: &
         BoxSource::Obj | BoxSource::Jittered { .. } => "no bbox_obj for this instance".to_string(),
         BoxSource::Visib => "no bbox_visib for this instance (not visible)".to_string(),
         BoxSource::Detections(p) => format!("no detection in {}", p.display()),
+        BoxSource::Detect(_) => "no bbox_obj for this instance (detection is scored against it)".to_string(),
     };
     QueryRecord {
         failure: Some("no_box".into()),
         reason: Some(reason),
         ..QueryRecord::empty(index, view, obj_id, None)
     }
+}
+
+/// Detection rate of a report: (queries whose detected box has IoU >= 0.5
+/// with `bbox_obj`, queries evaluated with detection); `None` without detection.
+pub fn detection_rate(records: &[QueryRecord], detect: bool) -> Option<(usize, usize)> {
+    detect.then(|| {
+        let hit = records.iter().filter(|r| r.detect_iou.is_some_and(|x| x >= 0.5)).count();
+        (hit, records.iter().filter(|r| r.failure.as_deref() != Some("no_box")).count())
+    })
 }
