@@ -380,7 +380,7 @@ pub fn import(folder: &Path, out: &Path, opts: &ImportOptions, progress: Progres
             let rect = projected_rect(&cam.k, &pose, &proxy)?;
             let clip =
                 [rect[0].max(0.0), rect[1].max(0.0), rect[2].min(cam.width as f64), rect[3].min(cam.height as f64)];
-            Some(object_box::rect_iou(clip, m.bounds()?))
+            Some(crate::geometry::rect_iou(clip, m.bounds()?))
         });
         let mask_coverage = masks[i].as_ref().and_then(|m| mask_coverage(m, &cam.k, &pose, &proxy));
         frames.push(ImportedFrame {

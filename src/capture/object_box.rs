@@ -511,17 +511,3 @@ pub fn min_volume_box(points: &[DVec3], up: DVec3, max_tilt_deg: f64, pad: f64) 
     let size = DVec3::from_array(ext.map(|(lo, hi)| hi - lo + pad));
     ObjectBox { centre, size, rotation: best.rotation }
 }
-
-/// IoU of two rectangles `(x0, y0, x1, y1)`.
-pub fn rect_iou(a: [f64; 4], b: [f64; 4]) -> f64 {
-    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let inter = iw * ih;
-    let area = |r: [f64; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
-    let union = area(a) + area(b) - inter;
-    if union > 0.0 {
-        inter / union
-    } else {
-        0.0
-    }
-}

@@ -23,7 +23,7 @@ use super::error::input_error;
 use super::options::{options_from_json, parse_json, RecropBox};
 use super::query::footprint_box;
 use super::{EncodedReferences, Estimate, Estimator, Query, Result};
-use crate::geometry::Intrinsics;
+use crate::geometry::{rect_iou, Intrinsics};
 
 /// Candidate grid and refinement.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -117,17 +117,10 @@ pub fn candidate_boxes(width: u32, height: u32, opts: &DetectOptions, crop_scale
     out
 }
 
-/// Intersection over union of two x, y, w, h boxes.
+/// Intersection over union of two x, y, w, h boxes ([`rect_iou`] of their corners).
 pub fn box_iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
-    let ix = (a[0] + a[2]).min(b[0] + b[2]) - a[0].max(b[0]);
-    let iy = (a[1] + a[3]).min(b[1] + b[3]) - a[1].max(b[1]);
-    let inter = ix.max(0.0) * iy.max(0.0);
-    let union = a[2] * a[3] + b[2] * b[3] - inter;
-    if union > 0.0 {
-        inter / union
-    } else {
-        0.0
-    }
+    let rect = |r: &[f64; 4]| [r[0], r[1], r[0] + r[2], r[1] + r[3]];
+    rect_iou(rect(a), rect(b))
 }
 
 /// A candidate's score: confident share of the crop x inlier share; 0 without a pose.
@@ -157,8 +150,9 @@ impl Estimator {
         let boxes = candidate_boxes(image.width(), image.height(), opts, self.options().crop_scale);
         let queries: Vec<Query<'_>> = boxes.iter().map(|&bbox| Query { image, k, bbox }).collect();
         let first = self.estimate_crops(refs, &queries).await?;
-        let mut order: Vec<usize> = (0..first.len()).filter(|&i| detection_score(&first[i]) > 0.0).collect();
-        order.sort_by(|&a, &b| detection_score(&first[b]).total_cmp(&detection_score(&first[a])));
+        let scores: Vec<f64> = first.iter().map(detection_score).collect();
+        let mut order: Vec<usize> = (0..first.len()).filter(|&i| scores[i] > 0.0).collect();
+        order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
         // Non-maximum suppression on the candidate boxes.
         let mut keep: Vec<usize> = Vec::new();
         for i in order {

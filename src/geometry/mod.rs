@@ -27,8 +27,8 @@ pub mod views;
 
 pub use camera::{Intrinsics, Pose, ProxyBox};
 pub use crop::{
-    crop_image, crop_with_intrinsics, normalize_chw, projected_proxy_rect, CropBox, DEFAULT_CROP_SCALE, IMAGENET_MEAN,
-    IMAGENET_STD,
+    crop_image, crop_with_intrinsics, normalize_chw, projected_proxy_rect, rect_iou, CropBox, DEFAULT_CROP_SCALE,
+    IMAGENET_MEAN, IMAGENET_STD,
 };
 pub use error::GeometryError;
 pub use metrics::{
