@@ -195,7 +195,14 @@ fn options(a: &Args) -> AnyResult<EstimatorOptions> {
     Ok(o)
 }
 
-fn config(a: &Args, dataset: &Path, opts: &EstimatorOptions, img_size: usize) -> EvalConfig {
+/// `detect`: the parsed `--detect` options (boxes from detection when given).
+fn config(
+    a: &Args,
+    dataset: &Path,
+    opts: &EstimatorOptions,
+    img_size: usize,
+    detect: Option<DetectOptions>,
+) -> EvalConfig {
     EvalConfig {
         dataset: dataset.to_path_buf(),
         split: match a.every {
@@ -203,20 +210,17 @@ fn config(a: &Args, dataset: &Path, opts: &EstimatorOptions, img_size: usize) ->
             None => SplitMode::Splits { references: a.ref_split.clone(), queries: a.query_split.clone() },
         },
         objects: a.obj.clone(),
-        boxes: match (&a.boxes, a.gt_box) {
-            // Parsed (and its errors reported) in evaluate_dataset.
-            _ if a.detect.is_some() => BoxSource::Detect(
-                a.detect.as_deref().and_then(|j| DetectOptions::from_json(j).ok()).unwrap_or_default(),
-            ),
-            (Some(p), _) => BoxSource::Detections(p.clone()),
-            (None, _) if a.jitter_box.len() == 3 => BoxSource::Jittered {
+        boxes: match (&a.boxes, a.gt_box, detect) {
+            (_, _, Some(d)) => BoxSource::Detect(d),
+            (Some(p), _, None) => BoxSource::Detections(p.clone()),
+            (None, _, None) if a.jitter_box.len() == 3 => BoxSource::Jittered {
                 scale_min: a.jitter_box[0],
                 scale_max: a.jitter_box[1],
                 shift: a.jitter_box[2],
                 seed: opts.seed,
             },
-            (None, GtBox::Obj) => BoxSource::Obj,
-            (None, GtBox::Visib) => BoxSource::Visib,
+            (None, GtBox::Obj, None) => BoxSource::Obj,
+            (None, GtBox::Visib, None) => BoxSource::Visib,
         },
         method: match (&a.weights, a.baseline) {
             (Some(w), _) => w.display().to_string(),
@@ -248,11 +252,9 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
             return Err(format!("--jitter-box {lo},{hi},{shift}: need 0 < MIN <= MAX and SHIFT >= 0").into());
         }
     }
-    if let Some(j) = &a.detect {
-        DetectOptions::from_json(j)?;
-        if a.weights.is_none() {
-            return Err("--detect needs --weights (the network is the detector)".into());
-        }
+    let detect = a.detect.as_deref().map(DetectOptions::from_json).transpose()?;
+    if detect.is_some() && a.weights.is_none() {
+        return Err("--detect needs --weights (the network is the detector)".into());
     }
     let estimator = match (&a.weights, a.oracle || a.baseline.is_some()) {
         (Some(w), _) => {
@@ -265,7 +267,7 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
         (None, false) => return Err("give --weights FILE, --oracle or --baseline nearest-ref".into()),
     };
     let img_size = estimator.as_ref().map_or(a.img_size, |e| e.img_size());
-    let cfg = config(a, dataset, &opts, img_size);
+    let cfg = config(a, dataset, &opts, img_size, detect);
     let method = match (&estimator, a.baseline) {
         (Some(e), _) => Method::Network(e),
         (None, Some(Baseline::NearestRef)) => Method::NearestRef,
