@@ -23,6 +23,9 @@
 #   codenames_tray  RugvedMavidipalli/hardtopointout  @ df039474d3f92f6e53c54b776168fa8196a373a7
 #   fake_plant_hs   DragonPG2000/nerfstudio           @ 3ff0342cde2a58304215cc35af98d00a97043f30
 #   mold_gold_cape  vork/moldGoldCape                 @ c7ef1f0f2a7c2ec5ea7fa3fb43a01ed56fc5216b  (validation only)
+#   blowtorch       vork/blowtorch_photogrammetry     @ 8d2ec815831081449f18159a306c7a2d43a4f7ec
+#   fruit           tusharparimi/fruit-NeRF           @ 236cb0105d687745f7a13f454679346a64ac47d6
+#   sticker_bottle  samddrell/Real-to-Sim-Object-Scanning-Pipeline @ 7c6d5b07f0e1088096e59f6dadd17dd65bf6f135
 # Usage: bash scripts/real_captures.sh SRC [OUT] [VAL]
 #   OUT: training views (default ~/.cache/mfos/data/real_train); VAL: the validation capture
 #   as the evaluation imports captures, every 4th frame from the 3rd a query (default
@@ -115,6 +118,30 @@ with open(sys.argv[2], "w") as o:
         o.write("%d %r %r %r %r %r %r %r 1 %s\n\n" % (n, *q, *t, os.path.basename(f["file_path"])))
 EOF
 
+# --- second batch (captures_import2) ---
+# blowtorch: poses_bounds.npy has a row per image of masks/ (sorted names), the snapshot
+# only 67 of the 122 images: keep the rows whose image is there.
+stage blowtorch; link blowtorch/images blowtorch/images; link blowtorch/masks blowtorch/masks
+"$PY" - "$SRC/blowtorch" "$STAGE/blowtorch/poses_bounds.npy" <<'EOF'
+import sys
+from pathlib import Path
+import numpy as np
+src = Path(sys.argv[1])
+pb = np.load(src / "poses_bounds.npy")
+names = sorted(p.name for p in (src / "masks").iterdir())
+assert len(names) == len(pb), (len(names), len(pb))
+keep = [i for i, n in enumerate(names) if (src / "images" / n).exists()]
+np.save(sys.argv[2], pb[keep])
+print(f"blowtorch: {len(keep)} of {len(pb)} poses with images")
+EOF
+# fruit: transforms.json names ./newfruit_small/...: the same file pointing at images/
+stage fruit; link fruit/newfruit_small fruit/images
+sed 's|"./newfruit_small/|"./images/|' "$SRC/fruit/transforms.json" > "$STAGE/fruit/transforms.json"
+# sticker_bottle: transforms.json names ./images/X.jpg, the images lie in images/, images/train/ and images/val/
+stage sticker_bottle; mkdir -p "$STAGE/sticker_bottle/images"
+for f in "$SRC"/sticker_bottle/data/bottle01/images/{,train/,val/}*.jpg; do ln -s "$f" "$STAGE/sticker_bottle/images/"; done
+cp "$SRC/sticker_bottle/data/bottle01/transforms.json" "$STAGE/sticker_bottle/"
+
 # Boxes fitted by eye where the automatic one is wrong (centre, size, rotation
 # in degrees; checked on refset_box.png): the ultraman's cut off the head, the
 # coke can's and the gum pack's were tilted, the potted plant's loose, the fake
@@ -125,9 +152,14 @@ declare -A BOX=(
     [gum_pack]=0.0639,0.2533,-0.2914,1.7,1.6,2.8,-10.89,7.06,0
     [potted_plant]=-0.0206,0.5858,1.1496,1.55,1.3,2.1,-151.802109,-2.360018,-167.092828
     [fake_plant_hs]=0.01,0.03,0.07,0.8,0.8,0.95,0,0,0
+    # second batch: fitted to a colour / mask vote hull and checked on refset_box.png (the
+    # blowtorch's auto hull carved its handle off, the fruit's and the bottle's covered the table)
+    [blowtorch]=0.0919,1.6393,1.9765,1.4087,0.5844,1.1052,-128.9918,-18.9644,-175.8169
+    [fruit]=-0.0688,-0.0359,0.9268,2.4860,1.7053,1.2180,0,0,150
+    [sticker_bottle]=-0.0125,0.006,0.0,0.62,0.62,1.95,0,0,136.5
 )
 for name in computer_mouse office_chair cat_plush juice_box fox figurine_dark ultraman_figure coke_can wooden_bird \
-    gum_pack potted_plant codenames_tray fake_plant_hs mold_gold_cape; do
+    gum_pack potted_plant codenames_tray fake_plant_hs mold_gold_cape blowtorch fruit sticker_bottle; do
     echo "== $name"
     rm -rf "${OUT:?}/$name"
     box=(); [ -n "${BOX[$name]:-}" ] && box=(--box "${BOX[$name]}")
