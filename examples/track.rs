@@ -1,6 +1,7 @@
-//! Track an object through a sequence of frames: the first frame needs a
-//! box, every next frame is cropped around the proxy box projected at the
-//! previous pose (`mfos::estimator::Tracker`).
+//! Track an object through a sequence of frames: the first frame is cropped
+//! around its box (or detected without one), every next frame around the
+//! proxy box projected at the previous pose, and a lost frame is detected
+//! again (`mfos::estimator::Tracker`).
 //!
 //! ```text
 //! # frames of a BOP split in image order (ground truth gives per-frame errors
@@ -11,7 +12,7 @@
 //!     --frames video_frames/ --k 600,600,320,240 --box 250,180,120,110
 //! ```
 //!
-//! Stdout: one JSON line per frame (`frame`, `image`, `box`, `lost`, `recrops`,
+//! Stdout: one JSON line per frame (`frame`, `image`, `box`, `lost`, `redetected`, `recrops`,
 //! `pose` or `no_pose`, and `errors` with ground truth). `--out-dir` gets the
 //! annotated frames (box at the pose: green, lost: red) and, with ground
 //! truth, `rotation_error.png` (per-frame rotation error, 10 deg line).
@@ -54,13 +55,18 @@ struct Args {
     /// Intrinsics of the frames: fx,fy,cx,cy or 9 numbers row-major (with --frames).
     #[arg(long)]
     k: Option<String>,
-    /// First frame's box x,y,w,h (default with --bop: its bbox_obj).
+    /// First frame's box x,y,w,h (default with --bop: its bbox_obj; otherwise
+    /// the first frame is detected).
     #[arg(long = "box")]
     bbox: Option<String>,
+    /// Detect the object in the first frame even where a box is known (--bop).
+    #[arg(long, conflicts_with = "bbox")]
+    detect_first: bool,
     /// Estimator options as JSON (`EstimatorOptions`, snake_case), e.g. '{"recrop_rounds": 1}'.
     #[arg(long)]
     options: Option<String>,
-    /// Tracking options as JSON (`TrackOptions`: min_inliers, min_confidence).
+    /// Tracking options as JSON (`TrackOptions`: min_inliers, min_confidence,
+    /// redetect, detect), e.g. '{"redetect": false}'.
     #[arg(long)]
     track: Option<String>,
     /// Annotated frames (and the error curve) go here.
@@ -148,24 +154,28 @@ fn run(a: &Args) -> AnyResult<()> {
     let frames = &frames[..frames.len().min(a.max_frames.unwrap_or(usize::MAX))];
     let first = frames.first().ok_or("no frames")?;
     let first_box = match (&a.bbox, first.gt.as_ref().and_then(|g| g.bbox_obj)) {
-        (Some(s), _) => parse_box(s)?,
-        (None, Some(b)) => b,
-        (None, None) => return Err("give the first frame's --box x,y,w,h".into()),
+        (Some(s), _) => Some(parse_box(s)?),
+        (None, Some(b)) if !a.detect_first => Some(b),
+        _ => None,
     };
     if let Some(d) = &a.out_dir {
         std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
     }
-    eprintln!("tracking {} frames from box {first_box:?}", frames.len());
+    match first_box {
+        Some(b) => eprintln!("tracking {} frames from box {b:?}", frames.len()),
+        None => eprintln!("tracking {} frames, the first one detected", frames.len()),
+    }
     let mut tracker = Tracker::new(&est, &refs, first_box, topts);
-    let (mut rot, mut within, mut lost) = (Vec::new(), 0usize, 0usize);
+    let (mut rot, mut within, mut lost, mut redetected) = (Vec::new(), 0usize, 0usize, 0usize);
     for f in frames {
         let img = load_rgb(&f.path)?;
         let t = pollster::block_on(tracker.next(&img, f.k))?;
         let mut line = json!({
             "frame": t.index, "image": f.path.display().to_string(), "box": t.bbox, "lost": t.lost,
-            "recrops": t.estimate.recrops, "timings_ms": {"total": t.estimate.timings.total_ms},
+            "redetected": t.redetected, "recrops": t.estimate.recrops, "timings_ms": {"total": t.estimate.timings.total_ms},
         });
         lost += t.lost as usize;
+        redetected += t.redetected as usize;
         match &t.estimate.result {
             Ok(p) => {
                 line["pose"] = json!({"R": p.pose.r_row_major(), "t": p.pose.t.to_array()});
@@ -209,7 +219,7 @@ fn run(a: &Args) -> AnyResult<()> {
         let mut sorted = rot.clone();
         sorted.sort_by(f64::total_cmp);
         eprintln!(
-            "{n} frames: {within} ({:.1} %) within 10 deg / 10 cm, median rotation error {:.2} deg, {lost} lost",
+            "{n} frames: {within} ({:.1} %) within 10 deg / 10 cm, median rotation error {:.2} deg, {lost} lost, {redetected} re-detected",
             100.0 * within as f64 / n as f64,
             sorted[n / 2]
         );
@@ -219,7 +229,7 @@ fn run(a: &Args) -> AnyResult<()> {
             eprintln!("curve: {}", path.display());
         }
     } else {
-        eprintln!("{n} frames, {lost} lost");
+        eprintln!("{n} frames, {lost} lost, {redetected} re-detected");
     }
     Ok(())
 }

@@ -236,3 +236,44 @@ fn detection_finds_the_demo_object_without_a_box() {
         assert!(rotation_error_deg(p, q) < 0.01 && translation_error(p, q) < 1e-5, "query {i}: the same pose");
     }
 }
+
+/// A tracker started without a box detects the object in the first frame
+/// (a two-scale grid here to keep the test short), and the next frame is
+/// cropped around the projected proxy box of that pose without detecting
+/// again. Both demo queries, each as a two-frame sequence of itself.
+#[test]
+fn tracker_without_a_box_detects_the_first_frame() {
+    use mfos::estimator::{box_iou, DetectOptions, TrackOptions, Tracker};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
+    let ckpt = Checkpoint::from_file(&root.join("mfos_demo.safetensors")).unwrap_or_else(|e| panic!("{e}"));
+    let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
+    let refs = est.references_from_refset(&RefSet::load(root.join("refsets/obj_000001.json")).unwrap()).unwrap();
+    let ds = BopDataset::open(&root).unwrap();
+    let opts = TrackOptions {
+        detect: DetectOptions { scales: vec![0.9, 0.6], ..DetectOptions::default() },
+        ..TrackOptions::default()
+    };
+    for (i, v) in object_views(&ds, "test", 1).unwrap().iter().enumerate() {
+        let img = load_rgb(&v.rgb_path).unwrap();
+        let mut tracker = Tracker::new(&est, &refs, None, opts.clone());
+        let first = pollster::block_on(tracker.next(&img, v.k)).unwrap();
+        let second = pollster::block_on(tracker.next(&img, v.k)).unwrap();
+        let gt = v.bbox_obj.unwrap();
+        let err = |e: &mfos::estimator::Estimate| e.pose().map_or(f64::INFINITY, |p| rotation_error_deg(&v.pose, p));
+        eprintln!(
+            "demo query {i}: frame 0 detected box {:.1?} (IoU {:.2} with bbox_obj), {:.2} deg; \
+             frame 1 from box {:.1?}, redetected {}, {:.2} deg",
+            first.bbox,
+            box_iou(&first.bbox, &gt),
+            err(&first.estimate),
+            second.bbox,
+            second.redetected,
+            err(&second.estimate)
+        );
+        assert!(first.redetected && !first.lost, "query {i}: frame 0 must come from a detection");
+        assert!(box_iou(&first.bbox, &gt) >= 0.5, "query {i}: detected box");
+        assert!(!second.redetected && !second.lost, "query {i}: frame 1 is tracked, not detected");
+        assert!(box_iou(&second.bbox, &gt) >= 0.5, "query {i}: tracked box");
+        assert!(err(&second.estimate) < 30.0, "query {i}: frame 1's pose");
+    }
+}

@@ -22,6 +22,7 @@ use mfos::model::{Checkpoint, Mfos};
 /// Measured with the shipped weights (the average of stages 4 and 5): 9 of 30
 /// within, 0 lost, 6 from the frames' ground-truth boxes (stage 5 alone: 7, 0,
 /// 7): the model's accuracy on this object, not the tracking, is the limit.
+/// Still 9 / 0 / 6 with the default min_confidence 2.0 (0 re-detected).
 const MIN_WITHIN: usize = 5;
 const MAX_LOST: usize = 3;
 const MAX_BELOW_GT_BOXES: usize = 2;
@@ -61,12 +62,15 @@ fn tracking_a_synthetic_sequence_from_the_first_box() {
     let steps: Vec<f64> = frames.windows(2).map(|w| rotation_error_deg(&w[0].pose, &w[1].pose)).collect();
     assert!(steps.iter().all(|&d| d < 20.0), "frame-to-frame rotation: {steps:?}");
 
-    let mut tracker = Tracker::new(&est, &refs, frames[0].bbox_obj.unwrap(), TrackOptions::default());
-    let (mut within, mut lost, mut curve) = (0, 0, Vec::new());
+    // The default options (min_confidence 2.0, re-detection on: none of the
+    // frames is lost, so none is detected again; see MAX_LOST).
+    let mut tracker = Tracker::new(&est, &refs, frames[0].bbox_obj, TrackOptions::default());
+    let (mut within, mut lost, mut redetected, mut curve) = (0, 0, 0, Vec::new());
     for f in &frames {
         let img = load_rgb(&f.rgb_path).unwrap();
         let t = pollster::block_on(tracker.next(&img, f.k)).unwrap();
         lost += t.lost as usize;
+        redetected += t.redetected as usize;
         let (deg, cm) = t.estimate.pose().map_or((f64::INFINITY, f64::INFINITY), |p| {
             (rotation_error_deg(&f.pose, p), 100.0 * translation_error(&f.pose, p))
         });
@@ -88,7 +92,8 @@ fn tracking_a_synthetic_sequence_from_the_first_box() {
         .count();
     eprintln!("the same frames from their ground-truth boxes: {gt_within} within 10 deg / 10 cm");
     eprintln!(
-        "tracked {} frames: {within} within 10 deg / 10 cm (bound >= {MIN_WITHIN}), {lost} lost (bound <= {MAX_LOST})",
+        "tracked {} frames: {within} within 10 deg / 10 cm (bound >= {MIN_WITHIN}), {lost} lost (bound <= {MAX_LOST}), \
+         {redetected} re-detected",
         frames.len()
     );
     assert!(within >= MIN_WITHIN && lost <= MAX_LOST, "tracking regressed (see above)");

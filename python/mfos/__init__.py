@@ -83,17 +83,19 @@ class EstimateResult:
     kept_pixels: int = 0
     sampled_points: int = 0
     mean_confidence: float = float("nan")
-    #: "invalid_query", "too_few_pixels" or "pnp_failed" when there is no pose
+    #: "invalid_query", "too_few_pixels", "pnp_failed" or "not_detected" (track) when there is no pose
     no_pose: Optional[str] = None
     reason: Optional[str] = None
     #: the query crop: x0, y0, side (query pixels) and size (the network's crop side)
     crop: Optional[Dict[str, float]] = None
     #: re-cropping rounds behind the result (option ``recrop_rounds``; 0: the given box's crop)
     recrops: int = 0
-    #: with ``Estimator.track``: the box the frame was cropped around, and whether it was lost;
-    #: with ``Estimator.detect`` (or ``estimate`` without a box): the detected box and its score
+    #: with ``Estimator.track``: the box behind the frame's estimate, whether it was lost and
+    #: whether it came from a detection in the whole frame; with ``Estimator.detect`` (or
+    #: ``estimate`` without a box): the detected box and its score
     box: Optional[List[float]] = None
     lost: bool = False
+    redetected: bool = False
     score: Optional[float] = None
     #: crop, network, pnp, total (the Rust side's wall times) and binding (this call's
     #: wall time minus the Rust total: conversions and the Python/Rust crossing)
@@ -263,11 +265,8 @@ class Estimator:
             raise ValueError(f"refs: expected the References from encode_references, got {type(refs).__name__}")
         img = as_image(image, "image", bgr)
         out = []
-        for d in self._native.detect(refs._native, img, as_k(K, "K"), _options_json(options), bool(maps)):
-            r = EstimateResult._from_native(d)
-            r.box, r.score = list(d["box"]), float(d["score"])
-            out.append(r)
-        return out
+        native = self._native.detect(refs._native, img, as_k(K, "K"), _options_json(options), bool(maps))
+        return [EstimateResult._from_native(d) for d in native]
 
     def estimate_batch(self, refs: References, images: Sequence[np.ndarray], Ks: Sequence[Any],
                        boxes: Sequence[Sequence[float]], *, bgr: bool = False,
@@ -293,13 +292,17 @@ class Estimator:
         return out
 
 
-    def track(self, refs: References, frames: Sequence[np.ndarray], K: Any, box: Sequence[float], *,
-              Ks: Optional[Sequence[Any]] = None, bgr: bool = False, **options: Any) -> List[EstimateResult]:
+    def track(self, refs: References, frames: Sequence[np.ndarray], K: Any,
+              box: Optional[Sequence[float]] = None, *, Ks: Optional[Sequence[Any]] = None,
+              bgr: bool = False, **options: Any) -> List[EstimateResult]:
         """Track the object through ``frames`` (in order; ``K`` for all of them, or ``Ks`` one
-        per frame) from the first frame's ``box``: each next frame is cropped around the proxy box
-        projected at the previous pose. Each result also has ``box`` (the box its frame was
-        cropped around) and ``lost`` (weak or no pose: the next frame keeps the last good
-        box). ``options``: the Rust ``TrackOptions`` (``min_inliers``, ``min_confidence``)."""
+        per frame) from the first frame's ``box`` (without one the first frame is detected):
+        each next frame is cropped around the proxy box projected at the previous pose, and a
+        lost frame is detected again. Each result also has ``box`` (the box behind its
+        estimate), ``lost`` (weak or no pose even after re-detection: the next frame keeps the
+        last good box) and ``redetected``. ``options``: the Rust ``TrackOptions``
+        (``min_inliers``, ``min_confidence``, ``redetect``, ``detect``: a dict of
+        ``DetectOptions``)."""
         if not isinstance(refs, References):
             raise ValueError(f"refs: expected the References from encode_references, got {type(refs).__name__}")
         frames = list(frames)
@@ -308,12 +311,9 @@ class Estimator:
             raise ValueError(f"frames: {len(frames)} images and {len(Ks)} Ks")
         imgs = [as_image(f, f"frames[{i}] image", bgr) for i, f in enumerate(frames)]
         ks = [as_k(k, f"frames[{i}] K") for i, k in enumerate(Ks)]
-        out = []
-        for d in self._native.track(refs._native, imgs, ks, as_box(box, "box"), _options_json(options)):
-            r = EstimateResult._from_native(d)
-            r.box, r.lost = list(d["box"]), bool(d["lost"])
-            out.append(r)
-        return out
+        first = None if box is None else as_box(box, "box")
+        native = self._native.track(refs._native, imgs, ks, first, _options_json(options))
+        return [EstimateResult._from_native(d) for d in native]
 
 
 def estimate_oracle(proxy: Union[References, PathLike, Mapping[str, Any]], image: np.ndarray, K: Any,

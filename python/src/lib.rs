@@ -183,6 +183,13 @@ fn estimate_dict<'py>(py: Python<'py>, e: &Estimate, maps: bool) -> PyResult<Bou
     Ok(d)
 }
 
+/// An estimate dict with the `box` behind it (detections and tracked frames).
+fn boxed_estimate_dict<'py>(py: Python<'py>, e: &Estimate, maps: bool, bbox: [f64; 4]) -> PyResult<Bound<'py, PyDict>> {
+    let d = estimate_dict(py, e, maps)?;
+    d.set_item("box", bbox.to_vec())?;
+    Ok(d)
+}
+
 // ---------------------------------------------------------------- options
 
 /// The one conversion of the Python keyword arguments: the package writes
@@ -440,31 +447,31 @@ impl Estimator {
         found
             .iter()
             .map(|d| {
-                let out = estimate_dict(py, &d.estimate, maps)?;
-                out.set_item("box", d.bbox.to_vec())?;
+                let out = boxed_estimate_dict(py, &d.estimate, maps, d.bbox)?;
                 out.set_item("score", d.score)?;
                 Ok(out)
             })
             .collect()
     }
 
-    /// Track through frames in order from the first frame's box (`est::Tracker`):
-    /// one estimate dict per frame, with `box` (the box it was cropped around)
-    /// and `lost`. `options_json`: `TrackOptions` as JSON.
+    /// Track through frames in order from the first frame's box, or detecting
+    /// it without one (`est::Tracker`): one estimate dict per frame, with `box`
+    /// (the box behind the estimate), `lost` and `redetected`. `options_json`:
+    /// `TrackOptions` as JSON.
     fn track<'py>(
         &self,
         py: Python<'py>,
         refs: &References,
         images: Vec<PyReadonlyArray3<'py, u8>>,
         ks: Vec<Vec<f64>>,
-        first_box: Vec<f64>,
+        first_box: Option<Vec<f64>>,
         options_json: &str,
     ) -> PyResult<Vec<Bound<'py, PyDict>>> {
         if ks.len() != images.len() {
             return Err(value_err("frames", format!("{} images and {} K", images.len(), ks.len())));
         }
         let opts = est::TrackOptions::from_json(options_json).map_err(|e| to_py_err(&e))?;
-        let b = bbox(&first_box, "box")?;
+        let b = first_box.map(|b| bbox(&b, "box")).transpose()?;
         let mut inputs = Vec::with_capacity(images.len());
         for (i, (img, k)) in images.iter().zip(&ks).enumerate() {
             inputs.push((rgb_image(img, &format!("frames[{i}] image"))?, intrinsics(k, &format!("frames[{i}] K"))?));
@@ -480,9 +487,9 @@ impl Estimator {
         frames
             .iter()
             .map(|f| {
-                let d = estimate_dict(py, &f.estimate, false)?;
-                d.set_item("box", f.bbox.to_vec())?;
+                let d = boxed_estimate_dict(py, &f.estimate, false, f.bbox)?;
                 d.set_item("lost", f.lost)?;
+                d.set_item("redetected", f.redetected)?;
                 Ok(d)
             })
             .collect()

@@ -311,8 +311,10 @@ def test_track_follows_the_first_box_and_then_the_pose(est, refs, demo_queries):
     """est.track: frame 0 is cropped from the given box and estimated exactly as
     est.estimate does; frame 1 from the box projected at frame 0's pose."""
     (img0, v0), (img1, v1) = demo_queries[:2]
-    out = est.track(refs, [img0, img1], v0["K"], v0["bbox_obj"], bgr=True)
+    # (redetect off: frame 1 must come from frame 0's pose even if it is weak)
+    out = est.track(refs, [img0, img1], v0["K"], v0["bbox_obj"], bgr=True, redetect=False)
     assert len(out) == 2 and out[0].box == pytest.approx(list(v0["bbox_obj"]))
+    assert not out[0].redetected and not out[1].redetected
     single = est.estimate(refs, img0, v0["K"], v0["bbox_obj"], bgr=True)
     assert out[0].ok and np.array_equal(out[0].R, single.R) and np.array_equal(out[0].t, single.t)
     assert not out[0].lost and out[1].box != out[0].box
@@ -325,6 +327,20 @@ def test_track_follows_the_first_box_and_then_the_pose(est, refs, demo_queries):
     assert out[1].box == pytest.approx([lo[0], lo[1], *(hi - lo)], abs=1e-6)
     with pytest.raises(ValueError, match="min_inlier"):
         est.track(refs, [img0], v0["K"], v0["bbox_obj"], bgr=True, min_inlier=3)
+    with pytest.raises(ValueError, match="detect option scales"):
+        est.track(refs, [img0], v0["K"], bgr=True, detect={"scales": []})
+
+
+def test_track_without_a_box_detects_the_first_frame(est, refs, demo_queries):
+    """est.track with no box: frame 0 comes from a detection in the whole frame
+    (the same as est.detect's best with the same grid), frame 1 is tracked."""
+    img0, v0 = demo_queries[0]
+    grid = {"scales": [0.9, 0.6]}
+    out = est.track(refs, [img0, img0], v0["K"], bgr=True, detect=grid)
+    best = est.detect(refs, img0, v0["K"], bgr=True, **grid)[0]
+    assert out[0].redetected and not out[0].lost and out[0].box == pytest.approx(best.box)
+    assert np.array_equal(out[0].R, best.R) and np.array_equal(out[0].t, best.t)
+    assert not out[1].redetected and not out[1].lost
 
 
 def test_detect_finds_the_object_without_a_box(est, refs, demo_queries):

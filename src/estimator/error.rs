@@ -69,15 +69,19 @@ pub enum NoPose {
     TooFewPixels { kept: usize, needed: usize, tau_min: f32 },
     #[error("PnP failed: {0}")]
     Pnp(GeometryError),
+    /// No box was given and detection found no crop with a pose.
+    #[error("object not detected: {0}")]
+    NotDetected(String),
 }
 
 impl NoPose {
-    /// A short machine-readable tag: `invalid_query`, `too_few_pixels`, `pnp_failed`.
+    /// A short machine-readable tag: `invalid_query`, `too_few_pixels`, `pnp_failed`, `not_detected`.
     pub fn tag(&self) -> &'static str {
         match self {
             NoPose::InvalidQuery(_) => "invalid_query",
             NoPose::TooFewPixels { .. } => "too_few_pixels",
             NoPose::Pnp(_) => "pnp_failed",
+            NoPose::NotDetected(_) => "not_detected",
         }
     }
 }

@@ -1,34 +1,55 @@
 //! Tracking an object through a sequence of frames (a video, or a capture
 //! in capture order): each frame is cropped around the proxy box projected
 //! at the previous frame's pose (then re-cropped as the estimator's
-//! `recrop_rounds` say), so only the first frame needs a box.
+//! `recrop_rounds` say), so only the first frame needs a box, and not even
+//! that one: a tracker started without a box detects the object
+//! ([`Estimator::detect`]) in the first frame.
 //!
 //! A frame whose pose is weak (fewer inliers or a lower mean confidence than
-//! [`TrackOptions`] ask) or missing is *lost*: its pose is reported but the
-//! next frame keeps the last good box, so one bad frame does not send the
-//! crop away from the object.
+//! [`TrackOptions`] ask) or missing is *lost*. With `redetect` (the default)
+//! the object is then searched for in the whole frame; a detection whose
+//! pose passes the same test replaces the frame's estimate and the track
+//! goes on from it. Otherwise the lost frame's pose is reported but the next
+//! frame keeps the last good box, so one bad frame does not send the crop
+//! away from the object. A detection costs the detector's grid (about 80
+//! decoder passes), so it runs only on lost frames.
 
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
+use super::detect::DetectOptions;
+use super::error::NoPose;
 use super::options::{options_from_json, parse_json};
 use super::query::projected_proxy_box;
 use super::{EncodedReferences, Estimate, Estimator, Query, Result};
 use crate::geometry::Intrinsics;
 
-/// When a frame counts as lost.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// When a frame counts as lost, and what then.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackOptions {
-    /// Fewer RANSAC inliers than this: lost. Default 16.
+    /// Fewer RANSAC inliers than this: lost. Default 16 (a floor: on the
+    /// validation sequences wrong poses had up to ~1000 inliers, so the
+    /// inlier count does not tell them apart).
     pub min_inliers: usize,
-    /// A lower mean confidence of the kept pixels: lost. Default 0 (off).
+    /// A lower mean confidence of the kept pixels: lost. Default 2.0,
+    /// measured with the shipped weights on validation sequences (six
+    /// synthetic ones never trained on and the validation capture, tracked
+    /// without re-detection): it flags 58 of the 67 frames with no pose or a
+    /// rotation error above 30 deg and 1 of the 102 within 10 deg. The
+    /// confidence scale belongs to the weights: measure it again for others.
     pub min_confidence: f64,
+    /// Search the whole frame again ([`Estimator::detect`]) when a frame is
+    /// lost. Default true.
+    pub redetect: bool,
+    /// The detector's grid and refinement (for re-detection and for a
+    /// tracker started without a box).
+    pub detect: DetectOptions,
 }
 
 impl Default for TrackOptions {
     fn default() -> Self {
-        Self { min_inliers: 16, min_confidence: 0.0 }
+        Self { min_inliers: 16, min_confidence: 2.0, redetect: true, detect: DetectOptions::default() }
     }
 }
 
@@ -40,7 +61,14 @@ impl TrackOptions {
 
     /// [`TrackOptions::from_json`] of a parsed value.
     pub fn from_json_value(v: serde_json::Value) -> Result<Self> {
-        options_from_json(v, "track")
+        let o: Self = options_from_json(v, "track")?;
+        o.detect.validate()?;
+        Ok(o)
+    }
+
+    /// Whether `e` is a pose the track can go on from.
+    pub fn is_good(&self, e: &Estimate) -> bool {
+        e.result.as_ref().is_ok_and(|p| p.inliers >= self.min_inliers && p.mean_confidence >= self.min_confidence)
     }
 }
 
@@ -49,10 +77,16 @@ impl TrackOptions {
 pub struct TrackedFrame {
     /// Frame number, from 0.
     pub index: usize,
-    /// The box the frame was first cropped around (x, y, w, h).
+    /// The box behind the estimate (x, y, w, h): the box the frame was
+    /// cropped around, or the detected box when `redetected`; the whole frame
+    /// when a detection found nothing and there was no box to fall back on.
     pub bbox: [f64; 4],
     pub estimate: Estimate,
-    /// The pose was missing or weak: the next frame keeps this frame's box.
+    /// The estimate comes from a detection in the whole frame (the first
+    /// frame without a box, or a lost frame with `redetect`).
+    pub redetected: bool,
+    /// The pose was missing or weak (after any re-detection): the next frame
+    /// keeps the last good box.
     pub lost: bool,
 }
 
@@ -61,7 +95,8 @@ pub struct Tracker<'a> {
     est: &'a Estimator,
     refs: &'a EncodedReferences,
     opts: TrackOptions,
-    bbox: [f64; 4],
+    /// `None` until a first box is given or detected.
+    bbox: Option<[f64; 4]>,
     next: usize,
 }
 
@@ -73,44 +108,75 @@ fn clip_box(b: [f64; 4], w: f64, h: f64) -> Option<[f64; 4]> {
 }
 
 impl<'a> Tracker<'a> {
-    /// Start with the first frame's box.
-    pub fn new(est: &'a Estimator, refs: &'a EncodedReferences, first_box: [f64; 4], opts: TrackOptions) -> Self {
+    /// Start with the first frame's box, or without one (`None`: the first
+    /// frame is detected).
+    pub fn new(
+        est: &'a Estimator,
+        refs: &'a EncodedReferences,
+        first_box: Option<[f64; 4]>,
+        opts: TrackOptions,
+    ) -> Self {
         Tracker { est, refs, opts, bbox: first_box, next: 0 }
     }
 
-    /// The box the next frame will be cropped around.
-    pub fn bbox(&self) -> [f64; 4] {
+    /// The box the next frame will be cropped around (`None`: it will be detected).
+    pub fn bbox(&self) -> Option<[f64; 4]> {
         self.bbox
     }
 
     /// Estimate the next frame (`k`: its intrinsics) and move the box.
     pub async fn next(&mut self, image: &RgbImage, k: Intrinsics) -> Result<TrackedFrame> {
-        let used = self.bbox;
-        let query = Query { image, k, bbox: used };
-        let estimate = self.est.estimate(self.refs, &[query]).await?.pop().expect("one estimate per query");
-        let good = estimate
-            .result
-            .as_ref()
-            .is_ok_and(|p| p.inliers >= self.opts.min_inliers && p.mean_confidence >= self.opts.min_confidence);
+        let (w, h) = (image.width() as f64, image.height() as f64);
+        let mut tracked = match self.bbox {
+            Some(bbox) => {
+                let e = self.est.estimate(self.refs, &[Query { image, k, bbox }]).await?;
+                Some((bbox, e.into_iter().next().expect("one estimate per query")))
+            }
+            None => None,
+        };
+        let mut redetected = false;
+        let weak = tracked.as_ref().is_none_or(|(_, e)| !self.opts.is_good(e));
+        if weak && (tracked.is_none() || self.opts.redetect) {
+            let best = self.est.detect(self.refs, image, k, &self.opts.detect).await?.into_iter().next();
+            if let Some(d) = best.filter(|d| tracked.is_none() || self.opts.is_good(&d.estimate)) {
+                tracked = Some((d.bbox, d.estimate));
+                redetected = true;
+            }
+        }
+        let (used, estimate) = tracked.unwrap_or_else(|| {
+            let why = NoPose::NotDetected("no candidate crop of the frame gave a pose".into());
+            ([0.0, 0.0, w, h], Estimate::invalid(why, 0.0))
+        });
         // The next box: this pose's projected proxy box, clipped to the image
         // (as the evaluation's query boxes are).
         let moved = estimate
             .pose()
-            .filter(|_| good)
+            .filter(|_| self.opts.is_good(&estimate))
             .and_then(|p| projected_proxy_box(&k, p, &self.refs.proxy))
-            .and_then(|b| clip_box(b, image.width() as f64, image.height() as f64));
-        if let Some(b) = moved {
-            self.bbox = b;
+            .and_then(|b| clip_box(b, w, h));
+        if moved.is_some() {
+            self.bbox = moved;
         }
         let index = self.next;
         self.next += 1;
-        Ok(TrackedFrame { index, bbox: used, estimate, lost: moved.is_none() })
+        Ok(TrackedFrame { index, bbox: used, estimate, redetected, lost: moved.is_none() })
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::clip_box;
+    use super::{clip_box, TrackOptions};
+
+    #[test]
+    fn track_options_from_json_validate_the_detector() {
+        let o = TrackOptions::from_json(r#"{"redetect": false, "detect": {"scales": [0.9, 0.6]}}"#).unwrap();
+        assert!(!o.redetect && o.detect.scales == [0.9, 0.6] && o.min_confidence == 2.0);
+        let e = TrackOptions::from_json(r#"{"detect": {"scales": []}}"#).unwrap_err().to_string();
+        assert!(e.contains("detect option scales"), "{e}");
+        let e = TrackOptions::from_json(r#"{"detect": {"strid": 0.5}}"#).unwrap_err().to_string();
+        assert!(e.contains("track option detect") && e.contains("strid"), "{e}");
+        assert_eq!(TrackOptions::from_json("{}").unwrap(), TrackOptions::default());
+    }
 
     #[test]
     fn boxes_are_clipped_to_the_image() {

@@ -57,15 +57,16 @@ export interface EstimatorOptions {
 }
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
 /** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean
- *  confidence is `lost` (the next frame keeps the last good box). */
-export interface TrackOptions { minInliers?: number; minConfidence?: number }
+ *  confidence is `lost`; with `redetect` (default true) the whole frame is searched again
+ *  (`detect`: the detector's grid), otherwise the next frame keeps the last good box. */
+export interface TrackOptions { minInliers?: number; minConfidence?: number; redetect?: boolean; detect?: DetectOptions }
 export interface Timings { cropMs: number; networkMs: number; pnpMs: number; totalMs: number; decodeMs: number }
 export interface EstimateResult {
   ok: boolean;
   /** object-to-camera rotation, row-major 3x3 */ R?: number[];
   /** translation, metres */ t?: number[];
   inliers?: number; iterations?: number; keptPixels?: number; sampledPoints?: number; meanConfidence?: number;
-  /** `invalid_query`, `too_few_pixels` or `pnp_failed` when there is no pose */ noPose?: string;
+  /** `invalid_query`, `too_few_pixels`, `pnp_failed` or `not_detected` (tracking) when there is no pose */ noPose?: string;
   reason?: string;
   /** the query crop (x0, y0, side in query pixels) and the network's crop size */
   crop?: { x0: number; y0: number; side: number; size: number };
@@ -76,8 +77,9 @@ export interface EstimateResult {
   timingsMs: Timings;
   coordsImage?: ImageData; confidenceImage?: ImageData;
 }
-/** One frame of `track`: an estimate plus the box it was cropped around and whether it was lost. */
-export interface TrackedResult extends EstimateResult { box: number[]; lost: boolean }
+/** One frame of `track`: an estimate plus the box behind it, whether it was lost and whether
+ *  it came from a detection in the whole frame. */
+export interface TrackedResult extends EstimateResult { box: number[]; lost: boolean; redetected: boolean }
 /** The Rust `DetectOptions` in camelCase: candidate crop sides as fractions of the image's
  *  shorter side, grid step as a fraction of the side, how many of the best are re-cropped
  *  around their confident footprint and how often, and the overlap that suppresses one. */
@@ -172,12 +174,17 @@ fn js_options(v: &JsValue) -> Result<Option<Value>, JsError> {
     Ok(Some(rename_keys(json, snake_case)))
 }
 
-/// JS options object -> `EstimatorOptions` through serde (unknown keys are
-/// an error: a typo would otherwise silently keep a default).
-fn parse_options(v: &JsValue) -> Result<EstimatorOptions, JsError> {
-    match js_options(v)? {
-        None => Ok(EstimatorOptions::default()),
-        Some(json) => EstimatorOptions::from_json_value(json).map_err(|e| js_err(camel_message(&e.to_string()))),
+/// A JS options object (or undefined) -> options of type `T` through serde
+/// (`from_json`: the type's `from_json_value`; unknown keys are an error: a
+/// typo would otherwise silently keep a default; the error names the key in
+/// camelCase).
+fn parse_js_options<T: Default>(
+    v: Option<JsValue>,
+    from_json: impl FnOnce(Value) -> est::Result<T>,
+) -> Result<T, JsError> {
+    match js_options(&v.unwrap_or(JsValue::UNDEFINED))? {
+        None => Ok(T::default()),
+        Some(json) => from_json(json).map_err(|e| js_err(camel_message(&e.to_string()))),
     }
 }
 
@@ -447,7 +454,7 @@ impl Estimator {
         weights: Uint8Array,
         #[wasm_bindgen(unchecked_optional_param_type = "EstimatorOptions")] options: Option<JsValue>,
     ) -> Result<Estimator, JsError> {
-        let options = parse_options(&options.unwrap_or(JsValue::UNDEFINED))?;
+        let options = parse_js_options(options, EstimatorOptions::from_json_value)?;
         let bytes = weights.to_vec();
         let ckpt = Checkpoint::from_bytes(&bytes, "weights").map_err(|e| js_err(error_chain(&e)))?;
         let gpu = Gpu::new().await.map_err(|e| js_err(format!("WebGPU: {}", error_chain(&e))))?;
@@ -590,12 +597,7 @@ impl Estimator {
         let image = load_image(&query, "query image").await.map_err(js_err)?;
         let decode_ms = now_ms() - t0;
         let k = intrinsics(&k, "K")?;
-        let opts = match js_options(&options.unwrap_or(JsValue::UNDEFINED))? {
-            None => est::DetectOptions::default(),
-            Some(json) => {
-                est::DetectOptions::from_json_value(json).map_err(|e| js_err(camel_message(&e.to_string())))?
-            }
-        };
+        let opts = parse_js_options(options, est::DetectOptions::from_json_value)?;
         let found = self.inner.detect(&refs.inner, &image, k, &opts).await.map_err(|e| js_err(error_chain(&e)))?;
         let out = js_sys::Array::new();
         for d in &found {
@@ -608,28 +610,25 @@ impl Estimator {
     }
 
     /// Track the object through `frames` (in order, all with intrinsics `K`)
-    /// from the first frame's `box`: each next frame is cropped around the
-    /// proxy box projected at the previous pose (the Rust `Tracker`).
-    /// Resolves to one result per frame, each with `box` (the box its frame
-    /// was cropped around) and `lost`; `options`: the Rust `TrackOptions` in
-    /// camelCase (`minInliers`, `minConfidence`).
+    /// from the first frame's `box` (without one the first frame is
+    /// detected): each next frame is cropped around the proxy box projected
+    /// at the previous pose, a lost frame is detected again (the Rust
+    /// `Tracker`). Resolves to one result per frame, each with `box` (the box
+    /// behind its estimate), `lost` and `redetected`; `options`: the Rust
+    /// `TrackOptions` in camelCase (`minInliers`, `minConfidence`,
+    /// `redetect`, `detect`).
     #[wasm_bindgen(unchecked_return_type = "TrackedResult[]")]
     pub async fn track(
         &self,
         refs: &References,
         #[wasm_bindgen(unchecked_param_type = "ImageSource[]")] frames: js_sys::Array,
         #[wasm_bindgen(js_name = K)] k: Vec<f64>,
-        #[wasm_bindgen(js_name = box)] first_box: Vec<f64>,
+        #[wasm_bindgen(js_name = box)] first_box: Option<Vec<f64>>,
         #[wasm_bindgen(unchecked_optional_param_type = "TrackOptions")] options: Option<JsValue>,
     ) -> Result<JsValue, JsError> {
         let k = intrinsics(&k, "K")?;
-        let first_box = js_box(&first_box, "box")?;
-        let opts = match js_options(&options.unwrap_or(JsValue::UNDEFINED))? {
-            None => est::TrackOptions::default(),
-            Some(json) => {
-                est::TrackOptions::from_json_value(json).map_err(|e| js_err(camel_message(&e.to_string())))?
-            }
-        };
+        let first_box = first_box.map(|b| js_box(&b, "box")).transpose()?;
+        let opts = parse_js_options(options, est::TrackOptions::from_json_value)?;
         let mut tracker = est::Tracker::new(&self.inner, &refs.inner, first_box, opts);
         let out = js_sys::Array::new();
         for (i, f) in frames.iter().enumerate() {
@@ -640,6 +639,7 @@ impl Estimator {
             let mut v = estimate_json(&t.estimate, &refs.inner, &k, decode_ms);
             v["box"] = json!(t.bbox);
             v["lost"] = json!(t.lost);
+            v["redetected"] = json!(t.redetected);
             out.push(&to_js(&v)?);
         }
         Ok(out.into())
