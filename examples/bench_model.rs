@@ -35,7 +35,7 @@ struct Args {
     /// Queries decoded together for the packed figure (0: skip).
     #[arg(long, default_value_t = 8)]
     packed: usize,
-    /// base | base_width | tiny
+    /// base | base_width | tiny | demo (the shipped demo model's shape; no PyTorch baseline)
     #[arg(long, default_value = "base")]
     config: String,
     #[arg(long)]
@@ -155,8 +155,13 @@ fn main() {
         "base_width" => {
             MfosConfig { enc_depth: 1, pose_depth: 1, pose_dec_depth: 1, dec_depth: 2, ..MfosConfig::base() }
         }
+        // The shipped demo model's shape (random weights all the same: speed does not depend on values).
+        "demo" => {
+            let path = concat!(env!("CARGO_MANIFEST_DIR"), "/demo/mfos_demo.safetensors");
+            Checkpoint::from_file(std::path::Path::new(path)).expect("demo weights").config.clone()
+        }
         other => {
-            eprintln!("unknown --config {other}: base | base_width | tiny");
+            eprintln!("unknown --config {other}: base | base_width | tiny | demo");
             std::process::exit(2)
         }
     };
@@ -229,7 +234,7 @@ fn main() {
             "python3".into()
         }
     });
-    let torch_runs: Vec<(String, Value)> = if args.no_torch {
+    let torch_runs: Vec<(String, Value)> = if args.no_torch || args.config == "demo" {
         Vec::new()
     } else {
         args.torch_amp.iter().filter_map(|amp| torch(&py, &args, amp).map(|t| (amp.clone(), t))).collect()

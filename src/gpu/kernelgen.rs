@@ -36,7 +36,7 @@ pub struct Template {
 pub const LINEAR: Template = Template {
     name: "linear.wgsl",
     text: include_str!("../../shaders/templates/linear.wgsl.in"),
-    defaults: &[("WF16", 0)],
+    defaults: &[("WF16", 0), ("TK", 8)],
 };
 
 pub const LINEAR_SG: Template = Template {
