@@ -96,7 +96,7 @@ fn main() {
                     println!("create_compute_pipeline: still compiling after {limit} s: giving up");
                     std::process::exit(3);
                 }
-                if s > 0 && s % 10 == 0 && start.elapsed().subsec_millis() < 100 {
+                if s > 0 && s.is_multiple_of(10) && start.elapsed().subsec_millis() < 100 {
                     println!("  ... still compiling ({s} s)");
                 }
             }
