@@ -102,15 +102,28 @@ async function run({ weights, weightsKey, options, refset, query }) {
   const t0 = performance.now();
   const est = await loadWeights(weights, weightsKey, options);
   const tLoad = performance.now() - t0;
-  setState("running", `encoding references (K = ${est.options.numRefs})`);
+  // An encoded reference set is reused while the estimator and the reference
+  // set (JSON, name, image source) stay the same: the object's views are
+  // encoded once, each further query runs only its own network pass.
+  const c = app.refsCache;
+  const reuse = c && c.est === est && c.text === refset.text && c.name === refset.name && c.images === refset.images;
   const t1 = performance.now();
-  const refs = await est.encodeReferences(refset.text, refset.images, refset.name);
+  let refs;
+  if (reuse) {
+    refs = c.refs;
+  } else {
+    setState("running", `encoding references (K = ${est.options.numRefs})`);
+    if (c && c.est === est) c.refs.free();
+    app.refsCache = null;
+    refs = await est.encodeReferences(refset.text, refset.images, refset.name);
+    app.refsCache = { est, text: refset.text, name: refset.name, images: refset.images, refs };
+  }
   const tRefs = performance.now() - t1;
   setState("running", "estimating");
   const t2 = performance.now();
   const r = await est.estimate(refs, query.image, query.K, query.box, { maps: true });
   const tEst = performance.now() - t2;
-  const result = { ...r, label: query.label, encodeMs: refs.encodeMs, refsWallMs: tRefs,
+  const result = { ...r, label: query.label, encodeMs: refs.encodeMs, refsWallMs: tRefs, refsReused: !!reuse,
                    estimateWallMs: tEst, loadMs: tLoad, adapter: est.adapter, numRefs: refs.count };
   if (query.gt) result.gtCorners = Array.from(refs.projectBox(query.gt.R, query.gt.t, query.K));
   await draw(result, query);
@@ -189,7 +202,8 @@ async function draw(result, query) {
   const t = result.timingsMs;
   $("timings").innerHTML = "<tr><th>stage</th><th>ms</th></tr>" + [
     ["load weights + WebGPU device", result.loadMs],
-    [`references: select, crop, pointmaps, encode (${result.numRefs} views)`, result.refsWallMs],
+    [result.refsReused ? `references: reused (${result.numRefs} views encoded by an earlier run)`
+      : `references: select, crop, pointmaps, encode (${result.numRefs} views)`, result.refsWallMs],
     ["query: decode image", t.decodeMs],
     ["query: crop (CPU)", t.cropMs],
     ["query: network (WebGPU)", t.networkMs],
@@ -209,8 +223,13 @@ function poseError(r, gt) {
 
 // ---------------------------------------------------------------- demo data
 
+// One image source for the demo's references (its identity lets a second run
+// reuse the encoded set).
+const DEMO_REFSET = new URL("refsets/obj_000001.json", DEMO);
+const demoRefImages = (path) => fetchBytes(new URL(path, DEMO_REFSET));
+
 async function demoInputs() {
-  const refsetUrl = new URL("refsets/obj_000001.json", DEMO);
+  const refsetUrl = DEMO_REFSET;
   const scene = new URL("test/000001/", DEMO);
   const [cam, gt, info, text] = await Promise.all([
     fetchJson(new URL("scene_camera.json", scene)),
@@ -226,7 +245,7 @@ async function demoInputs() {
       text,
       name: "demo/refsets/obj_000001.json",
       // Image paths in the JSON are relative to it; only the selected views are fetched.
-      images: (path) => fetchBytes(new URL(path, refsetUrl)),
+      images: demoRefImages,
     },
     query: {
       image: await fetchBytes(new URL("rgb/000000.png", scene)),

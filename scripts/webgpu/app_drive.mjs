@@ -109,6 +109,7 @@ try {
     const { coordsImage, confidenceImage, ...rest } = window.mfosApp.last;
     return rest;
   });
+  check(!r.refsReused && w.refsReused, "the second run reuses the encoded references (first run encodes them)");
   check(w.ok && rotationDiffDeg(w.R, r.R) < 1e-3 && w.t.every((x, i) => Math.abs(x - r.t[i]) < 1e-9),
     "second (warm) run gives the same pose");
 
@@ -181,6 +182,7 @@ try {
   console.log("per-stage timings (ms)       browser cold  browser warm  native cold");
   const f = (x) => (x ?? NaN).toFixed(1).padStart(14);
   const row = (k, a, b, c) => console.log(`  ${k.padEnd(27)}${f(a)}${f(b)}${f(c)}`);
+  // References: encoded and waited for (browser and native); the warm run reuses them.
   row(`references (${r.numRefs} views)`, r.refsWallMs, w.refsWallMs, native.encode_ms);
   row("query decode (CPU)", t.decodeMs, tw.decodeMs, NaN);
   row("query crop (CPU)", t.cropMs, tw.cropMs, n.crop);

@@ -176,6 +176,15 @@ impl Estimator {
             .reference_set(&images, &pointmaps, prepared.len())
             .context(|| format!("encoding {} reference views", prepared.len()))?;
         let views = prepared.into_iter().map(|p| p.view).collect();
+        // Natively, wait for the encoder so that `encode_ms` is the whole cost and
+        // the first query's network time is its own (wasm cannot block here: the
+        // web wrapper awaits `Gpu::idle` instead).
+        #[cfg(not(target_arch = "wasm32"))]
+        self.model
+            .gpu()
+            .wait_idle()
+            .map_err(crate::model::ModelError::from)
+            .context(|| "waiting for the reference encoder".to_string())?;
         Ok(EncodedReferences { proxy, kind, views, encode_ms: clock.ms(), set })
     }
 

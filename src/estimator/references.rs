@@ -59,7 +59,9 @@ pub struct EncodedReferences {
     pub kind: ProxyKind,
     /// The selected views, in selection order.
     pub views: Vec<EncodedView>,
-    /// Wall time of cropping, rendering and encoding, milliseconds.
+    /// Wall time of cropping, rendering and encoding, milliseconds, until the GPU
+    /// has finished (natively; on wasm until the encoder is submitted, and the
+    /// JS API's `encodeMs` adds its wait for the GPU).
     pub encode_ms: f64,
     pub(crate) set: ReferenceSet,
 }

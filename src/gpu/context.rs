@@ -210,6 +210,32 @@ impl Gpu {
         &self.inner.queue
     }
 
+    /// Block until all work submitted so far has finished (native only).
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn wait_idle(&self) -> Result<()> {
+        self.inner
+            .device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| GpuError::Wait { message: e.to_string() })?;
+        Ok(())
+    }
+
+    /// Resolves when all work submitted so far has finished: for timing a
+    /// stage whose results stay on the GPU (a reference set's encoding).
+    /// Natively this polls the device; in the browser it awaits the queue.
+    pub async fn idle(&self) -> Result<()> {
+        let (tx, rx) = futures_channel::oneshot::channel::<()>();
+        self.inner.queue.on_submitted_work_done(move || {
+            let _ = tx.send(());
+        });
+        #[cfg(not(target_arch = "wasm32"))]
+        self.inner
+            .device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| GpuError::Wait { message: e.to_string() })?;
+        rx.await.map_err(|_| GpuError::Wait { message: "queue callback dropped".into() })
+    }
+
     /// Bytes of GPU buffers currently alive and the peak since creation (or the last reset).
     pub fn memory_usage(&self) -> (u64, u64) {
         self.inner.pool.usage()

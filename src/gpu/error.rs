@@ -41,6 +41,9 @@ pub enum GpuError {
     #[error("reading back `{tensor}` failed: {message}")]
     Readback { tensor: String, message: String },
 
+    #[error("waiting for the GPU to finish failed: {message}")]
+    Wait { message: String },
+
     #[error("data for `{tensor}` has {got} elements, shape {shape:?} needs {expected}")]
     DataLength { tensor: String, shape: Vec<usize>, expected: usize, got: usize },
 }

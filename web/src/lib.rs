@@ -403,6 +403,7 @@ pub struct References {
     inner: EncodedReferences,
     paths: Vec<String>,
     prepare_ms: f64,
+    gpu_ms: f64,
 }
 
 #[wasm_bindgen]
@@ -419,10 +420,17 @@ impl References {
         self.paths.clone()
     }
 
-    /// Milliseconds to load the selected images, crop, rasterize pointmaps and submit the encoder.
+    /// Milliseconds to load the selected images, crop, rasterize pointmaps and
+    /// encode them (until the GPU has finished; `gpuMs` of it waiting for the GPU).
     #[wasm_bindgen(getter, js_name = encodeMs)]
     pub fn encode_ms(&self) -> f64 {
-        self.inner.encode_ms + self.prepare_ms
+        self.inner.encode_ms + self.prepare_ms + self.gpu_ms
+    }
+
+    /// Milliseconds `encodeReferences` waited for the GPU after submitting the encoder.
+    #[wasm_bindgen(getter, js_name = gpuMs)]
+    pub fn gpu_ms(&self) -> f64 {
+        self.gpu_ms
     }
 
     /// Project the proxy box at a pose (R row-major, t metres) with intrinsics
@@ -532,7 +540,12 @@ impl Estimator {
                 })
             })
             .map_err(|e| js_err(error_chain(&e)))?;
-        Ok(References { inner, paths, prepare_ms })
+        // Resolve only once the encoder has run, so that `encodeMs` is its whole
+        // cost and a query's `networkMs` is the query's own.
+        let t_gpu = now_ms();
+        self.inner.model().gpu().idle().await.map_err(|e| js_err(format!("encoding references: {e}")))?;
+        let gpu_ms = now_ms() - t_gpu;
+        Ok(References { inner, paths, prepare_ms, gpu_ms })
     }
 
     /// Estimate the pose of the object in `query` given its intrinsics `K`
