@@ -7,11 +7,14 @@
 # the copy task (train = the 16 FPS references, queries = the same frames).
 # Writes OUT/<capture>/{held_out,copy}/{network,baseline,oracle}.json and
 # OUT/captures.md (per capture and mean; weights_convert/capture_table.py).
-# Usage: bash scripts/eval_captures.sh [OUT] [WEIGHTS]   (default out/captures, demo/mfos_demo.safetensors)
+# Usage: bash scripts/eval_captures.sh [OUT] [WEIGHTS] [OPTIONS_JSON]
+#   (default out/captures, demo/mfos_demo.safetensors, {}: EstimatorOptions for the network runs)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-out/captures}
 WEIGHTS=${2:-demo/mfos_demo.safetensors}
+NO_OPTIONS="{}"
+OPTIONS=${3:-$NO_OPTIONS}
 DATA=${MFOS_CAPTURES:-../shared/data/captures}
 PY=${MFOS_PYTHON:-$HOME/.cache/mfos/venv/bin/python}
 export LP_NUM_THREADS=${LP_NUM_THREADS:-2}
@@ -30,7 +33,7 @@ for name in ethiopian_head milk tensorf_mydata beer_can; do
             "${mode[@]}" | grep -E "^(box|  |mask|cover|frames|time)" || true
         for method in network baseline oracle; do
             case $method in
-                network) m=(--weights "$WEIGHTS") ;;
+                network) m=(--weights "$WEIGHTS" --options "$OPTIONS") ;;
                 baseline) m=(--baseline nearest-ref) ;;
                 oracle) m=(--oracle) ;;
             esac

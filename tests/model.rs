@@ -121,6 +121,68 @@ fn cached_memory_equals_paper_formulation_and_packing_equals_one_by_one() {
     }
 }
 
+/// A pruned memory is exactly the memory of the kept tokens: keeping only
+/// reference 1's tokens of a 3-reference set gives the decoder output of a set
+/// built from reference 1 alone (positions travel with the keys), and keeping
+/// all tokens changes nothing.
+#[test]
+fn pruned_memory_equals_the_memory_of_the_kept_tokens() {
+    let gpu = gpu();
+    let cfg = MfosConfig::tiny();
+    let model = Mfos::load(gpu, &Checkpoint::random(&cfg, 7).unwrap()).unwrap();
+    let (n, s, k) = (cfg.img_size, cfg.tokens(), 3);
+    let (imgs, pms) = (random_inputs(n, k, 2), random_inputs(n, k, 3));
+    let q = model.upload_images("q", &random_inputs(n, 2, 1), 2).unwrap();
+    let full = model.reference_set(&imgs, &pms, k).unwrap();
+    let mut keep = vec![false; k * s];
+    keep[s..2 * s].iter_mut().for_each(|x| *x = true);
+    let pruned = model.reference_set_pruned(&imgs, &pms, k, Some(&keep)).unwrap();
+    let one = (n * n * 3..2 * n * n * 3, 1);
+    let alone = model.reference_set(&imgs[one.0.clone()], &pms[one.0], one.1).unwrap();
+    let all = model.reference_set_pruned(&imgs, &pms, k, Some(&vec![true; k * s])).unwrap();
+    assert_eq!((full.tokens(), pruned.tokens(), alone.tokens(), all.tokens()), (k * s, s, s, k * s));
+    let mut rec = Recorder::new(gpu);
+    let fq = model.encode_images(&mut rec, &q).unwrap();
+    let outs: Vec<Tensor> =
+        [&full, &pruned, &alone, &all].iter().map(|r| model.decode(&mut rec, &fq, r).unwrap()).collect();
+    rec.submit().unwrap();
+    let o: Vec<Vec<f32>> = outs.iter().map(|t| read(gpu, t)).collect();
+    let (d_alone, d_all, d_full) = (max_diff(&o[1], &o[2]), max_diff(&o[0], &o[3]), max_diff(&o[0], &o[1]));
+    eprintln!("|pruned to ref 1 - ref 1 alone| = {d_alone:.2e}, |all kept - full| = {d_all:.2e}, |full - pruned| = {d_full:.2e}");
+    assert!(d_alone <= 1e-5, "pruned memory differs from the kept tokens' own memory by {d_alone}");
+    assert_eq!(d_all, 0.0, "keeping every token must not change the memory");
+    assert!(d_full > 1e-3, "pruning two of three references should change the output (got {d_full})");
+    assert!(
+        model.reference_set_pruned(&imgs, &pms, k, Some(&vec![false; k * s])).is_err(),
+        "an empty memory is an error"
+    );
+    assert!(
+        model.reference_set_pruned(&imgs, &pms, k, Some(&keep[..s])).is_err(),
+        "a mask of the wrong length is an error"
+    );
+}
+
+/// The silhouette mask: a proxy that covers one pixel of one patch keeps that
+/// patch, and with dilation 1 its 8 neighbours (fewer at the border).
+#[test]
+fn silhouette_tokens_follow_the_pointmap_and_the_dilation() {
+    let cfg = MfosConfig::tiny();
+    let model = Mfos::load(gpu(), &Checkpoint::random(&cfg, 7).unwrap()).unwrap();
+    let (n, ps, g) = (cfg.img_size, cfg.patch_size, cfg.grid());
+    let mut pm = vec![0.0f32; 2 * 3 * n * n];
+    // Reference 0: a point in patch (1, 2) (only its z channel is non-zero); reference 1: a corner point.
+    pm[2 * n * n + (ps + 3) * n + 2 * ps + 5] = 0.7;
+    pm[3 * n * n] = -0.2;
+    let count = |keep: &[bool], r: usize| keep[r * g * g..(r + 1) * g * g].iter().filter(|&&x| x).count();
+    let k0 = model.silhouette_tokens(&pm, 2, 0);
+    assert_eq!((count(&k0, 0), count(&k0, 1)), (1, 1));
+    assert!(k0[g + 2] && k0[g * g]);
+    let k1 = model.silhouette_tokens(&pm, 2, 1);
+    assert_eq!((count(&k1, 0), count(&k1, 1)), (9, 4));
+    let big = model.silhouette_tokens(&pm, 2, g);
+    assert!(big.iter().all(|&x| x), "a dilation of the grid size keeps everything");
+}
+
 #[test]
 fn predict_api_gives_finite_maps_of_the_right_size() {
     let gpu = gpu();

@@ -171,9 +171,10 @@ impl Estimator {
             images.extend(normalize_chw(&p.view.image));
             pointmaps.extend_from_slice(&p.pointmap);
         }
+        let keep = self.options.memory_dilation.map(|d| self.model.silhouette_tokens(&pointmaps, prepared.len(), d));
         let set = self
             .model
-            .reference_set(&images, &pointmaps, prepared.len())
+            .reference_set_pruned(&images, &pointmaps, prepared.len(), keep.as_deref())
             .context(|| format!("encoding {} reference views", prepared.len()))?;
         let views = prepared.into_iter().map(|p| p.view).collect();
         // Natively, wait for the encoder so that `encode_ms` is the whole cost and

@@ -32,6 +32,30 @@ pub(crate) fn options_from_json<T: serde::de::DeserializeOwned>(v: serde_json::V
     })
 }
 
+/// `from_json` / `from_json_value` for an options type with a `validate()`:
+/// one source for every options struct (estimator, detect, track), so they
+/// parse and report errors alike.
+macro_rules! json_options {
+    ($ty:ty, $what:literal) => {
+        impl $ty {
+            #[doc = concat!("Options from JSON text (snake_case fields, any subset; the rest default), validated. The error names the field (`", $what, " option <field>: ...`) or the unknown one.")]
+            pub fn from_json(json: &str) -> Result<Self> {
+                Self::from_json_value($crate::estimator::options::parse_json(json, $what)?)
+            }
+
+            /// `from_json` of a parsed value.
+            pub fn from_json_value(v: serde_json::Value) -> Result<Self> {
+                let o: Self = $crate::estimator::options::options_from_json(v, $what)?;
+                o.validate()?;
+                Ok(o)
+            }
+        }
+    };
+}
+pub(crate) use json_options;
+
+json_options!(EstimatorOptions, "estimator");
+
 /// Default confidence threshold `tau_min` (SPEC 6.1).
 ///
 /// Training (SPEC 10) minimizes `tau |y^ - y| - log tau` per pixel, whose
@@ -99,6 +123,12 @@ pub struct EstimatorOptions {
     /// loads them. Default [`WeightPrecision::Auto`] (f16 for f16 checkpoints
     /// on adapters with `SHADER_F16`).
     pub weight_precision: WeightPrecision,
+    /// Decoder memory: `None` attends to every reference token (K x N); `Some(d)`
+    /// keeps only the tokens whose patch lies within `d` patches of the
+    /// reference's proxy silhouette (the rest are mostly background), which
+    /// shortens every cross-attention. Default `None` (demo/MODEL.md: accuracy
+    /// and time of d = 0, 1, 2).
+    pub memory_dilation: Option<usize>,
 }
 
 impl Default for EstimatorOptions {
@@ -116,25 +146,12 @@ impl Default for EstimatorOptions {
             recrop_tolerance: 0.05,
             recrop_box: RecropBox::Proxy,
             weight_precision: WeightPrecision::Auto,
+            memory_dilation: None,
         }
     }
 }
 
 impl EstimatorOptions {
-    /// Options from JSON text (snake_case fields, any subset; the rest
-    /// default), validated. The error names the field (`estimator option
-    /// ransac.threshold_px: invalid type: ...`) or the unknown one.
-    pub fn from_json(json: &str) -> Result<Self> {
-        Self::from_json_value(parse_json(json, "estimator")?)
-    }
-
-    /// [`EstimatorOptions::from_json`] of a parsed value.
-    pub fn from_json_value(v: serde_json::Value) -> Result<Self> {
-        let o: Self = options_from_json(v, "estimator")?;
-        o.validate()?;
-        Ok(o)
-    }
-
     /// Options as a JSON value (every field, snake_case).
     pub fn to_json(&self) -> serde_json::Value {
         serde_json::to_value(self).expect("options serialize")

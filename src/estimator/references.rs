@@ -71,6 +71,11 @@ impl EncodedReferences {
     pub fn reference_set(&self) -> &ReferenceSet {
         &self.set
     }
+
+    /// Reference tokens the decoder attends to (K x N, fewer with `memory_dilation`).
+    pub fn memory_tokens(&self) -> usize {
+        self.set.tokens()
+    }
 }
 
 impl std::fmt::Debug for EncodedReferences {

@@ -9,7 +9,7 @@ use crate::gpu::{Act, Recorder, Tensor};
 
 use super::blocks::{BlockDims, DecoderBlock, LayerNorm, Linear, MemoryKv, VarBuilder};
 use super::config::MfosConfig;
-use super::error::Result;
+use super::error::{ModelError, Result};
 
 pub struct Decoder<T = Tensor> {
     pub decoder_embed: Linear<T>,
@@ -22,6 +22,53 @@ pub struct Decoder<T = Tensor> {
 pub struct ReferenceSet {
     pub num_refs: usize,
     pub memory: Vec<MemoryKv>,
+}
+
+impl ReferenceSet {
+    /// Memory tokens every cross-attention attends to (K x N unless pruned).
+    pub fn tokens(&self) -> usize {
+        self.memory.first().map_or(0, |m| m.k.shape()[1])
+    }
+
+    /// Keep only memory rows `keep[r]` (r over the K x N reference-major rows)
+    /// in every block. Keys already carry their RoPE positions, so the kept
+    /// tokens keep theirs; contiguous runs are copied buffer to buffer.
+    pub fn prune(&self, rec: &mut Recorder, keep: &[bool]) -> Result<ReferenceSet> {
+        let rows = self.tokens();
+        if keep.len() != rows {
+            return Err(ModelError::Input {
+                what: "memory mask".into(),
+                message: format!("{} entries for {rows} memory tokens", keep.len()),
+            });
+        }
+        let mut runs: Vec<(usize, usize)> = Vec::new();
+        for (r, _) in keep.iter().enumerate().filter(|(_, &k)| k) {
+            match runs.last_mut() {
+                Some((start, len)) if *start + *len == r => *len += 1,
+                _ => runs.push((r, 1)),
+            }
+        }
+        let kept: usize = runs.iter().map(|r| r.1).sum();
+        if kept == 0 {
+            return Err(ModelError::Input { what: "memory mask".into(), message: "keeps no token".into() });
+        }
+        let gather = |rec: &mut Recorder, t: &Tensor| -> Result<Tensor> {
+            let d = t.shape()[2];
+            let out = rec.alloc(&format!("{} (pruned)", t.name()), &[1, kept, d])?;
+            let mut off = 0;
+            for &(start, len) in &runs {
+                rec.copy(t, start * d, &out, off * d, len * d)?;
+                off += len;
+            }
+            Ok(out)
+        };
+        let memory = self
+            .memory
+            .iter()
+            .map(|m| Ok(MemoryKv { k: gather(rec, &m.k)?, v: gather(rec, &m.v)?, shared: m.shared }))
+            .collect::<Result<_>>()?;
+        Ok(ReferenceSet { num_refs: self.num_refs, memory })
+    }
 }
 
 impl std::fmt::Debug for ReferenceSet {

@@ -323,15 +323,65 @@ impl Mfos {
 
     /// Encode a reference set once: crops `[K, 3, N, N]` and proxy pointmaps `[K, 3, N, N]`.
     pub fn reference_set(&self, images: &[f32], pointmaps: &[f32], k: usize) -> Result<ReferenceSet> {
+        self.reference_set_pruned(images, pointmaps, k, None)
+    }
+
+    /// As [`Mfos::reference_set`], keeping in the decoder memory only the
+    /// tokens of `keep` (K x N, reference-major; [`Mfos::silhouette_tokens`]).
+    pub fn reference_set_pruned(
+        &self,
+        images: &[f32],
+        pointmaps: &[f32],
+        k: usize,
+        keep: Option<&[bool]>,
+    ) -> Result<ReferenceSet> {
         self.check_memory(k)?;
         let imgs = self.upload_images("reference images", images, k)?;
         let pms = self.upload_images("reference pointmaps", pointmaps, k)?;
         let mut rec = Recorder::new(&self.gpu);
         let f = self.encode_images(&mut rec, &imgs)?;
         let (_, f_aug) = self.encode_pose(&mut rec, &f, &pms)?;
-        let refs = self.build_memory(&mut rec, &f_aug)?;
+        let mut refs = self.build_memory(&mut rec, &f_aug)?;
+        if let Some(keep) = keep.filter(|m| !m.iter().all(|&x| x)) {
+            refs = refs.prune(&mut rec, keep)?;
+        }
         rec.submit()?;
         Ok(refs)
+    }
+
+    /// Tokens (K x N, reference-major) whose patch lies within `dilation`
+    /// patches (Chebyshev) of a patch that holds proxy points: pointmaps
+    /// `[K, 3, N, N]`, 0 off the proxy.
+    pub fn silhouette_tokens(&self, pointmaps: &[f32], k: usize, dilation: usize) -> Vec<bool> {
+        let (n, ps, g) = (self.config.img_size, self.config.patch_size, self.config.grid());
+        let mut keep = vec![false; k * g * g];
+        for r in 0..k {
+            let pm = &pointmaps[r * 3 * n * n..(r + 1) * 3 * n * n];
+            let mut hit = vec![false; g * g];
+            for y in 0..n {
+                for x in 0..n {
+                    let i = y * n + x;
+                    if pm[i] != 0.0 || pm[n * n + i] != 0.0 || pm[2 * n * n + i] != 0.0 {
+                        hit[(y / ps).min(g - 1) * g + (x / ps).min(g - 1)] = true;
+                    }
+                }
+            }
+            let d = dilation as isize;
+            for py in 0..g as isize {
+                for px in 0..g as isize {
+                    let near = (-d..=d).any(|dy| {
+                        (-d..=d).any(|dx| {
+                            let (y, x) = (py + dy, px + dx);
+                            (0..g as isize).contains(&y)
+                                && (0..g as isize).contains(&x)
+                                && hit[(y * g as isize + x) as usize]
+                        })
+                    });
+                    keep[r * g * g + (py * g as isize + px) as usize] = near;
+                }
+            }
+        }
+        keep
     }
 
     /// Decoder for `Nq` queries packed against one reference set. Large query batches are chunked.

@@ -53,7 +53,7 @@ export interface EstimatorOptions {
   numRefs?: number; tauMin?: number; cropScale?: number; maxPoints?: number; minPoints?: number;
   ransac?: RansacOptions; seed?: number; queryBatch?: number;
   recropRounds?: number; recropTolerance?: number; recropBox?: "proxy" | "footprint";
-  weightPrecision?: "auto" | "f32" | "f16";
+  weightPrecision?: "auto" | "f32" | "f16"; memoryDilation?: number | null;
 }
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
 /** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean

@@ -332,6 +332,13 @@ pub async fn evaluate_journaled(
                 let r = e.build_references_with(&cands, proxy, cfg.proxy_kind, |i| {
                     load_rgb(&p.references[i].rgb_path).context(|| format!("object {} reference {i}", p.obj_id))
                 })?;
+                eprintln!(
+                    "object {}: {} references encoded in {:.0} ms, {} memory tokens",
+                    p.obj_id,
+                    r.views.len(),
+                    r.encode_ms,
+                    r.memory_tokens()
+                );
                 // A resumed object is encoded again: the journal's time is replaced.
                 encode_ms.insert(p.obj_id, r.encode_ms);
                 if let Some(j) = journal.as_deref_mut() {
