@@ -20,7 +20,7 @@ use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
 use super::error::input_error;
-use super::options::{options_from_json, parse_json, RecropBox};
+use super::options::{json_options, RecropBox};
 use super::query::footprint_box;
 use super::{EncodedReferences, Estimate, Estimator, Query, Result};
 use crate::geometry::{rect_iou, Intrinsics};
@@ -50,19 +50,9 @@ impl Default for DetectOptions {
     }
 }
 
+json_options!(DetectOptions, "detect");
+
 impl DetectOptions {
-    /// From JSON text (snake_case fields, any subset), validated.
-    pub fn from_json(json: &str) -> Result<Self> {
-        Self::from_json_value(parse_json(json, "detect")?)
-    }
-
-    /// [`DetectOptions::from_json`] of a parsed value.
-    pub fn from_json_value(v: serde_json::Value) -> Result<Self> {
-        let o: Self = options_from_json(v, "detect")?;
-        o.validate()?;
-        Ok(o)
-    }
-
     pub fn validate(&self) -> Result<()> {
         let bad = |name: &str, msg: String| Err(input_error(format!("detect option {name}"), msg));
         if self.scales.is_empty() || self.scales.iter().any(|s| !(s.is_finite() && *s > 0.0 && *s <= 4.0)) {

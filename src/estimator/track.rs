@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::detect::DetectOptions;
 use super::error::NoPose;
-use super::options::{options_from_json, parse_json};
+use super::options::json_options;
 use super::query::projected_proxy_box;
 use super::{EncodedReferences, Estimate, Estimator, Query, Result};
 use crate::geometry::Intrinsics;
@@ -53,17 +53,12 @@ impl Default for TrackOptions {
     }
 }
 
-impl TrackOptions {
-    /// From JSON text (snake_case fields, any subset); the error names the field.
-    pub fn from_json(json: &str) -> Result<Self> {
-        Self::from_json_value(parse_json(json, "track")?)
-    }
+json_options!(TrackOptions, "track");
 
-    /// [`TrackOptions::from_json`] of a parsed value.
-    pub fn from_json_value(v: serde_json::Value) -> Result<Self> {
-        let o: Self = options_from_json(v, "track")?;
-        o.detect.validate()?;
-        Ok(o)
+impl TrackOptions {
+    /// Reject options that would make tracking fail (the re-detection's).
+    pub fn validate(&self) -> Result<()> {
+        self.detect.validate()
     }
 
     /// Whether `e` is a pose the track can go on from.
