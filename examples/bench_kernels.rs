@@ -7,8 +7,9 @@
 //! `reps` runs after one warm-up (which also compiles the pipelines). Each
 //! kernel is also printed as a fraction of the adapter's arithmetic ceiling,
 //! measured in the same run by shaders/peak.wgsl (independent FMA chains, no
-//! memory traffic), against the goals of issue 10 (fast matmul >= 60 %, fast
-//! attention >= 45 %, portable >= 15 %).
+//! memory traffic), against the goals of issue 23 (fast matmul >= 60 %, fast
+//! attention >= 50 %, portable >= 25 %). `scripts/lavapipe_profile.sh CASE`
+//! shows, instruction by instruction, where lavapipe spends a case's time.
 
 use std::process::Command;
 use std::time::Instant;
@@ -34,6 +35,10 @@ struct Args {
     /// Only the fast (subgroup) variant.
     #[arg(long)]
     fast_only: bool,
+    /// Reps of the ceiling measurement (default: --reps); profiling runs
+    /// (scripts/lavapipe_profile.sh) keep it short and the case long.
+    #[arg(long)]
+    ceiling_reps: Option<usize>,
 }
 
 fn random(gpu: &Gpu, name: &str, shape: &[usize], seed: u32) -> Tensor {
@@ -177,7 +182,7 @@ fn main() {
     variants.extend(gpu.with_variant(Variant::Fast));
     let wanted = |name: &str| args.only.as_deref().is_none_or(|o| name.contains(o));
 
-    let ceiling = ceiling_gflops(&gpu, args.reps);
+    let ceiling = ceiling_gflops(&gpu, args.ceiling_reps.unwrap_or(args.reps));
     println!("arithmetic ceiling (shaders/peak.wgsl, independent FMA chains): {ceiling:.1} GFLOP/s");
 
     // (name, flops, GFLOP/s per variant)
@@ -243,10 +248,12 @@ fn main() {
         print!("{name:<34}");
         for (v, variant) in g.iter().zip(&names) {
             print!("{:>18}", format!("{v:.1} ({:.0} %)", 100.0 * v / ceiling));
+            // Issue 23's bars; on lavapipe (Mesa 22.3) per-lane loads keep
+            // every variant far below them (README, "What limits the kernels").
             let goal = match (variant.as_str(), name.starts_with("attention")) {
                 ("Fast", false) => 60.0,
-                ("Fast", true) => 45.0,
-                _ => 15.0,
+                ("Fast", true) => 50.0,
+                _ => 25.0,
             };
             goals.push((format!("{name} [{variant}]"), 100.0 * v / ceiling, goal));
         }
