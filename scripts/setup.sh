@@ -15,10 +15,12 @@ cd "$(dirname "$0")/.."
 SUDO=""
 if [ "$(id -u)" != 0 ] && command -v sudo >/dev/null; then SUDO=sudo; fi
 
-if ! dpkg -s mesa-vulkan-drivers >/dev/null 2>&1; then
-    echo "setup: installing mesa-vulkan-drivers (lavapipe)"
+# lavapipe (Vulkan) and llvmpipe through EGL (wgpu's GL backend, test.sh's GL step).
+if ! dpkg -s mesa-vulkan-drivers libegl-mesa0 libgl1-mesa-dri >/dev/null 2>&1; then
+    echo "setup: installing mesa-vulkan-drivers (lavapipe) and Mesa EGL/GL (llvmpipe GL)"
     $SUDO apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq mesa-vulkan-drivers libvulkan1 >/dev/null
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq mesa-vulkan-drivers libvulkan1 \
+        libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null
 fi
 
 if command -v rustup >/dev/null; then

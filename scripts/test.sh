@@ -35,9 +35,23 @@ step "goldens (base-width and ViT-B kernel cases into tests/golden/generated/)"
 step "Python tests"
 "$MFOS_PYTHON" -m pytest -q weights_convert/tests
 
+mkdir -p out
 step "Rust tests (release profile, shared with the examples so nothing compiles twice)"
 # --show-output: every conformance test prints the max error it measured.
 cargo test --release -- --test-threads=2 --show-output
+
+step "portable kernels and the tiny network on wgpu's GL backend (Mesa llvmpipe GL, EGL surfaceless)"
+# The portable kernels are what GL and browsers run; the same goldens, same tolerances.
+if ! WGPU_BACKEND=gl cargo test --release --test kernels --test model -- --test-threads=2 --show-output \
+    >out/gl_tests.log 2>&1; then
+    grep -E "FAILED|panicked|^error" -A 8 out/gl_tests.log | head -60
+    echo "test.sh: the GL run failed (out/gl_tests.log)"
+    exit 1
+fi
+grep -q "(Gl, " out/gl_tests.log || { echo "test.sh: the GL run did not get a GL adapter"; exit 1; }
+grep -E "^device|test result" out/gl_tests.log | sort | uniq -c
+grep -E "^ok " out/gl_tests.log | sed -E 's/.*worst ([0-9.]+) of tol.*/\1/' | sort -n | tail -1 |
+    xargs -I{} echo "GL: $(grep -c "^ok " out/gl_tests.log) conformance cases (kernels and tiny network), worst {} of tol"
 
 step "Python package python/ (maturin into the venv, reusing the release build above) and its tests"
 # PYO3_PYTHON: the interpreter pyo3's build script configures for (abi3 wheel).
