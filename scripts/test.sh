@@ -40,18 +40,29 @@ step "Rust tests (release profile, shared with the examples so nothing compiles 
 # --show-output: every conformance test prints the max error it measured.
 cargo test --release -- --test-threads=2 --show-output
 
-step "portable kernels and the tiny network on wgpu's GL backend (Mesa llvmpipe GL, EGL surfaceless)"
-# The portable kernels are what GL and browsers run; the same goldens, same tolerances.
-if ! WGPU_BACKEND=gl cargo test --release --test kernels --test model -- --test-threads=2 --show-output \
-    >out/gl_tests.log 2>&1; then
-    grep -E "FAILED|panicked|^error" -A 8 out/gl_tests.log | head -60
-    echo "test.sh: the GL run failed (out/gl_tests.log)"
-    exit 1
-fi
-grep -q "(Gl, " out/gl_tests.log || { echo "test.sh: the GL run did not get a GL adapter"; exit 1; }
-grep -E "^device|test result" out/gl_tests.log | sort | uniq -c
-grep -E "^ok " out/gl_tests.log | sed -E 's/.*worst ([0-9.]+) of tol.*/\1/' | sort -n | tail -1 |
-    xargs -I{} echo "GL: $(grep -c "^ok " out/gl_tests.log) conformance cases (kernels and tiny network), worst {} of tol"
+# The kernel and tiny-network conformance tests again on two more drivers: the
+# same goldens and tolerances. GL (Mesa llvmpipe through EGL surfaceless) runs
+# the portable kernels, as GL and browsers do; Chromium's SwiftShader Vulkan
+# driver, run natively, has 4-lane subgroups, so the subgroup linear at SG = 4.
+other_driver() { # NAME ADAPTER_TAG ENV...
+    local name=$1 tag=$2 log=out/tests_$1.log
+    shift 2
+    # One test thread: wgpu's GL backend gives up on its context lock after 6 s
+    # (wgpu-hal gles/egl.rs), which a base-width case on another thread can hold that long.
+    if ! env "$@" cargo test --release --test kernels --test model -- --test-threads=1 --show-output >"$log" 2>&1; then
+        grep -E "FAILED|panicked|^error" -A 8 "$log" | head -60
+        echo "test.sh: the $name run failed ($log)"
+        exit 1
+    fi
+    grep -q "$tag" "$log" || { echo "test.sh: the $name run did not get its adapter ($tag)"; exit 1; }
+    grep -E "^device|test result" "$log" | sort | uniq -c
+    grep -E "^ok " "$log" | sed -E 's/.*worst ([0-9.]+) of tol.*/\1/' | sort -n | tail -1 |
+        xargs -I{} echo "$name: $(grep -c "^ok " "$log") conformance cases (kernels and tiny network), worst {} of tol"
+}
+step "kernels and the tiny network on wgpu's GL backend (Mesa llvmpipe GL, EGL surfaceless)"
+other_driver gl "(Gl, " WGPU_BACKEND=gl
+step "kernels and the tiny network on SwiftShader Vulkan (Chromium's driver, natively; subgroups of 4)"
+other_driver swiftshader "subgroup size 4" VK_ICD_FILENAMES=/usr/lib/chromium/vk_swiftshader_icd.json
 
 step "Python package python/ (maturin into the venv, reusing the release build above) and its tests"
 # PYO3_PYTHON: the interpreter pyo3's build script configures for (abi3 wheel).

@@ -1,15 +1,16 @@
-// GENERATED from shaders/templates/linear_sg.wgsl.in by src/gpu/kernelgen.rs (SG=8, RA=4, WF16=0); edit the template.
+// GENERATED from shaders/templates/linear_sg.wgsl.in by src/gpu/kernelgen.rs (SG=8, XG=8, RA=4, WF16=0); edit the template.
 // Linear layer (fast, subgroups): Y[M,N] = act(X[M,K] . W[N,K]^T + b[N]) (+ R[M,N]).
 // Layout: row-major, W in PyTorch [out, in] order; X and W bound as vec4
 // arrays, so K % 4 == 0 is required (the launcher falls back to linear.wgsl).
 // W is f32, or f16 when WF16 (needs SHADER_F16; accumulation stays f32).
-// Tiling: one workgroup = one subgroup of SG >= 8 lanes (SG is specialized to the
-// adapter's fixed subgroup size) computing a TM x TN = (8*RA) x (4*SG) tile of Y
-// as a register-blocked outer product. Lane l owns the 4 output columns
-// col0 + l + SG*j (j < 4), one vec4 accumulator per tile row. Per vec4 step of K,
-// lane l loads one vec4 of W per owned column and, for each group of 8 rows, one
-// vec4 of X (row row0 + 8g + l%8); each X vec4 reaches all lanes through
-// subgroupBroadcast from constant lanes 0..7. So every X and W element of the
+// Tiling: one workgroup = one subgroup of SG >= 4 lanes (SG is specialized to
+// the adapter's fixed subgroup size) computing a TM x TN = (XG*RA) x (4*SG)
+// tile of Y (XG = min(SG, 8) rows per X group) as a register-blocked outer
+// product. Lane l owns the 4 output columns col0 + l + SG*j (j < 4), one vec4
+// accumulator per tile row. Per vec4 step of K,
+// lane l loads one vec4 of W per owned column and, for each group of XG rows, one
+// vec4 of X (row row0 + XG*g + l%XG); each X vec4 reaches all lanes through
+// subgroupBroadcast from constant lanes 0..XG-1. So every X and W element of the
 // tile is read from memory once: on CPU drivers (lavapipe) each per-lane storage
 // load is a scalar loop, which makes loads, not FMAs, the cost. Everything but
 // the K loop is unrolled by the generator (constant indices only, so
@@ -63,7 +64,7 @@ fn wload(i: u32) -> vec4<f32> {
 }
 
 const SG: u32 = 8u;
-// Row groups of 8 per tile.
+// Row groups of XG per tile.
 const RA: u32 = 4u;
 const TM: u32 = 8u * RA;
 const TN: u32 = 4u * SG;
@@ -85,12 +86,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(subgroup_invocation_id) l
     let row0 = wg.y * TM;
     let col0 = wg.x * TN;
     let k4 = p.k / 4u;
-    let l8 = lane & 7u;
+    let lx = lane % 8u;
     // Rows/cols past the edge read a valid row (clamped) and are not stored.
-    let xr0 = min(row0 + 0u + l8, p.m - 1u) * k4;
-    let xr1 = min(row0 + 8u + l8, p.m - 1u) * k4;
-    let xr2 = min(row0 + 16u + l8, p.m - 1u) * k4;
-    let xr3 = min(row0 + 24u + l8, p.m - 1u) * k4;
+    let xr0 = min(row0 + 0u + lx, p.m - 1u) * k4;
+    let xr1 = min(row0 + 8u + lx, p.m - 1u) * k4;
+    let xr2 = min(row0 + 16u + lx, p.m - 1u) * k4;
+    let xr3 = min(row0 + 24u + lx, p.m - 1u) * k4;
     let wr0 = min(col0 + 0u * SG + lane, p.n - 1u) * k4;
     let wr1 = min(col0 + 1u * SG + lane, p.n - 1u) * k4;
     let wr2 = min(col0 + 2u * SG + lane, p.n - 1u) * k4;

@@ -58,8 +58,15 @@ fn specializations_used_by_the_launchers_validate() {
         let m = validate_wgsl(&spec.key(), &spec.specialized_source().unwrap()).unwrap_or_else(|e| panic!("{e}"));
         check_limits(&spec.key(), &m);
     }
-    eprintln!("{} specializations validated (subgroup sizes {:?})", specs.len(), ops::SUBGROUP_SIZES);
-    assert!(specs.iter().all(|s| !s.key().contains(":SG=4")), "no SG = 4 variant is ever dispatched");
+    eprintln!(
+        "{} specializations validated (subgroup sizes {:?}, linear also {:?})",
+        specs.len(),
+        ops::SUBGROUP_SIZES,
+        ops::LINEAR_SUBGROUP_SIZES
+    );
+    // 4-lane subgroups (SwiftShader's) run the subgroup linear only.
+    let sg4: Vec<String> = specs.iter().map(|s| s.key()).filter(|k| k.contains(":SG=4:")).collect();
+    assert!(!sg4.is_empty() && sg4.iter().all(|k| k.starts_with("linear_sg.wgsl")), "{sg4:?}");
 }
 
 #[test]

@@ -42,7 +42,7 @@ pub const LINEAR: Template = Template {
 pub const LINEAR_SG: Template = Template {
     name: "linear_sg.wgsl",
     text: include_str!("../../shaders/templates/linear_sg.wgsl.in"),
-    defaults: &[("SG", 8), ("RA", 4), ("WF16", 0)],
+    defaults: &[("SG", 8), ("XG", 8), ("RA", 4), ("WF16", 0)],
 };
 
 pub const ATTENTION: Template = Template {

@@ -161,7 +161,7 @@ pub fn attention(
         ..Default::default()
     };
     let tensors = [q.t, k.t, v.t, &out];
-    match fast_subgroup(rec) {
+    match fast_subgroup(rec, &SUBGROUP_SIZES) {
         Some(sg) => {
             let spec = attention_sg_spec(u(head_dim), sg);
             let per_group = (attention_queries_per_lane(u(head_dim)) * sg) as usize;

@@ -18,16 +18,23 @@ pub enum Act {
     Gelu,
 }
 
-/// Most row groups of 8 in one `linear_sg` tile (`RA`).
+/// Most row groups of XG in one `linear_sg` tile (`RA`).
 pub(super) const LINEAR_ROW_GROUPS: u32 = 4;
 
 pub(super) fn linear_spec(f16_weights: bool) -> KernelSpec {
     KernelSpec::generated(kernelgen::LINEAR, shaders::LINEAR).with("WF16", f16_weights as u32)
 }
 
+/// Rows per X group of `linear_sg` (`XG`): X rows reach the subgroup by
+/// broadcast from lanes `0..XG`.
+pub(super) fn linear_row_group(sg: u32) -> u32 {
+    sg.min(8)
+}
+
 pub(super) fn linear_sg_spec(sg: u32, row_groups: u32, f16_weights: bool) -> KernelSpec {
     KernelSpec::generated(kernelgen::LINEAR_SG, shaders::LINEAR_SG)
         .with("SG", sg)
+        .with("XG", linear_row_group(sg))
         .with("RA", row_groups)
         .with("WF16", f16_weights as u32)
         .subgroups()
@@ -63,13 +70,14 @@ pub fn linear(
         DType::F16 => true,
         other => return Err(GpuError::Unsupported { op: OP, detail: format!("weight `{}` is {other:?}", w.name()) }),
     };
-    let sg = fast_subgroup(rec).filter(|_| k % 4 == 0);
+    let sg = fast_subgroup(rec, &LINEAR_SUBGROUP_SIZES).filter(|_| k % 4 == 0);
     if let Some(sg) = sg {
-        // Row groups of 8 per tile: 4 (32 rows) amortizes the X/W loads best;
-        // fewer for short inputs so a single row does not compute 32.
-        let ra = u(m.div_ceil(8)).clamp(1, LINEAR_ROW_GROUPS);
+        // Row groups of XG (8) per tile: 4 (32 rows) amortizes the X/W loads
+        // best; fewer for short inputs so a single row does not compute 32.
+        let xg = linear_row_group(sg);
+        let ra = u(m.div_ceil(xg as usize)).clamp(1, LINEAR_ROW_GROUPS);
         let spec = linear_sg_spec(sg, ra, f16);
-        let (tm, tn) = ((ra * 8) as usize, (4 * sg) as usize);
+        let (tm, tn) = ((ra * xg) as usize, (4 * sg) as usize);
         rec.dispatch(OP, &spec, &params, &[x, w, b, res, &y], [u(n.div_ceil(tn)), u(m.div_ceil(tm)), 1])?;
     } else {
         let spec = linear_spec(f16);

@@ -67,10 +67,13 @@ fn check_u32_range(op: &'static str, t: &Tensor) -> Result<()> {
 /// variant these launchers can build, so validation covers exactly those.
 pub const SUBGROUP_SIZES: [u32; 4] = [8, 16, 32, 64];
 
+/// The subgroup linear also runs on 4-lane subgroups (SwiftShader's).
+pub const LINEAR_SUBGROUP_SIZES: [u32; 5] = [4, 8, 16, 32, 64];
+
 /// The subgroup size to specialize for, when the fast kernels run at all.
-fn fast_subgroup(rec: &Recorder) -> Option<u32> {
+fn fast_subgroup(rec: &Recorder, sizes: &[u32]) -> Option<u32> {
     let gpu = rec.gpu();
-    gpu.subgroup_size().filter(|sg| gpu.variant() == Variant::Fast && SUBGROUP_SIZES.contains(sg))
+    gpu.subgroup_size().filter(|sg| gpu.variant() == Variant::Fast && sizes.contains(sg))
 }
 
 /// Every specialized kernel (constants substituted) the launchers here can
@@ -80,7 +83,7 @@ pub fn specializations() -> Vec<KernelSpec> {
     let mut out = Vec::new();
     for f16 in [false, true] {
         out.push(linear::linear_spec(f16));
-        for sg in SUBGROUP_SIZES {
+        for sg in LINEAR_SUBGROUP_SIZES {
             out.extend((1..=linear::LINEAR_ROW_GROUPS).map(|ra| linear::linear_sg_spec(sg, ra, f16)));
         }
     }
