@@ -49,12 +49,16 @@ other_driver() { # NAME ADAPTER_TAG ENV...
     shift 2
     # One test thread: wgpu's GL backend gives up on its context lock after 6 s
     # (wgpu-hal gles/egl.rs), which a base-width case on another thread can hold that long.
-    if ! env "$@" cargo test --release --test kernels --test model -- --test-threads=1 --show-output >"$log" 2>&1; then
+    # CI unset: the one case a driver may lack is the f16 weight path (GL has
+    # no SHADER_F16); the goldens must all be there (checked below).
+    if ! env -u CI "$@" cargo test --release --test kernels --test model -- --test-threads=1 --show-output >"$log" 2>&1; then
         grep -E "FAILED|panicked|^error" -A 8 "$log" | head -60
         echo "test.sh: the $name run failed ($log)"
         exit 1
     fi
     grep -q "$tag" "$log" || { echo "test.sh: the $name run did not get its adapter ($tag)"; exit 1; }
+    if grep -q "absent (run" "$log"; then grep "absent (run" "$log" | sort -u; echo "test.sh: goldens missing in the $name run"; exit 1; fi
+    grep -E "^note: adapter without" "$log" | sort -u
     grep -E "^device|test result" "$log" | sort | uniq -c
     grep -E "^ok " "$log" | sed -E 's/.*worst ([0-9.]+) of tol.*/\1/' | sort -n | tail -1 |
         xargs -I{} echo "$name: $(grep -c "^ok " "$log") conformance cases (kernels and tiny network), worst {} of tol"
