@@ -229,10 +229,7 @@ impl Gpu {
             let _ = tx.send(());
         });
         #[cfg(not(target_arch = "wasm32"))]
-        self.inner
-            .device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| GpuError::Wait { message: e.to_string() })?;
+        self.wait_idle()?;
         rx.await.map_err(|_| GpuError::Wait { message: "queue callback dropped".into() })
     }
 

@@ -32,8 +32,9 @@ impl ReferenceSet {
 
     /// Keep only memory rows `keep[r]` (r over the K x N reference-major rows)
     /// in every block. Keys already carry their RoPE positions, so the kept
-    /// tokens keep theirs; contiguous runs are copied buffer to buffer.
-    pub fn prune(&self, rec: &mut Recorder, keep: &[bool]) -> Result<ReferenceSet> {
+    /// tokens keep theirs; contiguous runs are copied buffer to buffer, and a
+    /// mask that keeps every row returns the set as it is.
+    pub fn prune(self, rec: &mut Recorder, keep: &[bool]) -> Result<ReferenceSet> {
         let rows = self.tokens();
         if keep.len() != rows {
             return Err(ModelError::Input {
@@ -51,6 +52,9 @@ impl ReferenceSet {
         let kept: usize = runs.iter().map(|r| r.1).sum();
         if kept == 0 {
             return Err(ModelError::Input { what: "memory mask".into(), message: "keeps no token".into() });
+        }
+        if kept == rows {
+            return Ok(self);
         }
         let gather = |rec: &mut Recorder, t: &Tensor| -> Result<Tensor> {
             let d = t.shape()[2];

@@ -342,7 +342,7 @@ impl Mfos {
         let f = self.encode_images(&mut rec, &imgs)?;
         let (_, f_aug) = self.encode_pose(&mut rec, &f, &pms)?;
         let mut refs = self.build_memory(&mut rec, &f_aug)?;
-        if let Some(keep) = keep.filter(|m| !m.iter().all(|&x| x)) {
+        if let Some(keep) = keep {
             refs = refs.prune(&mut rec, keep)?;
         }
         rec.submit()?;
