@@ -120,16 +120,23 @@ fn shipped_weights_on_a_real_capture() {
 /// loose box (1.5x the object, centre off by 20 % of the box on both axes),
 /// one round crops again around the proxy box projected at the first pose,
 /// and its result is exactly the estimate of that box (the same with
-/// `recrop_box = footprint` and the first estimate's confident footprint);
+/// `recrop_box = footprint` and the first estimate's confident footprint, and
+/// with `blend`, the mean of that footprint and the projected box shrunk by
+/// `silhouette_scale`);
 /// without rounds nothing changes. (Whether it helps is measured on the synthetic test set, see
 /// demo/MODEL.md; it prints how far each crop is from the ideal one.)
 #[test]
 fn recropping_estimates_again_around_the_projected_box() {
-    use mfos::estimator::{footprint_box, projected_proxy_box, RecropBox};
+    use mfos::estimator::{footprint_box, projected_proxy_box, silhouette_box, RecropBox};
     use mfos::geometry::CropBox;
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
     let ckpt = Checkpoint::from_file(&root.join("mfos_demo.safetensors")).unwrap_or_else(|e| panic!("{e}"));
-    let opts = |rounds| EstimatorOptions { recrop_rounds: rounds, recrop_tolerance: 0.0, ..Default::default() };
+    let opts = |rounds| EstimatorOptions {
+        recrop_rounds: rounds,
+        recrop_tolerance: 0.0,
+        recrop_box: RecropBox::Proxy,
+        ..Default::default()
+    };
     let plain = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), opts(0)).unwrap();
     let recrop = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), opts(1)).unwrap();
     let set = RefSet::load(root.join("refsets/obj_000001.json")).unwrap();
@@ -152,6 +159,9 @@ fn recropping_estimates_again_around_the_projected_box() {
     let foot_opts = EstimatorOptions { recrop_box: RecropBox::Footprint, ..opts(1) };
     let foot = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), foot_opts).unwrap();
     let f = pollster::block_on(foot.estimate(&refs, &queries)).unwrap();
+    let blend_opts = EstimatorOptions { recrop_box: RecropBox::Blend, ..opts(1) };
+    let blend = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), blend_opts).unwrap();
+    let bl = pollster::block_on(blend.estimate(&refs, &queries)).unwrap();
     let dist = |c: &CropBox, d: &CropBox| {
         let (dx, dy) = (c.x0 + 0.5 * c.side - d.x0 - 0.5 * d.side, c.y0 + 0.5 * c.side - d.y0 - 0.5 * d.side);
         dx.abs().max(dy.abs()).max((c.side - d.side).abs()) / d.side
@@ -176,17 +186,34 @@ fn recropping_estimates_again_around_the_projected_box() {
         assert_eq!(ef.crop.unwrap().crop, CropBox::from_bbox(fbox, plain.options().crop_scale).unwrap(), "query {i}");
         let direct = pollster::block_on(plain.estimate(&refs, &[Query { bbox: fbox, ..queries[i] }])).unwrap();
         assert_eq!(ef.pose(), direct[0].pose(), "query {i}");
+        // With blend: the mean of that footprint and the shrunk projected box.
+        let sbox = silhouette_box(&v.k, p0, &refs.proxy, plain.options().silhouette_scale).unwrap();
+        let s = plain.options().silhouette_scale;
+        for a in 0..2 {
+            // Same centre, sides times silhouette_scale.
+            assert!((sbox[a] + 0.5 * sbox[a + 2] - bbox[a] - 0.5 * bbox[a + 2]).abs() < 1e-9, "query {i}");
+            assert!((sbox[a + 2] - s * bbox[a + 2]).abs() < 1e-9, "query {i}");
+        }
+        let bbox_blend: [f64; 4] = std::array::from_fn(|j| 0.5 * (fbox[j] + sbox[j]));
+        assert_eq!(bl[i].recrops, 1, "query {i}: one blend round");
+        assert_eq!(
+            bl[i].crop.unwrap().crop,
+            CropBox::from_bbox(bbox_blend, plain.options().crop_scale).unwrap(),
+            "query {i}"
+        );
         let ideal = CropBox::for_proxy(&v.k, &v.pose, &refs.proxy, plain.options().crop_scale).unwrap();
         let err = |e: &mfos::estimator::Estimate| e.pose().map_or(f64::INFINITY, |p| rotation_error_deg(&v.pose, p));
         eprintln!(
-            "query {i}: loose crop {:.1} % off the ideal, re-cropped {:.1} % off (footprint {:.1} %); rotation error \
-             {:.2} -> {:.2} deg (footprint {:.2})",
+            "query {i}: loose crop {:.1} % off the ideal, re-cropped {:.1} % off (footprint {:.1} %, blend {:.1} %); \
+             rotation error {:.2} -> {:.2} deg (footprint {:.2}, blend {:.2})",
             100.0 * dist(&ea.crop.unwrap().crop, &ideal),
             100.0 * dist(&eb.crop.unwrap().crop, &ideal),
             100.0 * dist(&ef.crop.unwrap().crop, &ideal),
+            100.0 * dist(&bl[i].crop.unwrap().crop, &ideal),
             err(ea),
             err(eb),
-            err(ef)
+            err(ef),
+            err(&bl[i])
         );
     }
 }
@@ -198,7 +225,7 @@ fn recropping_estimates_again_around_the_projected_box() {
 /// rotation errors.
 #[test]
 fn detection_finds_the_demo_object_without_a_box() {
-    use mfos::estimator::{box_iou, candidate_boxes, DetectOptions};
+    use mfos::estimator::{box_iou, candidate_boxes, footprint_box, silhouette_box, DetectOptions};
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
     let ckpt = Checkpoint::from_file(&root.join("mfos_demo.safetensors")).unwrap_or_else(|e| panic!("{e}"));
     let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
@@ -224,6 +251,20 @@ fn detection_finds_the_demo_object_without_a_box() {
         );
         assert!(iou >= 0.5, "query {i}: IoU {iou:.2}");
         assert!(found.windows(2).all(|w| w[0].score >= w[1].score), "best first");
+        // The reported box is the blend (refine_box) of the last estimate: the
+        // mean of its confident footprint and its shrunk projected proxy box.
+        let o = est.options();
+        let (qc, maps, pose) =
+            (best.estimate.crop.unwrap(), best.estimate.maps.as_ref().unwrap(), best.estimate.pose().unwrap());
+        let f = footprint_box(&qc, maps, o.tau_min, o.min_points).unwrap();
+        let s = silhouette_box(&v.k, pose, &refs.proxy, o.silhouette_scale).unwrap();
+        for j in 0..4 {
+            assert!(
+                (best.bbox[j] - 0.5 * (f[j] + s[j])).abs() < 1e-9,
+                "query {i}: box {:?} vs {f:?} / {s:?}",
+                best.bbox
+            );
+        }
         // The detection's estimate is the estimator's for its crop.
         let crop = best.estimate.crop.unwrap().crop;
         let b = crop.side / est.options().crop_scale;

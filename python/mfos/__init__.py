@@ -257,10 +257,11 @@ class Estimator:
                maps: bool = False, **options: Any) -> List[EstimateResult]:
         """Find the object in the whole image from the references, without a box:
         square candidate crops on a multi-scale grid go through the network, the best
-        (confident share x inlier share) are re-cropped around their confident
-        footprint. Returns the detections best first (empty if no crop gave a pose),
-        each with ``box`` and ``score``. ``options``: the Rust ``DetectOptions``
-        (``scales``, ``stride``, ``refine``, ``refine_rounds``, ``nms_iou``)."""
+        (confident share x inlier share) are re-cropped around the object's box
+        estimated from their maps and pose. Returns the detections best first (empty
+        if no crop gave a pose), each with ``box`` and ``score``. ``options``: the
+        Rust ``DetectOptions`` (``scales``, ``stride``, ``refine``, ``refine_rounds``,
+        ``refine_box``, ``nms_iou``)."""
         if not isinstance(refs, References):
             raise ValueError(f"refs: expected the References from encode_references, got {type(refs).__name__}")
         img = as_image(image, "image", bgr)

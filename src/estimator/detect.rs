@@ -7,13 +7,13 @@
 //! background gets the background confidence (`tau` near 1) everywhere. So a
 //! candidate's score is the share of its crop that is confident times the
 //! share of RANSAC inliers among its sampled points. The best few
-//! (non-overlapping) candidates are then re-cropped around their confident
-//! footprint ([`RecropBox::Footprint`]) and scored again, and the best one is
-//! the detection.
+//! (non-overlapping) candidates are then re-cropped around the object's box
+//! estimated from their maps and pose ([`RecropBox::Blend`]) and scored
+//! again, and the best one is the detection.
 //!
 //! Cost: one decoder pass per candidate (the default grid has 78 on a square
 //! image, 103 on 4:3; 44 % and 61 % of them at the smallest scale) plus at
-//! most `refine x refine_rounds` passes; the references are encoded once.
+//! most `refine x refine_rounds` (10) passes; the references are encoded once.
 //! Candidates are batched like queries (`query_batch`).
 
 use image::RgbImage;
@@ -21,7 +21,6 @@ use serde::{Deserialize, Serialize};
 
 use super::error::input_error;
 use super::options::{json_options, RecropBox};
-use super::query::footprint_box;
 use super::{EncodedReferences, Estimate, Estimator, Query, Result};
 use crate::geometry::{rect_iou, Intrinsics};
 
@@ -35,10 +34,15 @@ pub struct DetectOptions {
     pub scales: Vec<f64>,
     /// Grid step as a fraction of the crop side. Default 0.5.
     pub stride: f64,
-    /// Best candidates re-cropped around their footprint. Default 3.
+    /// Best (non-overlapping) candidates refined by re-cropping. Default 5.
     pub refine: usize,
-    /// Footprint re-crop rounds per refined candidate. Default 2.
+    /// Re-crop rounds per refined candidate. Default 2.
     pub refine_rounds: usize,
+    /// What a refinement round cuts around; the detection reports that box of
+    /// its final estimate. Default [`RecropBox::Blend`] (the footprint's and
+    /// the pose's estimates of the object box averaged; measured against
+    /// `footprint` and `silhouette` on validation data, demo/MODEL.md).
+    pub refine_box: RecropBox,
     /// Candidates overlapping a better one by more than this IoU are not
     /// refined. Default 0.5.
     pub nms_iou: f64,
@@ -46,7 +50,14 @@ pub struct DetectOptions {
 
 impl Default for DetectOptions {
     fn default() -> Self {
-        Self { scales: vec![0.9, 0.6, 0.4, 0.27], stride: 0.5, refine: 3, refine_rounds: 2, nms_iou: 0.5 }
+        Self {
+            scales: vec![0.9, 0.6, 0.4, 0.27],
+            stride: 0.5,
+            refine: 5,
+            refine_rounds: 2,
+            refine_box: RecropBox::Blend,
+            nms_iou: 0.5,
+        }
     }
 }
 
@@ -71,9 +82,10 @@ impl DetectOptions {
 /// One detection: the box and the estimate behind it, best first.
 #[derive(Clone, Debug)]
 pub struct Detection {
-    /// The object's box (x, y, w, h): the confident footprint of the last
-    /// crop's maps ([`footprint_box`]), or that crop's box when too few
-    /// pixels are confident.
+    /// The object's box (x, y, w, h): the `refine_box` of the last crop's
+    /// estimate ([`footprint_box`](super::footprint_box) or
+    /// [`silhouette_box`](super::silhouette_box)), or the candidate's box when
+    /// that cannot be formed.
     pub bbox: [f64; 4],
     /// Confident share of the crop x inlier share (0..1).
     pub score: f64,
@@ -155,17 +167,12 @@ impl Estimator {
         }
         let refine_q: Vec<Query<'_>> = keep.iter().map(|&i| queries[i]).collect();
         let mut refined: Vec<Estimate> = keep.iter().map(|&i| first[i].clone()).collect();
-        self.recrop(refs, &refine_q, &mut refined, opts.refine_rounds, RecropBox::Footprint).await?;
+        self.recrop(refs, &refine_q, &mut refined, opts.refine_rounds, opts.refine_box).await?;
         let mut out: Vec<Detection> = refined
             .into_iter()
             .zip(&keep)
             .map(|(estimate, &i)| {
-                let o = self.options();
-                let foot = estimate
-                    .crop
-                    .zip(estimate.maps.as_ref())
-                    .and_then(|(c, m)| footprint_box(&c, m, o.tau_min, o.min_points));
-                let bbox = foot.unwrap_or(boxes[i]);
+                let bbox = self.next_box(refs, &k, &estimate, opts.refine_box).unwrap_or(boxes[i]);
                 Detection { bbox, score: detection_score(&estimate), estimate }
             })
             .collect();

@@ -82,12 +82,12 @@ use image::RgbImage;
 
 pub use detect::{box_iou, candidate_boxes, detection_score, DetectOptions, Detection};
 pub use error::{Context, EstimatorError, NoPose, Result};
-pub use options::{EstimatorOptions, RecropBox, DEFAULT_TAU_MIN};
+pub use options::{EstimatorOptions, RecropBox, DEFAULT_SILHOUETTE_SCALE, DEFAULT_TAU_MIN};
 pub use oracle::{estimate_oracle, oracle_maps, ORACLE_CONFIDENCE};
 pub use pnp_stage::{estimate_from_maps, solve_from_maps, MAX_PROXY_COORD};
 pub use query::{
-    footprint_box, prepare_query, projected_proxy_box, query_input, Estimate, Maps, PoseEstimate, Query, QueryCrop,
-    Timings,
+    footprint_box, prepare_query, projected_proxy_box, query_input, silhouette_box, Estimate, Maps, PoseEstimate,
+    Query, QueryCrop, Timings,
 };
 pub use references::{
     prepare_references, select_reference_views, EncodedReferences, EncodedView, PreparedReference, ReferenceCandidate,
@@ -96,7 +96,7 @@ pub use references::{
 pub use track::{TrackOptions, TrackedFrame, Tracker};
 
 use crate::data::RefSet;
-use crate::geometry::{normalize_chw, Pose, ProxyBox, ProxyKind};
+use crate::geometry::{normalize_chw, Intrinsics, Pose, ProxyBox, ProxyKind};
 use crate::gpu::Gpu;
 use crate::model::{Checkpoint, Mfos};
 use clock::Clock;
@@ -227,15 +227,8 @@ impl Estimator {
         for _ in 0..rounds {
             let mut again = Vec::new();
             for &i in &active {
-                let (Some(pose), Some(crop)) = (out[i].pose(), out[i].crop) else { continue };
-                let bbox = match kind {
-                    RecropBox::Proxy => projected_proxy_box(&queries[i].k, pose, &refs.proxy),
-                    RecropBox::Footprint => out[i]
-                        .maps
-                        .as_ref()
-                        .and_then(|m| footprint_box(&crop, m, self.options.tau_min, self.options.min_points)),
-                };
-                let Some(bbox) = bbox else { continue };
+                let Some(crop) = out[i].crop else { continue };
+                let Some(bbox) = self.next_box(refs, &queries[i].k, &out[i], kind) else { continue };
                 let q = Query { bbox, ..queries[i] };
                 let Ok(next) = prepare_query(&q, self.options.crop_scale, crop.size) else { continue };
                 if crop_motion(&crop.crop, &next.crop) >= self.options.recrop_tolerance {
@@ -262,6 +255,34 @@ impl Estimator {
             }
         }
         Ok(())
+    }
+
+    /// The box `kind` cuts around `e` (a query with intrinsics `k`); `None`
+    /// without a pose, or when the box cannot be formed (a proxy corner behind
+    /// the camera, too few confident pixels).
+    pub(crate) fn next_box(
+        &self,
+        refs: &EncodedReferences,
+        k: &Intrinsics,
+        e: &Estimate,
+        kind: RecropBox,
+    ) -> Option<[f64; 4]> {
+        let (pose, crop) = (e.pose()?, e.crop?);
+        match kind {
+            RecropBox::Proxy => projected_proxy_box(k, pose, &refs.proxy),
+            RecropBox::Silhouette => silhouette_box(k, pose, &refs.proxy, self.options.silhouette_scale),
+            RecropBox::Footprint => {
+                e.maps.as_ref().and_then(|m| footprint_box(&crop, m, self.options.tau_min, self.options.min_points))
+            }
+            RecropBox::Blend => {
+                let a = self.next_box(refs, k, e, RecropBox::Footprint);
+                let b = self.next_box(refs, k, e, RecropBox::Silhouette);
+                match (a, b) {
+                    (Some(a), Some(b)) => Some(std::array::from_fn(|j| 0.5 * (a[j] + b[j]))),
+                    (a, b) => a.or(b),
+                }
+            }
+        }
     }
 
     /// One pass: crop every query around its box, the network, PnP.

@@ -67,6 +67,13 @@ json_options!(EstimatorOptions, "estimator");
 /// at 1.2 vs 39.6 at 1.0 and 37.5 at 1.5 and 2.0, RANSAC 5 crop px; demo/MODEL.md).
 pub const DEFAULT_TAU_MIN: f32 = 1.2;
 
+/// Object box / projected proxy box, per side: the median over the reference
+/// views (ground-truth `bbox_obj` against the cuboid proxy projected at the
+/// ground-truth pose) of the 12 validation objects (seed 200), 0.876 and 0.882
+/// for width and height. A proxy fitted around the object's points (a
+/// capture's `object_box`) is about as loose.
+pub const DEFAULT_SILHOUETTE_SCALE: f64 = 0.88;
+
 /// The box a re-cropping round crops around ([`EstimatorOptions::recrop_rounds`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -74,12 +81,22 @@ pub enum RecropBox {
     /// The proxy box's 8 corners projected at the pose (the reference crop
     /// rule). It is larger than the object's silhouette, which the network's
     /// training crops are cut around.
-    #[default]
     Proxy,
     /// The confident footprint: the crop pixels above `tau_min`, 2nd to 98th
     /// percentile per axis, mapped back to the image (close to the
     /// silhouette's box; [`footprint_box`](super::footprint_box)).
     Footprint,
+    /// The projected proxy box shrunk about its centre by
+    /// [`EstimatorOptions::silhouette_scale`]: an estimate of the object's
+    /// own box (what training crops are cut around) from the pose alone.
+    Silhouette,
+    /// The mean (per edge) of the `Footprint` and `Silhouette` boxes: two
+    /// estimates of the object's box whose errors differ (the network's
+    /// confident extent, the pose and the proxy's fit); the one that can be
+    /// formed when the other cannot. The default: from loose boxes it
+    /// measured best of the four on validation data (demo/MODEL.md).
+    #[default]
+    Blend,
 }
 
 /// Estimator settings. Defaults follow SPEC 6 and the paper's K = 16 setting.
@@ -108,17 +125,20 @@ pub struct EstimatorOptions {
     pub seed: u64,
     /// Queries decoded together in one packed `predict` call. Default 16.
     pub query_batch: usize,
-    /// Re-cropping rounds: after a pose, crop again around the projected
-    /// proxy box (the reference crop rule) and estimate again, keeping the new
-    /// pose when it has one. A loose box costs accuracy (the network was
+    /// Re-cropping rounds: after a pose, crop again around the object's box
+    /// estimated from that pose and the maps (`recrop_box`) and estimate again,
+    /// keeping the new pose when it has one. A loose box costs accuracy (the network was
     /// trained on crops 1.1-1.4x the object, shifted by at most 8 %); this
     /// recovers it at one more network pass per round. Default 0.
     pub recrop_rounds: usize,
     /// Stop re-cropping a query once its crop moves (centre or side) by less
     /// than this fraction of the side. Default 0.05.
     pub recrop_tolerance: f64,
-    /// What a re-crop is cut around. Default [`RecropBox::Proxy`].
+    /// What a re-crop is cut around. Default [`RecropBox::Blend`].
     pub recrop_box: RecropBox,
+    /// Object box / projected proxy box for [`RecropBox::Silhouette`] (and the
+    /// box a detection reports). Default [`DEFAULT_SILHOUETTE_SCALE`].
+    pub silhouette_scale: f64,
     /// Storage of the weight matrices when [`Estimator::from_checkpoint`](super::Estimator::from_checkpoint)
     /// loads them. Default [`WeightPrecision::Auto`] (f16 for f16 checkpoints
     /// on adapters with `SHADER_F16`).
@@ -144,7 +164,8 @@ impl Default for EstimatorOptions {
             query_batch: 16,
             recrop_rounds: 0,
             recrop_tolerance: 0.05,
-            recrop_box: RecropBox::Proxy,
+            recrop_box: RecropBox::Blend,
+            silhouette_scale: DEFAULT_SILHOUETTE_SCALE,
             weight_precision: WeightPrecision::Auto,
             memory_dilation: None,
         }
@@ -177,6 +198,9 @@ impl EstimatorOptions {
         }
         if !(self.recrop_tolerance.is_finite() && self.recrop_tolerance >= 0.0) {
             return bad("recrop_tolerance", format!("must be finite and >= 0, got {}", self.recrop_tolerance));
+        }
+        if !(self.silhouette_scale.is_finite() && self.silhouette_scale > 0.0 && self.silhouette_scale <= 2.0) {
+            return bad("silhouette_scale", format!("must be in (0, 2], got {}", self.silhouette_scale));
         }
         let px = self.ransac.threshold_px;
         if !(px.is_finite() && px > 0.0) {
@@ -235,6 +259,12 @@ mod tests {
         assert!(e.contains("weight_precision") && e.contains("f16"), "{e}");
         let e = err(r#"{"num_refs": 0}"#);
         assert!(e.contains("num_refs") && e.contains("at least 1"), "{e}");
+        let e = err(r#"{"silhouette_scale": 0}"#);
+        assert!(e.contains("silhouette_scale") && e.contains("(0, 2]"), "{e}");
+        let e = err(r#"{"recrop_box": "tight"}"#);
+        assert!(e.contains("recrop_box") && e.contains("blend"), "{e}");
+        let o = EstimatorOptions::from_json(r#"{"recrop_box": "silhouette", "silhouette_scale": 0.8}"#).unwrap();
+        assert_eq!((o.recrop_box, o.silhouette_scale), (RecropBox::Silhouette, 0.8));
         let e = err("[1, 2]");
         assert!(e.starts_with("estimator options:"), "{e}");
         assert!(err("{").contains("not JSON"));

@@ -130,6 +130,15 @@ pub fn projected_proxy_box(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox) -> Opt
         .map(|r| [r[0], r[1], r[2] - r[0], r[3] - r[1]])
 }
 
+/// [`projected_proxy_box`] with both sides times `scale` about its centre:
+/// the object's own box estimated from the pose ([`RecropBox::Silhouette`](super::RecropBox::Silhouette)).
+pub fn silhouette_box(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox, scale: f64) -> Option<[f64; 4]> {
+    projected_proxy_box(k, pose, proxy).map(|[x, y, w, h]| {
+        let (cx, cy) = (x + 0.5 * w, y + 0.5 * h);
+        [cx - 0.5 * scale * w, cy - 0.5 * scale * h, scale * w, scale * h]
+    })
+}
+
 /// The box (x, y, w, h, full-image edge coordinates) of a query's confident
 /// footprint: the crop pixels with confidence above `tau_min`, from the 2nd to
 /// the 98th percentile per axis (a few stray confident pixels do not stretch

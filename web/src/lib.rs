@@ -52,7 +52,8 @@ export interface RansacOptions {
 export interface EstimatorOptions {
   numRefs?: number; tauMin?: number; cropScale?: number; maxPoints?: number; minPoints?: number;
   ransac?: RansacOptions; seed?: number; queryBatch?: number;
-  recropRounds?: number; recropTolerance?: number; recropBox?: "proxy" | "footprint";
+  recropRounds?: number; recropTolerance?: number; recropBox?: "proxy" | "footprint" | "silhouette" | "blend";
+  silhouetteScale?: number;
   weightPrecision?: "auto" | "f32" | "f16"; memoryDilation?: number | null;
 }
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
@@ -82,8 +83,12 @@ export interface EstimateResult {
 export interface TrackedResult extends EstimateResult { box: number[]; lost: boolean; redetected: boolean }
 /** The Rust `DetectOptions` in camelCase: candidate crop sides as fractions of the image's
  *  shorter side, grid step as a fraction of the side, how many of the best are re-cropped
- *  around their confident footprint and how often, and the overlap that suppresses one. */
-export interface DetectOptions { scales?: number[]; stride?: number; refine?: number; refineRounds?: number; nmsIou?: number }
+ *  and how often, around which box (as `recropBox`; default "blend"), and the overlap
+ *  that suppresses one. */
+export interface DetectOptions {
+  scales?: number[]; stride?: number; refine?: number; refineRounds?: number;
+  refineBox?: "proxy" | "footprint" | "silhouette" | "blend"; nmsIou?: number;
+}
 /** One detection of `detect`, best first: an estimate plus the detected box and its score. */
 export interface DetectedResult extends EstimateResult { box: number[]; score: number }
 "#;
@@ -594,8 +599,8 @@ impl Estimator {
 
     /// Find the object in the whole `query` image without a box (the Rust
     /// `Estimator::detect`: square candidate crops on a multi-scale grid
-    /// through the network, the best re-cropped around their confident
-    /// footprint). Resolves to the detections best first (empty when no crop
+    /// through the network, the best re-cropped around the object's box
+    /// estimated from their maps and pose). Resolves to the detections best first (empty when no crop
     /// gave a pose), each with `box` and `score`; the first one's pose is the
     /// estimate. `options`: the Rust `DetectOptions` in camelCase.
     #[wasm_bindgen(unchecked_return_type = "DetectedResult[]")]
