@@ -22,7 +22,9 @@ use mfos::model::{Checkpoint, Mfos};
 /// Measured with the shipped weights (the average of stages 4 and 5): 9 of 30
 /// within, 0 lost, 6 from the frames' ground-truth boxes (stage 5 alone: 7, 0,
 /// 7): the model's accuracy on this object, not the tracking, is the limit.
-/// Still 9 / 0 / 6 with the default min_confidence 2.0 (0 re-detected).
+/// Still 9 / 0 / 6 with the default min_confidence 2.0 (0 re-detected), and
+/// 8 / 0 / 6 since the next box is the silhouette box (projected proxy box x
+/// 0.88) instead of the projected proxy box.
 const MIN_WITHIN: usize = 5;
 const MAX_LOST: usize = 3;
 const MAX_BELOW_GT_BOXES: usize = 2;

@@ -309,7 +309,7 @@ def test_options_are_the_rust_structs():
 
 def test_track_follows_the_first_box_and_then_the_pose(est, refs, demo_queries):
     """est.track: frame 0 is cropped from the given box and estimated exactly as
-    est.estimate does; frame 1 from the box projected at frame 0's pose."""
+    est.estimate does; frame 1 from the (shrunk) box projected at frame 0's pose."""
     (img0, v0), (img1, v1) = demo_queries[:2]
     # (redetect off: frame 1 must come from frame 0's pose even if it is weak)
     out = est.track(refs, [img0, img1], v0["K"], v0["bbox_obj"], bgr=True, redetect=False)
@@ -318,12 +318,14 @@ def test_track_follows_the_first_box_and_then_the_pose(est, refs, demo_queries):
     single = est.estimate(refs, img0, v0["K"], v0["bbox_obj"], bgr=True)
     assert out[0].ok and np.array_equal(out[0].R, single.R) and np.array_equal(out[0].t, single.t)
     assert not out[0].lost and out[1].box != out[0].box
-    # The second box is frame 0's proxy box projected at its pose, clipped to the image.
+    # The second box is frame 0's proxy box projected at its pose, shrunk about
+    # its centre by silhouette_scale, clipped to the image.
     c = refs.corners() @ out[0].R.T + out[0].t
     K = np.asarray(v0["K"], float).reshape(3, 3)
     uv = (c @ K.T)[:, :2] / (c @ K.T)[:, 2:]
-    lo = np.maximum(uv.min(0) + 0.5, 0)
-    hi = np.minimum(uv.max(0) + 0.5, img0.shape[1::-1])
+    mid, half = (uv.min(0) + uv.max(0)) / 2 + 0.5, (uv.max(0) - uv.min(0)) / 2 * mfos.DEFAULTS["silhouette_scale"]
+    lo = np.maximum(mid - half, 0)
+    hi = np.minimum(mid + half, img0.shape[1::-1])
     assert out[1].box == pytest.approx([lo[0], lo[1], *(hi - lo)], abs=1e-6)
     with pytest.raises(ValueError, match="min_inlier"):
         est.track(refs, [img0], v0["K"], v0["bbox_obj"], bgr=True, min_inlier=3)

@@ -70,8 +70,8 @@ pub const DEFAULT_TAU_MIN: f32 = 1.2;
 /// Object box / projected proxy box, per side: the median over the reference
 /// views (ground-truth `bbox_obj` against the cuboid proxy projected at the
 /// ground-truth pose) of the 12 validation objects (seed 200), 0.876 and 0.882
-/// for width and height. A proxy fitted around the object's points (a
-/// capture's `object_box`) is about as loose.
+/// for width and height (per object 0.70 to 1.01). How loose a capture's
+/// proxy (`object_box`) is around its object was not measured.
 pub const DEFAULT_SILHOUETTE_SCALE: f64 = 0.88;
 
 /// The box a re-cropping round crops around ([`EstimatorOptions::recrop_rounds`]).

@@ -1,6 +1,7 @@
 //! Tracking an object through a sequence of frames (a video, or a capture
 //! in capture order): each frame is cropped around the proxy box projected
-//! at the previous frame's pose (then re-cropped as the estimator's
+//! at the previous frame's pose and shrunk to the object's own box
+//! (`silhouette_scale`; then re-cropped as the estimator's
 //! `recrop_rounds` say), so only the first frame needs a box, and not even
 //! that one: a tracker started without a box detects the object
 //! ([`Estimator::detect`]) in the first frame.
@@ -20,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use super::detect::DetectOptions;
 use super::error::NoPose;
 use super::options::json_options;
-use super::query::projected_proxy_box;
+use super::query::silhouette_box;
 use super::{EncodedReferences, Estimate, Estimator, Query, Result};
 use crate::geometry::Intrinsics;
 
@@ -142,12 +143,14 @@ impl<'a> Tracker<'a> {
             let why = NoPose::NotDetected("no candidate crop of the frame gave a pose".into());
             ([0.0, 0.0, w, h], Estimate::invalid(why, 0.0))
         });
-        // The next box: this pose's projected proxy box, clipped to the image
-        // (as the evaluation's query boxes are).
+        // The next box: this pose's projected proxy box shrunk to the object's
+        // own box (`silhouette_scale`, the box the crop rule expects), clipped
+        // to the image (as the evaluation's query boxes are).
+        let scale = self.est.options().silhouette_scale;
         let moved = estimate
             .pose()
             .filter(|_| self.opts.is_good(&estimate))
-            .and_then(|p| projected_proxy_box(&k, p, &self.refs.proxy))
+            .and_then(|p| silhouette_box(&k, p, &self.refs.proxy, scale))
             .and_then(|b| clip_box(b, w, h));
         if moved.is_some() {
             self.bbox = moved;
