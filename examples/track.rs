@@ -1,6 +1,7 @@
 //! Track an object through a sequence of frames: the first frame is cropped
 //! around its box (or detected without one), every next frame around the
-//! proxy box projected at the previous pose, and a lost frame is detected
+//! proxy box projected at the previous pose and shrunk to the object's own box
+//! (`silhouette_scale`), and a lost frame is detected
 //! again (`mfos::estimator::Tracker`).
 //!
 //! ```text
