@@ -267,12 +267,13 @@ impl Estimator {
         e: &Estimate,
         kind: RecropBox,
     ) -> Option<[f64; 4]> {
-        let (pose, crop) = (e.pose()?, e.crop?);
+        let pose = e.pose()?;
         match kind {
             RecropBox::Proxy => projected_proxy_box(k, pose, &refs.proxy),
             RecropBox::Silhouette => silhouette_box(k, pose, &refs.proxy, self.options.silhouette_scale),
             RecropBox::Footprint => {
-                e.maps.as_ref().and_then(|m| footprint_box(&crop, m, self.options.tau_min, self.options.min_points))
+                let (crop, maps) = (e.crop.as_ref()?, e.maps.as_ref()?);
+                footprint_box(crop, maps, self.options.tau_min, self.options.min_points)
             }
             RecropBox::Blend => {
                 let a = self.next_box(refs, k, e, RecropBox::Footprint);

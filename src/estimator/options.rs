@@ -70,8 +70,12 @@ pub const DEFAULT_TAU_MIN: f32 = 1.2;
 /// Object box / projected proxy box, per side: the median over the reference
 /// views (ground-truth `bbox_obj` against the cuboid proxy projected at the
 /// ground-truth pose) of the 12 validation objects (seed 200), 0.876 and 0.882
-/// for width and height (per object 0.70 to 1.01). How loose a capture's
-/// proxy (`object_box`) is around its object was not measured.
+/// for width and height (per object 0.70 to 1.01), with `bbox_obj`'s width
+/// read as BOP writes it. `weights_convert/calibrate_silhouette.py` computes
+/// it with the loader's edge convention (width + 1 px): 0.886 and 0.899, both
+/// sides pooled 0.893. 0.88 was kept: every figure was measured with it, and
+/// boxes off by up to 5 % cost about 1 point (demo/MODEL.md). How loose a capture's proxy (`object_box`)
+/// is around its object was not measured.
 pub const DEFAULT_SILHOUETTE_SCALE: f64 = 0.88;
 
 /// The box a re-cropping round crops around ([`EstimatorOptions::recrop_rounds`]).

@@ -20,8 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::detect::DetectOptions;
 use super::error::NoPose;
-use super::options::json_options;
-use super::query::silhouette_box;
+use super::options::{json_options, RecropBox};
 use super::{EncodedReferences, Estimate, Estimator, Query, Result};
 use crate::geometry::Intrinsics;
 
@@ -146,11 +145,9 @@ impl<'a> Tracker<'a> {
         // The next box: this pose's projected proxy box shrunk to the object's
         // own box (`silhouette_scale`, the box the crop rule expects), clipped
         // to the image (as the evaluation's query boxes are).
-        let scale = self.est.options().silhouette_scale;
-        let moved = estimate
-            .pose()
-            .filter(|_| self.opts.is_good(&estimate))
-            .and_then(|p| silhouette_box(&k, p, &self.refs.proxy, scale))
+        let moved = Some(&estimate)
+            .filter(|e| self.opts.is_good(e))
+            .and_then(|e| self.est.next_box(self.refs, &k, e, RecropBox::Silhouette))
             .and_then(|b| clip_box(b, w, h));
         if moved.is_some() {
             self.bbox = moved;
