@@ -1,7 +1,7 @@
 //! Tracking (`mfos::estimator::Tracker`) with the shipped weights on a
 //! synthetic sequence: an object never trained on (rich style, seed 8; the
 //! training sets use seeds 100-600, the demo 7), 64 random reference views
-//! and 30 frames on one smooth camera path (`SynthConfig::sequence`), tracked
+//! and 60 frames (the length) on one smooth camera path (`SynthConfig::sequence`), tracked
 //! from the first frame's ground-truth box only. The bounds come from the
 //! measurement printed by the test (see MIN_WITHIN), which also estimates
 //! every frame from its own ground-truth box for comparison.
@@ -17,17 +17,16 @@ use mfos::estimator::{Context, Estimator, EstimatorOptions, Query, TrackOptions,
 use mfos::geometry::{rotation_error_deg, translation_error, ProxyKind};
 use mfos::model::{Checkpoint, Mfos};
 
-/// Frames of the 30 within 10 deg / 10 cm, the most frames lost, and how
+/// Frames of the 60 within 10 deg / 10 cm, the most frames lost, and how
 /// many fewer than from the frames' own ground-truth boxes tracking may get.
-/// Measured with the shipped weights (the average of stages 4 and 5): 9 of 30
-/// within, 0 lost, 6 from the frames' ground-truth boxes (stage 5 alone: 7, 0,
-/// 7): the model's accuracy on this object, not the tracking, is the limit.
-/// Still 9 / 0 / 6 with the default min_confidence 2.0 (0 re-detected), and
-/// 8 / 0 / 6 since the next box is the silhouette box (projected proxy box x
-/// 0.88) instead of the projected proxy box.
-const MIN_WITHIN: usize = 5;
-const MAX_LOST: usize = 3;
-const MAX_BELOW_GT_BOXES: usize = 2;
+/// Measured with the shipped weights (the average of stages 4 and 5) and the
+/// default options (silhouette next box): 17 of 60 within, 0 lost, 2
+/// re-detected, 16 from the frames' ground-truth boxes: the model's accuracy
+/// on this object, not the tracking, is the limit. (The 30-frame sequence
+/// used before, `views: 94`: 8 within, 0 lost, 6 from ground-truth boxes.)
+const MIN_WITHIN: usize = 12;
+const MAX_LOST: usize = 6;
+const MAX_BELOW_GT_BOXES: usize = 4;
 
 #[test]
 fn tracking_a_synthetic_sequence_from_the_first_box() {
@@ -36,7 +35,7 @@ fn tracking_a_synthetic_sequence_from_the_first_box() {
     let cfg = SynthConfig {
         seed: 8,
         objects: 1,
-        views: 94,
+        views: 124,
         refs: 64,
         width: 128,
         height: 128,
@@ -59,13 +58,13 @@ fn tracking_a_synthetic_sequence_from_the_first_box() {
         })
         .unwrap();
     let frames = object_views(&ds, "test", 1).unwrap();
-    assert_eq!(frames.len(), 30);
+    assert_eq!(frames.len(), 60);
     // The path is smooth: consecutive frames differ by a few degrees.
     let steps: Vec<f64> = frames.windows(2).map(|w| rotation_error_deg(&w[0].pose, &w[1].pose)).collect();
     assert!(steps.iter().all(|&d| d < 20.0), "frame-to-frame rotation: {steps:?}");
 
-    // The default options (min_confidence 2.0, re-detection on: none of the
-    // frames is lost, so none is detected again; see MAX_LOST).
+    // The default options (min_confidence 2.0, re-detection on: 2 weak
+    // frames are detected again and none ends lost; see MAX_LOST).
     let mut tracker = Tracker::new(&est, &refs, frames[0].bbox_obj, TrackOptions::default());
     let (mut within, mut lost, mut redetected, mut curve) = (0, 0, 0, Vec::new());
     for f in &frames {
