@@ -74,8 +74,8 @@ pub const DEFAULT_TAU_MIN: f32 = 1.2;
 /// read as BOP writes it. `weights_convert/calibrate_silhouette.py` computes
 /// it with the loader's edge convention (width + 1 px): 0.886 and 0.899, both
 /// sides pooled 0.893. 0.88 was kept: every figure was measured with it, and
-/// boxes off by up to 5 % cost about 1 point (demo/MODEL.md). How loose a capture's proxy (`object_box`)
-/// is around its object was not measured.
+/// boxes off by up to 5 % cost about 1 point (demo/MODEL.md). How loose a
+/// capture's proxy (`object_box`) is around its object was not measured.
 pub const DEFAULT_SILHOUETTE_SCALE: f64 = 0.88;
 
 /// The box a re-cropping round crops around ([`EstimatorOptions::recrop_rounds`]).
