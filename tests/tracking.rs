@@ -1,10 +1,11 @@
 //! Tracking (`mfos::estimator::Tracker`) with the shipped weights on a
 //! synthetic sequence: an object never trained on (rich style, seed 8; the
 //! training sets use seeds 100-600, the demo 7), 64 random reference views
-//! and 60 frames (the length) on one smooth camera path (`SynthConfig::sequence`), tracked
-//! from the first frame's ground-truth box only. The bounds come from the
-//! measurement printed by the test (see MIN_WITHIN), which also estimates
-//! every frame from its own ground-truth box for comparison.
+//! and 60 frames (the length) on one smooth camera path
+//! (`SynthConfig::sequence`), tracked from the first frame's ground-truth box
+//! only. The bounds come from the measurement printed by the test (see
+//! MIN_WITHIN), which also estimates every frame from its own ground-truth
+//! box for comparison.
 
 mod common;
 

@@ -26,14 +26,15 @@ from typing import Dict, List
 
 import numpy as np
 
+import train_data
+
 
 def projected_cuboid(k, R, t, mn, size):
     """x0, y0, x1, y1 (edge coordinates) of the 8 projected corners, or None.
 
     As `projected_proxy_rect` in src/geometry/crop.rs: pixel-centre
     projections + 0.5."""
-    signs = np.array([[sx, sy, sz] for sx in (0, 1) for sy in (0, 1) for sz in (0, 1)], np.float64)
-    corners = mn + signs * size
+    corners = train_data.proxy_corners(np.asarray(mn) + 0.5 * np.asarray(size), size)
     pc = corners @ np.asarray(R, np.float64).T + np.asarray(t, np.float64)
     if np.any(pc[:, 2] <= 0):
         return None

@@ -47,12 +47,14 @@ export interface RansacOptions {
   thresholdPx?: number; maxIterations?: number; confidence?: number; seed?: number;
   refineLm?: boolean; lmIterations?: number;
 }
+/** The Rust `RecropBox`: what a re-crop (or a detection's refinement) is cut around. */
+export type RecropBox = "proxy" | "footprint" | "silhouette" | "blend";
 /** The Rust `EstimatorOptions` in camelCase: any subset, the rest default (see
  *  `Estimator.defaultOptions()`); an unknown key is an error. */
 export interface EstimatorOptions {
   numRefs?: number; tauMin?: number; cropScale?: number; maxPoints?: number; minPoints?: number;
   ransac?: RansacOptions; seed?: number; queryBatch?: number;
-  recropRounds?: number; recropTolerance?: number; recropBox?: "proxy" | "footprint" | "silhouette" | "blend";
+  recropRounds?: number; recropTolerance?: number; recropBox?: RecropBox;
   silhouetteScale?: number;
   weightPrecision?: "auto" | "f32" | "f16"; memoryDilation?: number | null;
 }
@@ -87,7 +89,7 @@ export interface TrackedResult extends EstimateResult { box: number[]; lost: boo
  *  that suppresses one. */
 export interface DetectOptions {
   scales?: number[]; stride?: number; refine?: number; refineRounds?: number;
-  refineBox?: "proxy" | "footprint" | "silhouette" | "blend"; nmsIou?: number;
+  refineBox?: RecropBox; nmsIou?: number;
 }
 /** One detection of `detect`, best first: an estimate plus the detected box and its score. */
 export interface DetectedResult extends EstimateResult { box: number[]; score: number }
