@@ -39,7 +39,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -89,19 +89,39 @@ def stage_at(frac: float):
 # Batches
 # --------------------------------------------------------------------------
 
+# Query crops (not loose): side 1.1-1.4x the box's longer side, centre +-8 % of the side.
+CROP_JITTER = (1.1, 1.4, 0.08)
+
+
+def parse_jitter(v) -> Tuple[float, float, float]:
+    """`--crop-jitter` as "MIN,MAX,SHIFT" (or a 3-tuple) -> checked floats."""
+    parts = v.split(",") if isinstance(v, str) else list(v)
+    try:
+        lo, hi, sh = (float(x) for x in parts)
+    except (TypeError, ValueError):
+        raise ValueError(f"--crop-jitter wants MIN,MAX,SHIFT (three numbers), got {v!r}") from None
+    if not (0 < lo <= hi and 0 <= sh < 0.5):
+        raise ValueError(f"--crop-jitter {v!r}: need 0 < MIN <= MAX and 0 <= SHIFT < 0.5")
+    return lo, hi, sh
+
+
 class Sampler:
     """Builds training batches from in-memory views, with the inference crops
     for references and jittered crops for queries."""
 
     def __init__(self, objs: List[td.ObjectViews], n: int, seed: int,
-                 aug: Optional[augment.AugmentConfig] = None, p_loose: float = 0.0):
+                 aug: Optional[augment.AugmentConfig] = None, p_loose: float = 0.0,
+                 jitter: Tuple[float, float, float] = CROP_JITTER):
         """`aug`: phone-capture augmentation (queries: all ops; references:
         the photometric ones, their pointmap is the estimator's); `p_loose`:
-        share of queries cropped from a loose user box."""
+        share of queries cropped from a loose user box; `jitter`: the other
+        queries' crop (min and max side over the box's longer side, centre
+        shift as a share of the side)."""
         self.objs, self.n = objs, n
         self.rng = np.random.default_rng(seed)
         self.dirs = [o.view_dirs() for o in objs]
         self.aug, self.p_loose = aug, p_loose
+        self.jitter = parse_jitter(jitter)
         if aug is not None:
             self.ref_aug = dataclasses.replace(aug, p_distort=0.0, p_trunc=0.0)
 
@@ -114,9 +134,10 @@ class Sampler:
             cx = x + 0.5 * w + r.uniform(-0.15, 0.15) * side
             cy = y + 0.5 * h + r.uniform(-0.15, 0.15) * side
         else:
-            side = r.uniform(1.1, 1.4) * max(w, h)
-            cx = x + 0.5 * w + r.uniform(-0.08, 0.08) * side
-            cy = y + 0.5 * h + r.uniform(-0.08, 0.08) * side
+            lo, hi, sh = self.jitter
+            side = r.uniform(lo, hi) * max(w, h)
+            cx = x + 0.5 * w + r.uniform(-sh, sh) * side
+            cy = y + 0.5 * h + r.uniform(-sh, sh) * side
         return td.CropBox(cx - 0.5 * side, cy - 0.5 * side, side)
 
     def _aug(self, cfg):
@@ -549,6 +570,9 @@ def main(argv=None) -> int:
                     help="phone-capture augmentation (augment.py): its probabilities times this (0: off, 1: defaults)")
     ap.add_argument("--loose-box", type=float, default=0.0,
                     help="share of queries cropped from a loose user box (size 0.85-1.6x, centre +-15 %%)")
+    ap.add_argument("--crop-jitter", default=",".join(map(str, CROP_JITTER)),
+                    help="the other queries' crop: MIN,MAX,SHIFT (side MIN-MAX x the box's longer side, "
+                         "centre +-SHIFT x the side; default %(default)s)")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--max-minutes", type=float, default=0, help="stop (and save) after this wall time")
     ap.add_argument("--log-every", type=int, default=25)
@@ -563,6 +587,10 @@ def main(argv=None) -> int:
     ap.add_argument("--schedule-by-time", action="store_true",
                     help="curriculum and LR follow elapsed/--max-minutes instead of step/--steps")
     args = ap.parse_args(argv)
+    try:
+        args.crop_jitter = parse_jitter(args.crop_jitter)
+    except ValueError as e:
+        ap.error(str(e))
 
     global T_START
     t_start = T_START = time.time()
@@ -613,7 +641,7 @@ def main(argv=None) -> int:
     print(f"model: {nparam / 1e6:.2f}M parameters, config {cfg.to_json()}", flush=True)
 
     aug = augment.AugmentConfig.scaled(args.augment) if args.augment > 0 else None
-    sampler = Sampler(objs, cfg.img_size, args.seed, aug, args.loose_box)
+    sampler = Sampler(objs, cfg.img_size, args.seed, aug, args.loose_box, args.crop_jitter)
     step, best = 0, None
     if state:
         step, best = state["step"], state["best"]

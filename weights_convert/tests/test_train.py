@@ -97,6 +97,33 @@ def test_sampler_batches_are_inference_inputs():
     assert bt["r_img"][0, 0].tobytes() in refs
 
 
+def test_query_crop_follows_crop_jitter():
+    objs = td.load_bop(DEMO, splits=("train",))
+    x, y, w, h = objs[0].bbox[0]
+    # A fixed jitter gives exactly that crop: 1.5x the longer side, centred.
+    c = train.Sampler(objs, 32, seed=0, jitter=(1.5, 1.5, 0.0))._query_crop(objs[0], 0)
+    assert abs(c.side - 1.5 * max(w, h)) < 1e-9
+    assert abs(c.x0 + 0.5 * c.side - (x + 0.5 * w)) < 1e-9 and abs(c.y0 + 0.5 * c.side - (y + 0.5 * h)) < 1e-9
+    # A range: every side and shift inside it, and the draws spread over it.
+    sm = train.Sampler(objs, 32, seed=1, jitter="1.0,1.6,0.15")
+    sides, shifts = [], []
+    for _ in range(400):
+        c = sm._query_crop(objs[0], 0)
+        sides.append(c.side / max(w, h))
+        shifts.append((c.x0 + 0.5 * c.side - (x + 0.5 * w)) / c.side)
+    assert 1.0 <= min(sides) < 1.05 and 1.55 < max(sides) <= 1.6
+    assert -0.15 <= min(shifts) < -0.13 and 0.13 < max(shifts) <= 0.15
+    assert train.Sampler(objs, 32, seed=0).jitter == train.CROP_JITTER == (1.1, 1.4, 0.08)
+
+
+@pytest.mark.parametrize("bad", ["1.4,1.1,0.1", "1,2", "a,b,c", "1,2,0.6", "0,1,0"])
+def test_crop_jitter_rejects_bad_values(bad):
+    with pytest.raises(ValueError, match="crop-jitter"):
+        train.parse_jitter(bad)
+    with pytest.raises(SystemExit):
+        train.main(["--data", "x", "--run", "/tmp/unused", "--crop-jitter", bad])
+
+
 def test_nearest_ref_rotation_undoes_a_roll():
     base = np.linalg.qr(np.random.default_rng(2).normal(size=(3, 3)))[0]
     base *= np.sign(np.linalg.det(base))
