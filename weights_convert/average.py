@@ -1,11 +1,14 @@
 """Average the weights of training runs (same config, same lineage) into one
 f16 checkpoint the Rust side loads: `python weights_convert/average.py
-RUN_A/last.pt RUN_B/last.pt OUT.safetensors [--weights 0.5 0.5]`. The
-shipped demo model is the average of stage 4 and stage 5 (demo/MODEL.md)."""
+RUN_A/last.pt RUN_B/last.pt OUT.safetensors [--weights 0.5 0.5]`; an input
+may also be a full f16 `.safetensors` (e.g. the shipped file, whose run states
+are not kept). The shipped demo model is the average of stage 4 and stage 5
+(demo/MODEL.md)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -14,6 +17,21 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mfos_ref as ref  # noqa: E402
 import train  # noqa: E402
+
+
+def load_state(path: str) -> dict:
+    """A run's `.pt`, or a converted `.safetensors` as {"model", "config"}."""
+    if not path.endswith(".safetensors"):
+        return torch.load(path, map_location="cpu", weights_only=False)
+    from safetensors import safe_open
+    with safe_open(path, "pt") as f:
+        meta = f.metadata() or {}
+    if meta.get("mfos_contents", "full") != "full" or "mfos_config" not in meta:
+        raise SystemExit(f"average.py: {path} is not a full MFOS checkpoint (no mfos_config, or partial)")
+    cfg = ref.MfosConfig.from_dict(json.loads(meta["mfos_config"]))
+    model = ref.MFOS(cfg)
+    train.load_init(model, path)
+    return {"model": model.state_dict(), "config": cfg.to_dict()}
 
 
 def average(states, weights):
@@ -31,16 +49,16 @@ def average(states, weights):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("runs", nargs="+", help="run states (.pt from train.py), then the output .safetensors")
+    ap.add_argument("runs", nargs="+", help="run states (.pt from train.py) or full .safetensors, then the output .safetensors")
     ap.add_argument("--weights", type=float, nargs="+", help="one per run (default: equal)")
     a = ap.parse_args(argv)
     *runs, out = a.runs
     if len(runs) < 2 or not out.endswith(".safetensors"):
-        ap.error("give at least two .pt runs and an output .safetensors")
+        ap.error("give at least two runs (.pt or .safetensors) and an output .safetensors")
     w = a.weights or [1.0 / len(runs)] * len(runs)
     if len(w) != len(runs) or abs(sum(w) - 1.0) > 1e-6:
         ap.error("--weights: one per run, summing to 1")
-    states = [torch.load(r, map_location="cpu", weights_only=False) for r in runs]
+    states = [load_state(r) for r in runs]
     model = ref.MFOS(ref.MfosConfig.from_dict(states[-1]["config"]))
     model.load_state_dict(average(states, w))
     train.export_f16(model, Path(out))
