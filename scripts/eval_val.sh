@@ -24,40 +24,41 @@ export LP_NUM_THREADS=${LP_NUM_THREADS:-2}
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp/xdg-runtime-$(id -u)}
 mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"
 for w in "$@"; do [ -f "$w" ] || { echo "eval_val.sh: no weights file $w" >&2; exit 2; }; done
-for s in $SETS; do
-    case $s in
-        gt | loose | jit) need=$D/val ;;
-        photo) need=$D/val_photo ;;
-        cape) need=$D/real_val/mold_gold_cape/bop ;;
-        *) echo "eval_val.sh: unknown set $s (gt loose jit photo cape)" >&2; exit 2 ;;
+# One set's evaluate arguments (its data folder first) -> args.
+set_args() {
+    case $1 in
+        gt) args=("$D/val") ;;
+        loose) args=("$D/val" --jitter-box 0.7,1.5,0.25 --options '{"recrop_rounds": 2}') ;;
+        jit) args=("$D/val" --jitter-box 0.9,1.1,0.08) ;;
+        photo) args=("$D/val_photo") ;;
+        cape) args=("$D/real_val/mold_gold_cape/bop") ;;
+        *) echo "eval_val.sh: unknown set $1 (gt loose jit photo cape)" >&2; exit 2 ;;
     esac
-    [ -d "$need" ] || { echo "eval_val.sh: set $s needs $need" >&2; exit 2; }
+}
+for s in $SETS; do
+    set_args "$s"
+    [ -d "${args[0]}" ] || { echo "eval_val.sh: set $s needs ${args[0]}" >&2; exit 2; }
 done
 cargo build -q --release --example evaluate
 mkdir -p "$OUT"
+tags=()
 for w in "$@"; do
     tag=$(basename "$w" .safetensors)
+    tags+=("$tag")
     for s in $SETS; do
-        case $s in
-            gt) args=("$D/val") ;;
-            loose) args=("$D/val" --jitter-box 0.7,1.5,0.25 --options '{"recrop_rounds": 2}') ;;
-            jit) args=("$D/val" --jitter-box 0.9,1.1,0.08) ;;
-            photo) args=("$D/val_photo") ;;
-            cape) args=("$D/real_val/mold_gold_cape/bop") ;;
-        esac
+        set_args "$s"
         echo "== $tag $s"
         ./target/release/examples/evaluate "${args[@]}" --weights "$w" --k 16 --json "$OUT/${tag}_$s.json" \
             | grep -E '^\| \*\*mean' || true
     done
 done
-python3 - "$OUT" $SETS -- "$@" <<'EOF'
+python3 - "$OUT" $SETS -- "${tags[@]}" <<'EOF'
 import json, sys
 from pathlib import Path
 out = Path(sys.argv[1]); i = sys.argv.index("--")
-sets, weights = sys.argv[2:i], sys.argv[i + 1:]
+sets, tags = sys.argv[2:i], sys.argv[i + 1:]
 rows = ["| weights | " + " | ".join(sets) + " |", "|---|" + "---:|" * len(sets)]
-for w in weights:
-    tag = Path(w).name.removesuffix(".safetensors")
+for tag in tags:
     cells = []
     for s in sets:
         m = json.loads((out / f"{tag}_{s}.json").read_text())["summary"]["mean"]

@@ -8,7 +8,6 @@ are not kept). The shipped demo model is the average of stage 4 and stage 5
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -23,15 +22,8 @@ def load_state(path: str) -> dict:
     """A run's `.pt`, or a converted `.safetensors` as {"model", "config"}."""
     if not path.endswith(".safetensors"):
         return torch.load(path, map_location="cpu", weights_only=False)
-    from safetensors import safe_open
-    with safe_open(path, "pt") as f:
-        meta = f.metadata() or {}
-    if meta.get("mfos_contents", "full") != "full" or "mfos_config" not in meta:
-        raise SystemExit(f"average.py: {path} is not a full MFOS checkpoint (no mfos_config, or partial)")
-    cfg = ref.MfosConfig.from_dict(json.loads(meta["mfos_config"]))
-    model = ref.MFOS(cfg)
-    train.load_init(model, path)
-    return {"model": model.state_dict(), "config": cfg.to_dict()}
+    model = train.load_model(path)
+    return {"model": model.state_dict(), "config": model.cfg.to_dict()}
 
 
 def average(states, weights):

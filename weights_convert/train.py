@@ -477,6 +477,24 @@ def load_init(model: torch.nn.Module, path: str) -> dict:
     return state
 
 
+def load_model(path: str) -> ref.MFOS:
+    """An MFOS with its own config, in eval mode, from a run's `.pt` ("config",
+    "model") or a full converted `.safetensors` (its `mfos_config` metadata)."""
+    if not path.endswith(".safetensors"):
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        model = ref.MFOS(ref.MfosConfig.from_dict(state["config"]))
+        model.load_state_dict(state["model"])
+        return model.eval()
+    from safetensors import safe_open
+    with safe_open(path, framework="pt") as f:
+        meta = f.metadata() or {}
+    if meta.get("mfos_contents", "full") != "full" or "mfos_config" not in meta:
+        raise SystemExit(f"{path}: not a full MFOS checkpoint (no mfos_config metadata, or partial)")
+    model = ref.MFOS(ref.MfosConfig.from_json(meta["mfos_config"]))
+    load_init(model, path)
+    return model.eval()
+
+
 def adamw(named_params, lr: float, wd: float, no_decay=lambda name, p: p.dim() < 2):
     """AdamW (0.9, 0.95) with weight decay on the matrices only (`no_decay`
     picks the parameters without it: biases and norms by default)."""

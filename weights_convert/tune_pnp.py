@@ -25,23 +25,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import mfos_ref as ref  # noqa: E402
 import train  # noqa: E402
 import train_data as td  # noqa: E402
-
-
-def load_model(path: str) -> ref.MFOS:
-    if path.endswith(".safetensors"):
-        from safetensors import safe_open
-        with safe_open(path, framework="pt") as f:
-            cfg = ref.MfosConfig.from_json(f.metadata()["mfos_config"])
-            sd = {k: f.get_tensor(k).float() for k in f.keys()}
-    else:
-        st = torch.load(path, map_location="cpu", weights_only=False)
-        cfg, sd = ref.MfosConfig.from_dict(st["config"]), st["model"]
-    model = ref.MFOS(cfg)
-    model.load_state_dict(sd)
-    return model.eval()
 
 
 def network_maps(model, objs, k: int, max_queries: int):
@@ -65,7 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write the table as JSON")
     args = ap.parse_args(argv)
     torch.set_num_threads(2)
-    model = load_model(args.weights)
+    model = train.load_model(args.weights)
     objs = td.load_bop(args.val)
     maps = network_maps(model, objs, args.k, args.max_queries)
     rows = []

@@ -124,6 +124,19 @@ def test_crop_jitter_rejects_bad_values(bad):
         train.main(["--data", "x", "--run", "/tmp/unused", "--crop-jitter", bad])
 
 
+def test_load_model_reads_a_run_and_its_f16_export(tmp_path):
+    cfg = ref.MfosConfig(**train.PRESETS["tiny"])
+    torch.manual_seed(3)
+    m = ref.MFOS(cfg)
+    torch.save({"config": cfg.to_dict(), "model": m.state_dict()}, tmp_path / "run.pt")
+    train.export_f16(m, tmp_path / "run.safetensors")
+    a, b = train.load_model(str(tmp_path / "run.pt")), train.load_model(str(tmp_path / "run.safetensors"))
+    assert a.cfg == b.cfg == cfg and not a.training and not b.training
+    for k, v in m.state_dict().items():
+        assert torch.equal(a.state_dict()[k], v), k
+        assert torch.allclose(b.state_dict()[k].float(), v.float(), atol=2e-3, rtol=2e-3), k
+
+
 def test_nearest_ref_rotation_undoes_a_roll():
     base = np.linalg.qr(np.random.default_rng(2).normal(size=(3, 3)))[0]
     base *= np.sign(np.linalg.det(base))
