@@ -91,6 +91,11 @@ def stage_at(frac: float):
 
 # Query crops (not loose): side 1.1-1.4x the box's longer side, centre +-8 % of the side.
 CROP_JITTER = (1.1, 1.4, 0.08)
+# Zoomed-in query crops (`--zoom-in`): side 0.5-1.0x the box's longer side,
+# centre anywhere that keeps the crop inside the box (+-10 % of the side
+# beyond it), so the network sees part views with their true coordinates:
+# on a photo the object fills, every crop a detector tries is such a view.
+ZOOM_IN = (0.5, 1.0, 0.1)
 
 
 def parse_jitter(v) -> Tuple[float, float, float]:
@@ -105,22 +110,30 @@ def parse_jitter(v) -> Tuple[float, float, float]:
     return lo, hi, sh
 
 
+def check_shares(p_loose: float, p_zoom: float) -> None:
+    """The loose-box and zoom-in shares pick one query crop kind each."""
+    if not (0 <= p_loose and 0 <= p_zoom and p_loose + p_zoom <= 1):
+        raise ValueError(f"--loose-box {p_loose} and --zoom-in {p_zoom}: shares need 0 <= each and a sum <= 1")
+
+
 class Sampler:
     """Builds training batches from in-memory views, with the inference crops
     for references and jittered crops for queries."""
 
     def __init__(self, objs: List[td.ObjectViews], n: int, seed: int,
                  aug: Optional[augment.AugmentConfig] = None, p_loose: float = 0.0,
-                 jitter: Tuple[float, float, float] = CROP_JITTER):
+                 jitter: Tuple[float, float, float] = CROP_JITTER, p_zoom: float = 0.0):
         """`aug`: phone-capture augmentation (queries: all ops; references:
         the photometric ones, their pointmap is the estimator's); `p_loose`:
         share of queries cropped from a loose user box; `jitter`: the other
         queries' crop (min and max side over the box's longer side, centre
-        shift as a share of the side)."""
+        shift as a share of the side); `p_zoom`: share of queries cropped
+        inside the object (ZOOM_IN)."""
+        check_shares(p_loose, p_zoom)
         self.objs, self.n = objs, n
         self.rng = np.random.default_rng(seed)
         self.dirs = [o.view_dirs() for o in objs]
-        self.aug, self.p_loose = aug, p_loose
+        self.aug, self.p_loose, self.p_zoom = aug, p_loose, p_zoom
         self.jitter = parse_jitter(jitter)
         if aug is not None:
             self.ref_aug = dataclasses.replace(aug, p_distort=0.0, p_trunc=0.0)
@@ -128,11 +141,17 @@ class Sampler:
     def _query_crop(self, ov, v):
         r = self.rng
         x, y, w, h = ov.bbox[v]
-        if r.random() < self.p_loose:
+        u = r.random()  # one draw picks the kind: p_zoom = 0 draws as before
+        if u < self.p_loose:
             # A user's box: 0.85-1.6x the object, its centre off by up to 15 %.
             side = r.uniform(0.85, 1.6) * 1.2 * max(w, h)
             cx = x + 0.5 * w + r.uniform(-0.15, 0.15) * side
             cy = y + 0.5 * h + r.uniform(-0.15, 0.15) * side
+        elif u < self.p_loose + self.p_zoom:
+            lo, hi, sh = ZOOM_IN
+            side = r.uniform(lo, hi) * max(w, h)
+            cx = x + 0.5 * w + r.uniform(-0.5, 0.5) * max(w - side, 0.0) + r.uniform(-sh, sh) * side
+            cy = y + 0.5 * h + r.uniform(-0.5, 0.5) * max(h - side, 0.0) + r.uniform(-sh, sh) * side
         else:
             lo, hi, sh = self.jitter
             side = r.uniform(lo, hi) * max(w, h)
@@ -591,6 +610,9 @@ def main(argv=None) -> int:
     ap.add_argument("--crop-jitter", default=",".join(map(str, CROP_JITTER)),
                     help="the other queries' crop: MIN,MAX,SHIFT (side MIN-MAX x the box's longer side, "
                          "centre +-SHIFT x the side; default %(default)s)")
+    ap.add_argument("--zoom-in", type=float, default=0.0,
+                    help="share of queries cropped inside the object (side 0.5-1.0x its box, "
+                         "the crop inside the box): part views, as on photos the object fills")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--max-minutes", type=float, default=0, help="stop (and save) after this wall time")
     ap.add_argument("--log-every", type=int, default=25)
@@ -607,6 +629,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         args.crop_jitter = parse_jitter(args.crop_jitter)
+        check_shares(args.loose_box, args.zoom_in)
     except ValueError as e:
         ap.error(str(e))
 
@@ -659,7 +682,7 @@ def main(argv=None) -> int:
     print(f"model: {nparam / 1e6:.2f}M parameters, config {cfg.to_json()}", flush=True)
 
     aug = augment.AugmentConfig.scaled(args.augment) if args.augment > 0 else None
-    sampler = Sampler(objs, cfg.img_size, args.seed, aug, args.loose_box, args.crop_jitter)
+    sampler = Sampler(objs, cfg.img_size, args.seed, aug, args.loose_box, args.crop_jitter, args.zoom_in)
     step, best = 0, None
     if state:
         step, best = state["step"], state["best"]

@@ -116,6 +116,42 @@ def test_query_crop_follows_crop_jitter():
     assert train.Sampler(objs, 32, seed=0).jitter == train.CROP_JITTER == (1.1, 1.4, 0.08)
 
 
+def test_zoom_in_crops_stay_inside_the_object():
+    objs = td.load_bop(DEMO, splits=("train",))
+    x, y, w, h = objs[0].bbox[0]
+    lo, hi, sh = train.ZOOM_IN
+    sm = train.Sampler(objs, 32, seed=2, p_zoom=1.0)
+    sides = []
+    for _ in range(400):
+        c = sm._query_crop(objs[0], 0)
+        side = c.side
+        sides.append(side / max(w, h))
+        cx, cy = c.x0 + 0.5 * side, c.y0 + 0.5 * side
+        # The centre keeps the crop inside the box, up to the shift beyond it.
+        for centre, a, ext in ((cx, x, w), (cy, y, h)):
+            half = 0.5 * max(ext - side, 0.0)
+            assert abs(centre - (a + 0.5 * ext)) <= half + sh * side + 1e-9
+    assert lo <= min(sides) < lo + 0.02 and hi - 0.02 < max(sides) <= hi
+    # Mixed with loose boxes: each kind gets its share of the draws.
+    mix = train.Sampler(objs, 32, seed=3, p_loose=0.3, p_zoom=0.4)
+    kinds = [mix._query_crop(objs[0], 0).side / max(w, h) for _ in range(2000)]
+    small = np.mean([k <= hi for k in kinds])  # zoomed (the others are >= 1.02x)
+    assert 0.36 < small < 0.44, small
+    # Share 0 draws exactly the crops it drew before the option existed.
+    a, b = train.Sampler(objs, 32, seed=4, p_loose=0.3), train.Sampler(objs, 32, seed=4, p_loose=0.3, p_zoom=0.0)
+    for _ in range(50):
+        assert a._query_crop(objs[0], 0) == b._query_crop(objs[0], 0)
+
+
+@pytest.mark.parametrize("loose,zoom", [(0.6, 0.5), (0.0, -0.1), (0.0, 1.5)])
+def test_zoom_in_rejects_bad_shares(loose, zoom):
+    objs = td.load_bop(DEMO, splits=("train",))
+    with pytest.raises(ValueError, match="zoom-in"):
+        train.Sampler(objs, 32, seed=0, p_loose=loose, p_zoom=zoom)
+    with pytest.raises(SystemExit):
+        train.main(["--data", "x", "--run", "/tmp/unused", "--loose-box", str(loose), "--zoom-in", str(zoom)])
+
+
 @pytest.mark.parametrize("bad", ["1.4,1.1,0.1", "1,2", "a,b,c", "1,2,0.6", "0,1,0"])
 def test_crop_jitter_rejects_bad_values(bad):
     with pytest.raises(ValueError, match="crop-jitter"):
