@@ -110,10 +110,13 @@ def parse_jitter(v) -> Tuple[float, float, float]:
     return lo, hi, sh
 
 
-def check_shares(p_loose: float, p_zoom: float) -> None:
-    """The loose-box and zoom-in shares pick one query crop kind each."""
+def check_shares(p_loose: float, p_zoom: float, p_neg: float = 0.0) -> None:
+    """The loose-box and zoom-in shares pick one query crop kind each; the
+    negatives share is drawn apart from them (a slot of another object)."""
     if not (0 <= p_loose and 0 <= p_zoom and p_loose + p_zoom <= 1):
         raise ValueError(f"--loose-box {p_loose} and --zoom-in {p_zoom}: shares need 0 <= each and a sum <= 1")
+    if not 0 <= p_neg < 1:
+        raise ValueError(f"--negatives {p_neg}: the share must be in [0, 1)")
 
 
 class Sampler:
@@ -122,18 +125,23 @@ class Sampler:
 
     def __init__(self, objs: List[td.ObjectViews], n: int, seed: int,
                  aug: Optional[augment.AugmentConfig] = None, p_loose: float = 0.0,
-                 jitter: Tuple[float, float, float] = CROP_JITTER, p_zoom: float = 0.0):
+                 jitter: Tuple[float, float, float] = CROP_JITTER, p_zoom: float = 0.0,
+                 p_neg: float = 0.0):
         """`aug`: phone-capture augmentation (queries: all ops; references:
         the photometric ones, their pointmap is the estimator's); `p_loose`:
         share of queries cropped from a loose user box; `jitter`: the other
         queries' crop (min and max side over the box's longer side, centre
         shift as a share of the side); `p_zoom`: share of queries cropped
-        inside the object (ZOOM_IN)."""
-        check_shares(p_loose, p_zoom)
+        inside the object (ZOOM_IN); `p_neg`: share of query slots that show
+        another object of the pool (a crop of one of its views, cropped like
+        a query) with no target: every pixel is off the proxy (E = 1), so
+        the network learns low confidence on objects the references do not
+        show, the distractors a detector's candidates land on."""
+        check_shares(p_loose, p_zoom, p_neg)
         self.objs, self.n = objs, n
         self.rng = np.random.default_rng(seed)
         self.dirs = [o.view_dirs() for o in objs]
-        self.aug, self.p_loose, self.p_zoom = aug, p_loose, p_zoom
+        self.aug, self.p_loose, self.p_zoom, self.p_neg = aug, p_loose, p_zoom, p_neg
         self.jitter = parse_jitter(jitter)
         if aug is not None:
             self.ref_aug = dataclasses.replace(aug, p_distort=0.0, p_trunc=0.0)
@@ -158,6 +166,15 @@ class Sampler:
             cx = x + 0.5 * w + r.uniform(-sh, sh) * side
             cy = y + 0.5 * h + r.uniform(-sh, sh) * side
         return td.CropBox(cx - 0.5 * side, cy - 0.5 * side, side)
+
+    def _other(self, ov):
+        """A random pool object that is not `ov` (`FOLDER*N` repeats hold the
+        same object N times, so compare identity), or None after 8 tries."""
+        for _ in range(8):
+            o = self.objs[int(self.rng.integers(len(self.objs)))]
+            if o is not ov:
+                return o
+        return None
 
     def _aug(self, cfg):
         if cfg is None:
@@ -191,7 +208,14 @@ class Sampler:
                 img, pm, mask, _ = td.reference_input(ov, v, n, raug)
                 out["r_img"].append(img), out["r_pm"].append(pm), out["r_mask"].append(mask)
             for v in qv:
-                img, pm, mask, _ = td.query_input(ov, int(v), n, self._query_crop(ov, int(v)), qaug)
+                # Share 0 makes no draw, so the batches are those of before the option.
+                ov2 = self._other(ov) if self.p_neg > 0 and r.random() < self.p_neg else None
+                if ov2 is not None:
+                    v2 = int(r.integers(len(ov2.images)))
+                    img, pm, mask, _ = td.query_input(ov2, v2, n, self._query_crop(ov2, v2), qaug)
+                    pm, mask = np.zeros_like(pm), np.zeros_like(mask)
+                else:
+                    img, pm, mask, _ = td.query_input(ov, int(v), n, self._query_crop(ov, int(v)), qaug)
                 out["q_img"].append(img), out["q_pm"].append(pm), out["q_mask"].append(mask)
         res = {key: np.stack(val) for key, val in out.items()}
         for key, per in (("q", q), ("r", k)):
@@ -613,6 +637,9 @@ def main(argv=None) -> int:
     ap.add_argument("--zoom-in", type=float, default=0.0,
                     help="share of queries cropped inside the object (side 0.5-1.0x its box, "
                          "the crop inside the box): part views, as on photos the object fills")
+    ap.add_argument("--negatives", type=float, default=0.0,
+                    help="share of queries showing another object of the pool, every pixel off the proxy: "
+                         "low confidence on objects the references do not show (detection's distractors)")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--max-minutes", type=float, default=0, help="stop (and save) after this wall time")
     ap.add_argument("--log-every", type=int, default=25)
@@ -629,7 +656,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         args.crop_jitter = parse_jitter(args.crop_jitter)
-        check_shares(args.loose_box, args.zoom_in)
+        check_shares(args.loose_box, args.zoom_in, args.negatives)
     except ValueError as e:
         ap.error(str(e))
 
@@ -682,7 +709,8 @@ def main(argv=None) -> int:
     print(f"model: {nparam / 1e6:.2f}M parameters, config {cfg.to_json()}", flush=True)
 
     aug = augment.AugmentConfig.scaled(args.augment) if args.augment > 0 else None
-    sampler = Sampler(objs, cfg.img_size, args.seed, aug, args.loose_box, args.crop_jitter, args.zoom_in)
+    sampler = Sampler(objs, cfg.img_size, args.seed, aug, args.loose_box, args.crop_jitter, args.zoom_in,
+                      args.negatives)
     step, best = 0, None
     if state:
         step, best = state["step"], state["best"]

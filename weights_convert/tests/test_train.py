@@ -1,5 +1,6 @@
 """Training pipeline: inputs, batched forward == reference forward, smoke training."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -150,6 +151,45 @@ def test_zoom_in_rejects_bad_shares(loose, zoom):
         train.Sampler(objs, 32, seed=0, p_loose=loose, p_zoom=zoom)
     with pytest.raises(SystemExit):
         train.main(["--data", "x", "--run", "/tmp/unused", "--loose-box", str(loose), "--zoom-in", str(zoom)])
+
+
+def test_negatives_show_another_object_with_no_target():
+    a = td.load_bop(DEMO, splits=("train",))[0]
+    # A second object whose views are black like the crop padding: its crops are
+    # one value per channel, the demo object's have many.
+    b = dataclasses.replace(a, obj_id=2, images=np.zeros_like(a.images))
+    flat = lambda img: max(len(np.unique(img[c])) for c in range(3)) == 1
+    sm = train.Sampler([a, b], 32, seed=1, p_neg=0.4)
+    empty, slots = 0, 0
+    for _ in range(12):
+        bt = sm.batch(2, 3, 4, p_copy=0.0, p_near=0.0)
+        for i in range(2):
+            own_flat = flat(bt["r_img"][i, 0])  # the references show the batch item's object
+            for j in range(4):
+                slots += 1
+                if bt["q_mask"][i, j].any():
+                    assert flat(bt["q_img"][i, j]) == own_flat  # a positive shows its own object
+                else:
+                    empty += 1
+                    assert not bt["q_pm"][i, j].any()
+                    assert flat(bt["q_img"][i, j]) != own_flat  # a negative shows the other one
+    assert 0.25 < empty / slots < 0.55, empty / slots
+    # A folder repeated in the pool (FOLDER*N) is one object: never its own negative.
+    bt = train.Sampler([a, a, a], 32, seed=0, p_neg=0.9).batch(3, 3, 2, p_copy=0.0, p_near=0.0)
+    assert all(bt["q_mask"][i, j].any() for i in range(3) for j in range(2))
+    # Share 0 builds exactly the batches of before the option.
+    x = train.Sampler([a, b], 32, seed=5).batch(2, 3, 2, 0.5, 0.2)
+    y = train.Sampler([a, b], 32, seed=5, p_neg=0.0).batch(2, 3, 2, 0.5, 0.2)
+    assert all(np.array_equal(x[key], y[key]) for key in x)
+
+
+@pytest.mark.parametrize("bad", ["1.0", "-0.1"])
+def test_negatives_rejects_bad_shares(bad):
+    objs = td.load_bop(DEMO, splits=("train",))
+    with pytest.raises(ValueError, match="negatives"):
+        train.Sampler(objs, 32, seed=0, p_neg=float(bad))
+    with pytest.raises(SystemExit):
+        train.main(["--data", "x", "--run", "/tmp/unused", "--negatives", bad])
 
 
 @pytest.mark.parametrize("bad", ["1.4,1.1,0.1", "1,2", "a,b,c", "1,2,0.6", "0,1,0"])
