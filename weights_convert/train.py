@@ -138,6 +138,12 @@ class Sampler:
         the network learns low confidence on objects the references do not
         show, the distractors a detector's candidates land on."""
         check_shares(p_loose, p_zoom, p_neg)
+        distinct = len({id(o) for o in objs})
+        if p_neg > 0 and distinct < 2:
+            # Without a second object there is nothing to show as a negative:
+            # say so rather than train without any.
+            raise ValueError(f"--negatives {p_neg} needs at least two distinct objects in --data, "
+                             f"the pool has {distinct} ({len(objs)} entries; FOLDER*N repeats one object)")
         self.objs, self.n = objs, n
         self.rng = np.random.default_rng(seed)
         self.dirs = [o.view_dirs() for o in objs]
@@ -168,13 +174,11 @@ class Sampler:
         return td.CropBox(cx - 0.5 * side, cy - 0.5 * side, side)
 
     def _other(self, ov):
-        """A random pool object that is not `ov` (`FOLDER*N` repeats hold the
-        same object N times, so compare identity), or None after 8 tries."""
-        for _ in range(8):
-            o = self.objs[int(self.rng.integers(len(self.objs)))]
-            if o is not ov:
-                return o
-        return None
+        """A random pool entry that is not `ov` (`FOLDER*N` repeats hold the
+        same object N times, so compare identity; the constructor made sure
+        there is one)."""
+        others = [o for o in self.objs if o is not ov]
+        return others[int(self.rng.integers(len(others)))]
 
     def _aug(self, cfg):
         if cfg is None:
@@ -209,8 +213,8 @@ class Sampler:
                 out["r_img"].append(img), out["r_pm"].append(pm), out["r_mask"].append(mask)
             for v in qv:
                 # Share 0 makes no draw, so the batches are those of before the option.
-                ov2 = self._other(ov) if self.p_neg > 0 and r.random() < self.p_neg else None
-                if ov2 is not None:
+                if self.p_neg > 0 and r.random() < self.p_neg:
+                    ov2 = self._other(ov)
                     v2 = int(r.integers(len(ov2.images)))
                     img, pm, mask, _ = td.query_input(ov2, v2, n, self._query_crop(ov2, v2), qaug)
                     pm, mask = np.zeros_like(pm), np.zeros_like(mask)
@@ -709,8 +713,11 @@ def main(argv=None) -> int:
     print(f"model: {nparam / 1e6:.2f}M parameters, config {cfg.to_json()}", flush=True)
 
     aug = augment.AugmentConfig.scaled(args.augment) if args.augment > 0 else None
-    sampler = Sampler(objs, cfg.img_size, args.seed, aug, args.loose_box, args.crop_jitter, args.zoom_in,
-                      args.negatives)
+    try:
+        sampler = Sampler(objs, cfg.img_size, args.seed, aug, args.loose_box, args.crop_jitter, args.zoom_in,
+                          args.negatives)
+    except ValueError as e:
+        ap.error(str(e))
     step, best = 0, None
     if state:
         step, best = state["step"], state["best"]

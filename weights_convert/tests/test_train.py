@@ -174,9 +174,17 @@ def test_negatives_show_another_object_with_no_target():
                     assert not bt["q_pm"][i, j].any()
                     assert flat(bt["q_img"][i, j]) != own_flat  # a negative shows the other one
     assert 0.25 < empty / slots < 0.55, empty / slots
-    # A folder repeated in the pool (FOLDER*N) is one object: never its own negative.
-    bt = train.Sampler([a, a, a], 32, seed=0, p_neg=0.9).batch(3, 3, 2, p_copy=0.0, p_near=0.0)
-    assert all(bt["q_mask"][i, j].any() for i in range(3) for j in range(2))
+    # A folder repeated in the pool (FOLDER*N) is one object: never its own
+    # negative, and a pool of one object has none to give, which is an error.
+    bt = train.Sampler([a, a, b], 32, seed=0, p_neg=0.9).batch(6, 3, 2, p_copy=0.0, p_near=0.0)
+    for i in range(6):
+        own_flat = flat(bt["r_img"][i, 0])
+        for j in range(2):
+            if not bt["q_mask"][i, j].any():
+                assert flat(bt["q_img"][i, j]) != own_flat
+    with pytest.raises(ValueError, match=r"--negatives 0.9 needs at least two distinct objects in --data.*has 1 \(3 entries"):
+        train.Sampler([a, a, a], 32, seed=0, p_neg=0.9)
+    train.Sampler([a, a, a], 32, seed=0, p_neg=0.0)  # no negatives asked: one object is fine
     # Share 0 builds exactly the batches of before the option.
     x = train.Sampler([a, b], 32, seed=5).batch(2, 3, 2, 0.5, 0.2)
     y = train.Sampler([a, b], 32, seed=5, p_neg=0.0).batch(2, 3, 2, 0.5, 0.2)
@@ -235,6 +243,16 @@ def smoke_losses(args, run, label):
     losses = [r["loss"] for r in rows if "loss" in r]
     print(f"{label} losses:", [round(x, 3) for x in losses])
     return losses
+
+
+def test_negatives_on_a_one_object_pool_is_a_clear_error(tmp_path, capsys):
+    """The demo folder holds one object: `--negatives` stops before training, naming both options."""
+    run = tmp_path / "run"
+    with pytest.raises(SystemExit):
+        train.main(smoke_args(DEMO, run, save_every=30) + ["--negatives", "0.2"])
+    err = capsys.readouterr().err
+    assert "--negatives 0.2 needs at least two distinct objects in --data" in err, err
+    assert not (run / "last.pt").exists()
 
 
 def test_smoke_training_loss_decreases(tmp_path):
