@@ -66,6 +66,12 @@ struct Args {
     #[arg(long, value_name = "JSON", num_args = 0..=1, default_missing_value = "{}",
           conflicts_with_all = ["boxes", "jitter_box", "compare"])]
     detect: Option<String>,
+    /// With --detect: keep every detection candidate of every query in the
+    /// --json report (box, IoU with bbox_obj, score and the features of
+    /// `CandidateFeatures`; about 50 kB a query), to tune the detector on
+    /// (weights_convert/fit_detect_score.py).
+    #[arg(long, requires = "detect")]
+    detect_candidates: bool,
     /// Network weights.
     #[arg(long, conflicts_with = "oracle")]
     weights: Option<PathBuf>,
@@ -157,6 +163,14 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// The detection candidates stay in the report only with --detect-candidates.
+fn keep_candidates(mut r: EvalReport, a: &Args) -> EvalReport {
+    if !a.detect_candidates {
+        r.records.iter_mut().for_each(|q| q.candidates.clear());
+    }
+    r
 }
 
 fn run(a: &Args) -> AnyResult<()> {
@@ -284,13 +298,13 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
             } else {
                 Journal::create(&path, &cfg, shard)?
             };
-            let r = run_method_journaled(&cfg, method, shard, Some(&mut journal))?;
+            let r = keep_candidates(run_method_journaled(&cfg, method, shard, Some(&mut journal))?, a);
             // Saved before the journal goes, so one of the two always holds the work.
             r.save(json)?;
             journal.finish()?;
             r
         }
-        None => run_method(&cfg, method, shard)?,
+        None => keep_candidates(run_method(&cfg, method, shard)?, a),
     };
     if a.compare {
         let mut rows = vec![("network".to_string(), report.summary.mean.clone())];

@@ -236,8 +236,31 @@ fn detection_finds_the_demo_object_without_a_box() {
     for (i, v) in object_views(&ds, "test", 1).unwrap().iter().enumerate() {
         let img = load_rgb(&v.rgb_path).unwrap();
         let n = candidate_boxes(img.width(), img.height(), &opts, est.options().crop_scale).len();
-        let found = pollster::block_on(est.detect(&refs, &img, v.k, &opts)).unwrap();
+        let report = pollster::block_on(est.detect_report(&refs, &img, v.k, &opts)).unwrap();
+        let found = &report.detections;
         let best = found.first().unwrap_or_else(|| panic!("query {i}: nothing detected"));
+        // Every grid box is a scored candidate; the refined ones are the detections.
+        assert_eq!(report.candidates.len(), n, "query {i}");
+        assert_eq!(report.refined.len(), found.len(), "query {i}");
+        for (c, d) in report.refined.iter().zip(found) {
+            assert!(c.bbox == d.bbox && c.score == d.score && c.target == Some(d.bbox), "query {i}");
+        }
+        for c in report.candidates.iter().chain(&report.refined) {
+            let f = &c.features;
+            // The score is its two features' product; every feature in its range.
+            assert!((c.score - f.kept * f.inliers).abs() < 1e-12, "query {i}: {c:?}");
+            assert!((0.0..=1.0).contains(&f.colour) && f.scale > 0.0 && f.spread >= 0.0, "query {i}: {c:?}");
+            assert_eq!(c.target.is_some(), f.fit > 0.0, "query {i}: {c:?}");
+        }
+        // The object's own crop looks more like the references than the
+        // average grid box does (the demo queries have a plain background).
+        let mean_colour =
+            report.candidates.iter().map(|c| c.features.colour).sum::<f64>() / report.candidates.len() as f64;
+        assert!(
+            report.refined[0].features.colour > mean_colour,
+            "query {i}: colour {:?} vs {mean_colour}",
+            report.refined[0].features
+        );
         let gt = v.bbox_obj.unwrap();
         let iou = box_iou(&best.bbox, &gt);
         let err = best.estimate.pose().map_or(f64::INFINITY, |p| rotation_error_deg(&v.pose, p));
@@ -317,4 +340,51 @@ fn tracker_without_a_box_detects_the_first_frame() {
         assert!(box_iou(&second.bbox, &gt) >= 0.5, "query {i}: tracked box");
         assert!(err(&second.estimate) < 30.0, "query {i}: frame 1's pose");
     }
+}
+
+/// An evaluation with detection keeps every candidate of a query in its
+/// record: one per grid box and one per refined candidate, each with its IoU
+/// with `bbox_obj`, and the best refined one is the detection the record
+/// reports (`detect_iou`, the same pose).
+#[test]
+fn detection_records_keep_every_candidate() {
+    use mfos::estimator::eval::{evaluate, BoxSource, EvalConfig, SplitMode};
+    use mfos::estimator::{box_iou, candidate_boxes, DetectOptions};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
+    let weights = root.join("mfos_demo.safetensors");
+    let ckpt = Checkpoint::from_file(&weights).unwrap_or_else(|e| panic!("{e}"));
+    let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
+    let split = SplitMode::Splits { references: "train".into(), queries: "test".into() };
+    let opts = DetectOptions { scales: vec![0.9, 0.6], refine: 3, ..DetectOptions::default() };
+    let cfg = EvalConfig {
+        max_queries: Some(1),
+        boxes: BoxSource::Detect(opts.clone()),
+        ..EvalConfig::for_estimator(&root, split, weights.to_string_lossy(), &est)
+    };
+    let r = pollster::block_on(evaluate(&cfg, Some(&est), None, |_, _| {})).unwrap_or_else(|e| panic!("{e}"));
+    let q = &r.records[0];
+    let views = object_views(&BopDataset::open(&root).unwrap(), "test", 1).unwrap();
+    let v = views.iter().find(|v| v.scene_id == q.scene_id && v.im_id == q.im_id).unwrap();
+    let (gt, img) = (v.bbox_obj.unwrap(), load_rgb(&v.rgb_path).unwrap());
+    let grid = candidate_boxes(img.width(), img.height(), &opts, est.options().crop_scale);
+    let (first, refined): (Vec<_>, Vec<_>) = q.candidates.iter().partition(|c| !c.refined);
+    eprintln!(
+        "demo query 0: {} grid candidates (best IoU {:.2}), {} refined (IoUs {:.2?}), detect_iou {:.2?}",
+        first.len(),
+        first.iter().filter_map(|c| c.iou).fold(0.0, f64::max),
+        refined.len(),
+        refined.iter().map(|c| c.iou.unwrap()).collect::<Vec<_>>(),
+        q.detect_iou
+    );
+    assert_eq!(first.len(), grid.len());
+    assert!(!refined.is_empty() && refined.len() <= 3);
+    for (c, b) in first.iter().zip(&grid) {
+        assert_eq!(c.bbox, *b);
+        assert!((c.iou.unwrap() - box_iou(b, &gt)).abs() < 1e-12);
+        assert_eq!(c.target_iou.is_some(), c.features.fit > 0.0);
+    }
+    // Best first: the record's box and IoU are the first refined candidate's.
+    assert!(refined.windows(2).all(|w| w[0].score >= w[1].score));
+    assert_eq!(q.bbox, Some(refined[0].bbox));
+    assert_eq!(q.detect_iou, refined[0].iou);
 }

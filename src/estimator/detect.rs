@@ -9,7 +9,10 @@
 //! share of RANSAC inliers among its sampled points. The best few
 //! (non-overlapping) candidates are then re-cropped around the object's box
 //! estimated from their maps and pose ([`RecropBox::Blend`]) and scored
-//! again, and the best one is the detection.
+//! again, and the best one is the detection. [`Estimator::detect_report`]
+//! also returns every candidate with the [`CandidateFeatures`] a score could
+//! use (`evaluate --detect-candidates` keeps them; demo/MODEL.md has what
+//! they were measured to separate).
 //!
 //! Cost: one decoder pass per candidate (the default grid has 78 on a square
 //! image, 103 on 4:3; 44 % and 61 % of them at the smallest scale) plus at
@@ -94,6 +97,108 @@ pub struct Detection {
     pub estimate: Estimate,
 }
 
+/// What one candidate crop's estimate says about it: the inputs a candidate
+/// score can use (the default score is `kept * inliers`). Kept in the
+/// evaluation records (`QueryRecord::candidates`) to tune detection on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct CandidateFeatures {
+    /// Share of the crop's pixels above `tau_min`.
+    pub kept: f64,
+    /// RANSAC inliers over the sampled points.
+    pub inliers: f64,
+    /// Mean confidence of the kept pixels (0 without a pose).
+    pub confidence: f64,
+    /// The crop's box side (crop side / `crop_scale`) over the image's shorter side.
+    pub scale: f64,
+    /// Longer side of the object box the estimate points at (`refine_box`)
+    /// over the crop's box side; 0 without one.
+    pub fit: f64,
+    /// Distance between that box's centre and the crop's centre, over the crop's box side.
+    pub shift: f64,
+    /// Spread of the predicted proxy coordinates over the kept pixels: the
+    /// product of the per-axis 5th-95th percentile ranges (0 without a pose).
+    pub spread: f64,
+    /// Bhattacharyya similarity (0..1) of the RGB histograms (8 levels per
+    /// channel) of the central half of the crop's box and of the references' crops.
+    pub colour: f64,
+}
+
+/// A scored candidate: the box it was cropped around, or for a refined one
+/// the box it reports; `score` is its [`detection_score`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Candidate {
+    pub bbox: [f64; 4],
+    /// The object box its estimate points at (`refine_box`, what a
+    /// refinement round would crop around next); `None` without a pose.
+    pub target: Option<[f64; 4]>,
+    pub score: f64,
+    pub features: CandidateFeatures,
+}
+
+/// Everything one detection measured: the detections (as [`Estimator::detect`]
+/// returns them), every first-stage candidate and the refined ones.
+#[derive(Clone, Debug)]
+pub struct DetectReport {
+    pub detections: Vec<Detection>,
+    /// One per grid box, in [`candidate_boxes`] order.
+    pub candidates: Vec<Candidate>,
+    /// One per refined candidate, in the order of `detections`.
+    pub refined: Vec<Candidate>,
+}
+
+const HIST_LEVELS: usize = 8;
+
+/// Adds to `hist` the RGB histogram counts (`HIST_LEVELS` per channel) of the
+/// pixels of `img` inside the square of side `side` centred on (cx, cy),
+/// clipped to the image.
+fn colour_histogram(img: &RgbImage, cx: f64, cy: f64, side: f64, hist: &mut [f64]) {
+    let (w, h) = (img.width() as f64, img.height() as f64);
+    let x0 = (cx - 0.5 * side).max(0.0).floor() as u32;
+    let y0 = (cy - 0.5 * side).max(0.0).floor() as u32;
+    let x1 = (cx + 0.5 * side).min(w).ceil() as u32;
+    let y1 = (cy + 0.5 * side).min(h).ceil() as u32;
+    let bin = |v: u8| v as usize * HIST_LEVELS / 256;
+    for y in y0..y1.min(img.height()) {
+        for x in x0..x1.min(img.width()) {
+            let p = img.get_pixel(x, y).0;
+            hist[(bin(p[0]) * HIST_LEVELS + bin(p[1])) * HIST_LEVELS + bin(p[2])] += 1.0;
+        }
+    }
+}
+
+fn normalized(mut hist: Vec<f64>) -> Vec<f64> {
+    let total: f64 = hist.iter().sum();
+    if total > 0.0 {
+        hist.iter_mut().for_each(|v| *v /= total);
+    }
+    hist
+}
+
+/// Bhattacharyya similarity of two normalized histograms (1: the same).
+fn bhattacharyya(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x * y).sqrt()).sum::<f64>().min(1.0)
+}
+
+/// The references' pooled histogram: the central half of each crop's box.
+fn reference_histogram(refs: &EncodedReferences, crop_scale: f64) -> Vec<f64> {
+    let mut hist = vec![0.0; HIST_LEVELS.pow(3)];
+    for v in &refs.views {
+        let n = v.image.width() as f64;
+        colour_histogram(&v.image, 0.5 * n, 0.5 * n, 0.5 * n / crop_scale, &mut hist);
+    }
+    normalized(hist)
+}
+
+/// 5th to 95th percentile range of `v` (sorted in place); 0 when empty.
+fn percentile_range(v: &mut [f32]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize] as f64;
+    at(0.95) - at(0.05)
+}
+
 /// Square candidate boxes (x, y, w, h) whose estimator crop (`crop_scale` x
 /// the box) is one grid cell: per scale, crops of side `scale * min(W, H)`
 /// stepped by `stride` of the side, spread evenly to cover the image edge to
@@ -125,16 +230,63 @@ pub fn box_iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
     rect_iou(rect(a), rect(b))
 }
 
-/// A candidate's score: confident share of the crop x inlier share; 0 without a pose.
-pub fn detection_score(e: &Estimate) -> f64 {
-    let (Ok(p), Some(c)) = (&e.result, e.crop) else { return 0.0 };
+/// (confident share of the crop, inlier share of the sampled points), each
+/// at most 1; `None` without a pose.
+fn shares(e: &Estimate) -> Option<(f64, f64)> {
+    let (Ok(p), Some(c)) = (&e.result, e.crop) else { return None };
     let crop_px = (c.size * c.size).max(1) as f64;
     let kept = p.kept_pixels as f64 / crop_px;
     let inl = if p.sampled_points > 0 { p.inliers as f64 / p.sampled_points as f64 } else { 0.0 };
-    kept.min(1.0) * inl.min(1.0)
+    Some((kept.min(1.0), inl.min(1.0)))
+}
+
+/// A candidate's score: confident share of the crop x inlier share; 0 without a pose.
+pub fn detection_score(e: &Estimate) -> f64 {
+    shares(e).map_or(0.0, |(kept, inl)| kept * inl)
 }
 
 impl Estimator {
+    /// The [`CandidateFeatures`] of an estimate of `image` (`ref_hist`: [`reference_histogram`]).
+    fn candidate_features(
+        &self,
+        refs: &EncodedReferences,
+        image: &RgbImage,
+        k: &Intrinsics,
+        e: &Estimate,
+        refine_box: RecropBox,
+        ref_hist: &[f64],
+    ) -> CandidateFeatures {
+        let Some(c) = e.crop else { return CandidateFeatures::default() };
+        let side = c.crop.side / self.options().crop_scale;
+        let (cx, cy) = (c.crop.x0 + 0.5 * c.crop.side, c.crop.y0 + 0.5 * c.crop.side);
+        let mut hist = vec![0.0; HIST_LEVELS.pow(3)];
+        colour_histogram(image, cx, cy, 0.5 * side, &mut hist);
+        let hist = normalized(hist);
+        let mut f = CandidateFeatures {
+            scale: side / image.width().min(image.height()).max(1) as f64,
+            colour: bhattacharyya(&hist, ref_hist),
+            ..CandidateFeatures::default()
+        };
+        if let (Some((kept, inl)), Ok(p)) = (shares(e), &e.result) {
+            (f.kept, f.inliers, f.confidence) = (kept, inl, p.mean_confidence);
+        }
+        if let Some(b) = self.next_box(refs, k, e, refine_box) {
+            f.fit = b[2].max(b[3]) / side;
+            f.shift = (b[0] + 0.5 * b[2] - cx).hypot(b[1] + 0.5 * b[3] - cy) / side;
+        }
+        if let (Some(m), Ok(_)) = (&e.maps, &e.result) {
+            let n2 = m.size * m.size;
+            let tau = self.options().tau_min;
+            let kept: Vec<usize> = (0..n2.min(m.conf.len())).filter(|&i| m.conf[i] > tau).collect();
+            if m.coords.len() == 3 * n2 && !kept.is_empty() {
+                f.spread = (0..3)
+                    .map(|a| percentile_range(&mut kept.iter().map(|&i| m.coords[a * n2 + i]).collect::<Vec<_>>()))
+                    .product();
+            }
+        }
+        f
+    }
+
     /// Find the object of `refs` in `image` without a box: the ranked
     /// detections (at most `opts.refine`, best first; empty when no candidate
     /// gives a pose). The best one's estimate is the pose.
@@ -145,6 +297,18 @@ impl Estimator {
         k: Intrinsics,
         opts: &DetectOptions,
     ) -> Result<Vec<Detection>> {
+        Ok(self.detect_report(refs, image, k, opts).await?.detections)
+    }
+
+    /// [`detect`](Self::detect) with every candidate's score and
+    /// [`CandidateFeatures`] (the evaluation keeps them to tune detection on).
+    pub async fn detect_report(
+        &self,
+        refs: &EncodedReferences,
+        image: &RgbImage,
+        k: Intrinsics,
+        opts: &DetectOptions,
+    ) -> Result<DetectReport> {
         opts.validate()?;
         if image.width() == 0 || image.height() == 0 {
             return Err(input_error("detect image", "the image is empty"));
@@ -168,16 +332,33 @@ impl Estimator {
         let refine_q: Vec<Query<'_>> = keep.iter().map(|&i| queries[i]).collect();
         let mut refined: Vec<Estimate> = keep.iter().map(|&i| first[i].clone()).collect();
         self.recrop(refs, &refine_q, &mut refined, opts.refine_rounds, opts.refine_box).await?;
-        let mut out: Vec<Detection> = refined
+        let ref_hist = reference_histogram(refs, self.options().crop_scale);
+        let features = |e: &Estimate| self.candidate_features(refs, image, &k, e, opts.refine_box, &ref_hist);
+        let candidates: Vec<Candidate> = boxes
+            .iter()
+            .zip(&first)
+            .zip(&scores)
+            .map(|((&bbox, e), &score)| Candidate {
+                bbox,
+                target: self.next_box(refs, &k, e, opts.refine_box),
+                score,
+                features: features(e),
+            })
+            .collect();
+        let mut out: Vec<(Detection, Candidate)> = refined
             .into_iter()
             .zip(&keep)
             .map(|(estimate, &i)| {
-                let bbox = self.next_box(refs, &k, &estimate, opts.refine_box).unwrap_or(boxes[i]);
-                Detection { bbox, score: detection_score(&estimate), estimate }
+                let target = self.next_box(refs, &k, &estimate, opts.refine_box);
+                let bbox = target.unwrap_or(boxes[i]);
+                let score = detection_score(&estimate);
+                let cand = Candidate { bbox, target, score, features: features(&estimate) };
+                (Detection { bbox, score, estimate }, cand)
             })
             .collect();
-        out.sort_by(|a, b| b.score.total_cmp(&a.score));
-        Ok(out)
+        out.sort_by(|a, b| b.0.score.total_cmp(&a.0.score));
+        let (detections, refined) = out.into_iter().unzip();
+        Ok(DetectReport { detections, candidates, refined })
     }
 }
 
@@ -207,6 +388,28 @@ mod tests {
         let small = 0.27 * 480.0 / 1.2;
         assert!(c.iter().any(|b| (b[2] - small).abs() < 1e-9 && b[0] < 20.0 && b[1] < 20.0));
         assert!(c.iter().any(|b| (b[2] - small).abs() < 1e-9 && b[0] + b[2] > 620.0 && b[1] + b[3] > 460.0));
+    }
+
+    #[test]
+    fn colour_histograms_and_percentile_ranges() {
+        // Left half red, right half blue: the box over the left half sees only red.
+        let img =
+            RgbImage::from_fn(40, 20, |x, _| if x < 20 { image::Rgb([250, 0, 0]) } else { image::Rgb([0, 0, 250]) });
+        let mut h = vec![0.0; HIST_LEVELS.pow(3)];
+        colour_histogram(&img, 10.0, 10.0, 20.0, &mut h);
+        let red = (7 * HIST_LEVELS) * HIST_LEVELS;
+        assert_eq!(h[red], 400.0);
+        assert_eq!(h.iter().sum::<f64>(), 400.0);
+        // Clipped to the image: a box hanging over the right edge counts the blue pixels inside.
+        let mut b = vec![0.0; HIST_LEVELS.pow(3)];
+        colour_histogram(&img, 40.0, 10.0, 20.0, &mut b);
+        assert_eq!(b[7], 200.0);
+        assert_eq!(b.iter().sum::<f64>(), 200.0);
+        let (h, b) = (normalized(h), normalized(b));
+        assert!((bhattacharyya(&h, &h) - 1.0).abs() < 1e-12 && bhattacharyya(&h, &b) == 0.0);
+        let mut v: Vec<f32> = (0..101).rev().map(|i| i as f32 / 100.0).collect();
+        assert!((percentile_range(&mut v) - 0.9).abs() < 1e-6);
+        assert_eq!(percentile_range(&mut []), 0.0);
     }
 
     #[test]

@@ -80,7 +80,9 @@ use std::path::Path;
 
 use image::RgbImage;
 
-pub use detect::{box_iou, candidate_boxes, detection_score, DetectOptions, Detection};
+pub use detect::{
+    box_iou, candidate_boxes, detection_score, Candidate, CandidateFeatures, DetectOptions, DetectReport, Detection,
+};
 pub use error::{Context, EstimatorError, NoPose, Result};
 pub use options::{EstimatorOptions, RecropBox, DEFAULT_SILHOUETTE_SCALE, DEFAULT_TAU_MIN};
 pub use oracle::{estimate_oracle, oracle_maps, ORACLE_CONFIDENCE};

@@ -374,11 +374,24 @@ pub async fn evaluate_journaled(
                 .collect();
             // Detection: the detected box replaces the ground truth one.
             let mut detected: Vec<Option<[f64; 4]>> = vec![None; chunk.len()];
+            let mut cand_records: Vec<Vec<CandidateRecord>> = vec![Vec::new(); chunk.len()];
             let estimates: Vec<Estimate> = match (&refs, estimator, &cfg.boxes) {
                 (Some(r), Some(e), BoxSource::Detect(o)) => {
                     let mut out = Vec::with_capacity(queries.len());
                     for (&i, q) in with_box.iter().zip(&queries) {
-                        let best = e.detect(r, q.image, q.k, o).await?.into_iter().next();
+                        let report = e.detect_report(r, q.image, q.k, o).await?;
+                        let gt = chunk[i].1.bbox_obj;
+                        let rec = |refined: bool, c: &crate::estimator::Candidate| CandidateRecord {
+                            refined,
+                            bbox: c.bbox,
+                            iou: gt.map(|g| crate::estimator::box_iou(&c.bbox, &g)),
+                            target_iou: gt.zip(c.target).map(|(g, t)| crate::estimator::box_iou(&t, &g)),
+                            score: c.score,
+                            features: c.features,
+                        };
+                        cand_records[i] = report.candidates.iter().map(|c| rec(false, c)).collect();
+                        cand_records[i].extend(report.refined.iter().map(|c| rec(true, c)));
+                        let best = report.detections.into_iter().next();
                         out.push(match best {
                             Some(d) => {
                                 detected[i] = Some(d.bbox);
@@ -412,9 +425,13 @@ pub async fn evaluate_journaled(
                 let rec = match (&by_slot[slot], detected[slot]) {
                     (Some(e), Some(d)) => QueryRecord {
                         detect_iou: v.bbox_obj.map(|g| crate::estimator::box_iou(&d, &g)),
+                        candidates: std::mem::take(&mut cand_records[slot]),
                         ..record(*j, v, p.obj_id, Some(d), e, &model)?
                     },
-                    (Some(e), None) => record(*j, v, p.obj_id, boxes[slot], e, &model)?,
+                    (Some(e), None) => QueryRecord {
+                        candidates: std::mem::take(&mut cand_records[slot]),
+                        ..record(*j, v, p.obj_id, boxes[slot], e, &model)?
+                    },
                     (None, _) => no_box_record(*j, v, p.obj_id, &cfg.boxes),
                 };
                 if let Some(jn) = journal.as_deref_mut() {

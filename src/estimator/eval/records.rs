@@ -134,10 +134,28 @@ pub struct QueryRecord {
     /// `bbox_obj`; `None` otherwise or when nothing was detected.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detect_iou: Option<f64>,
+    /// With detection: every first-stage candidate, then the refined ones
+    /// (`refined: true`), with their IoU with `bbox_obj`, score and
+    /// features (to tune the detector on).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub candidates: Vec<CandidateRecord>,
     pub crop_ms: f64,
     pub network_ms: f64,
     pub pnp_ms: f64,
     pub total_ms: f64,
+}
+
+/// One detection candidate of a query ([`crate::estimator::Candidate`] with its IoU).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CandidateRecord {
+    pub refined: bool,
+    pub bbox: [f64; 4],
+    /// IoU of `bbox` with `bbox_obj` (`None` without one).
+    pub iou: Option<f64>,
+    /// IoU of the box its estimate points at (`Candidate::target`) with `bbox_obj`.
+    pub target_iou: Option<f64>,
+    pub score: f64,
+    pub features: crate::estimator::CandidateFeatures,
 }
 
 impl QueryRecord {
@@ -162,6 +180,7 @@ impl QueryRecord {
             mean_confidence: None,
             recrops: 0,
             detect_iou: None,
+            candidates: Vec::new(),
             crop_ms: 0.0,
             network_ms: 0.0,
             pnp_ms: 0.0,

@@ -1,0 +1,140 @@
+#!/usr/bin/env python3
+"""Fit a candidate score for detection from `evaluate --detect` records.
+
+`evaluate --detect '{}' --json R.json` keeps every first-stage candidate of
+every query with its features (`CandidateFeatures` in
+src/estimator/detect.rs) and the IoU with `bbox_obj` of the box its estimate
+points at (`target_iou`). This script fits a logistic regression of
+"the estimate points at the object" (target IoU >= 0.5) on those features,
+on records of a *training* scatter set, and compares, on other records
+(validation), how often the object is among the candidates the detector
+would refine (the best `--refine` after suppression on the grid boxes)
+under the default score (kept share x inlier share) and under the fitted one.
+
+    python weights_convert/fit_detect_score.py --fit train.s0.json train.s1.json \\
+        --check val.s0.json val.s1.json
+"""
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+NAMES = ["kept", "inliers", "confidence", "scale", "fit", "shift", "spread", "colour"]
+
+
+def load(paths):
+    """Per query: (first-stage candidates, refined candidates, detect_iou)."""
+    out = []
+    for p in paths:
+        text = Path(p).read_text()
+        if p.endswith(".jsonl"):
+            recs = [json.loads(x)["record"] for x in text.splitlines() if '"record"' in x]
+        else:
+            recs = json.loads(text)["records"]
+        for r in recs:
+            c = r.get("candidates") or []
+            if c:
+                out.append(([x for x in c if not x["refined"]], [x for x in c if x["refined"]], r.get("detect_iou")))
+    return out
+
+
+def design(cands):
+    """Feature matrix: the raw features, the default score, log fit (0 without a pose)."""
+    rows = []
+    for c in cands:
+        f = c["features"]
+        fit = math.log(f["fit"]) if f["fit"] > 0 else 0.0
+        rows.append([f[n] for n in NAMES] + [f["kept"] * f["inliers"], fit, float(f["fit"] > 0)])
+    return np.array(rows, dtype=np.float64)
+
+
+def fit_logistic(x, y, l2=1e-2, iters=200):
+    """Newton's method on the L2-regularized logistic loss; x standardized inside."""
+    mu, sd = x.mean(0), x.std(0) + 1e-9
+    z = np.hstack([(x - mu) / sd, np.ones((len(x), 1))])
+    w = np.zeros(z.shape[1])
+    for _ in range(iters):
+        p = 1 / (1 + np.exp(-z @ w))
+        g = z.T @ (p - y) / len(y) + l2 * np.r_[w[:-1], 0]
+        h = (z * (p * (1 - p))[:, None]).T @ z / len(y) + l2 * np.diag(np.r_[np.ones(len(w) - 1), 0])
+        step = np.linalg.solve(h, g)
+        w -= step
+        if np.abs(step).max() < 1e-8:
+            break
+    return mu, sd, w
+
+
+def score_with(model):
+    mu, sd, w = model
+    return lambda x: np.hstack([(x - mu) / sd, np.ones((len(x), 1))]) @ w
+
+
+def iou(a, b):
+    ax1, ay1, bx1, by1 = a[0] + a[2], a[1] + a[3], b[0] + b[2], b[1] + b[3]
+    iw = max(0.0, min(ax1, bx1) - max(a[0], b[0]))
+    ih = max(0.0, min(ay1, by1) - max(a[1], b[1]))
+    inter = iw * ih
+    union = a[2] * a[3] + b[2] * b[3] - inter
+    return inter / union if union > 0 else 0.0
+
+
+def refined_slots(cands, scores, refine=5, nms=0.5):
+    """The candidates the detector refines: best first, suppressed on the grid boxes."""
+    order = [i for i in np.argsort(-scores, kind="stable") if cands[i]["features"]["inliers"] > 0]
+    keep = []
+    for i in order:
+        if len(keep) >= refine:
+            break
+        if all(iou(cands[i]["bbox"], cands[j]["bbox"]) <= nms for j in keep):
+            keep.append(i)
+    return keep
+
+
+def found(cands, keep):
+    """Some refined slot points at the object (or its grid box overlaps it)."""
+    return any((cands[i]["target_iou"] or 0) >= 0.5 or (cands[i]["iou"] or 0) >= 0.5 for i in keep)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--fit", nargs="+", required=True, help="evaluate --json reports (or journals) to fit on")
+    ap.add_argument("--check", nargs="+", required=True, help="reports to compare the scores on")
+    ap.add_argument("--l2", type=float, default=1e-2)
+    ap.add_argument("--refine", type=int, default=5)
+    args = ap.parse_args(argv)
+    train, check = load(args.fit), load(args.check)
+    if not train or not check:
+        sys.exit("fit_detect_score: no detection candidates in the records (run evaluate --detect)")
+    x = np.vstack([design(c) for c, _, _ in train])
+    y = np.concatenate([[float((k["target_iou"] or 0) >= 0.5) for k in c] for c, _, _ in train])
+    print(f"fit: {len(train)} queries, {len(y)} candidates, {int(y.sum())} point at the object")
+    model = fit_logistic(x, y, args.l2)
+    names = NAMES + ["kept*inliers", "log fit", "has pose"]
+    print("weights (standardized):", ", ".join(f"{n} {v:+.2f}" for n, v in zip(names + ["bias"], model[2])))
+    learned = score_with(model)
+    for name, data in (("fit set", train), ("check set", check)):
+        base = sum(found(c, refined_slots(c, design(c)[:, 8], args.refine)) for c, _, _ in data)
+        new = sum(found(c, refined_slots(c, learned(design(c)), args.refine)) for c, _, _ in data)
+        det = sum((d or 0) >= 0.5 for _, _, d in data)
+        print(f"{name}: {len(data)} queries; object among the {args.refine} refined: default score {base}, "
+              f"fitted {new} (detected with the default: {det})")
+    # The final pick among the refined candidates: score x colour^a.
+    for name, data in (("fit set", train), ("check set", check)):
+        row = []
+        for a in (0.0, 0.5, 1.0, 2.0, 3.0, 4.0):
+            hit = 0
+            for _, ref, _ in data:
+                if ref:
+                    f = lambda c: c["features"]
+                    best = max(ref, key=lambda c: f(c)["kept"] * f(c)["inliers"] * f(c)["colour"] ** a)
+                    hit += (best["iou"] or 0) >= 0.5
+            row.append(f"a={a:g}: {hit}")
+        print(f"{name}: detected with the refined pick by score x colour^a: " + ", ".join(row))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""fit_detect_score.py: reading evaluate's candidate records, fitting, and the slot counts."""
+
+import json
+
+import numpy as np
+import pytest
+
+import fit_detect_score as fds
+
+
+def cand(x, iou, tgt, kept, inl, colour, refined=False):
+    f = {"kept": kept, "inliers": inl, "confidence": 2.0, "scale": 0.3, "fit": 1.0, "shift": 0.1,
+         "spread": 1.0, "colour": colour}
+    return {"refined": refined, "bbox": [x, 0.0, 10.0, 10.0], "iou": iou, "target_iou": tgt,
+            "score": kept * inl, "features": f}
+
+
+def query(rng, hidden):
+    """Eight side-by-side candidates; the object's one (index `hidden`) scores
+    lower than two distractors by kept x inliers but has the reference colours."""
+    cs = []
+    for i in range(8):
+        obj = i == hidden
+        kept = 0.2 if obj else (0.5 if i < 2 else rng.uniform(0.0, 0.1))
+        cs.append(cand(20.0 * i, 0.7 if obj else 0.0, 0.8 if obj else 0.0, kept, 0.8, 0.9 if obj else 0.3))
+    # The refined ones: the object's at IoU 0.7, a distractor with a higher score.
+    cs += [cand(0.0, 0.0, 0.0, 0.5, 0.8, 0.3, True), cand(20.0 * hidden, 0.7, 0.7, 0.2, 0.8, 0.9, True)]
+    return {"candidates": cs, "detect_iou": 0.0}
+
+
+def test_fit_ranks_the_separating_feature_and_reads_both_file_kinds(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    recs = [query(rng, int(rng.integers(2, 8))) for _ in range(20)]
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"records": recs + [{"candidates": []}]}))
+    journal = tmp_path / "r.json.journal.jsonl"
+    journal.write_text("\n".join([json.dumps({"header": {}})] + [json.dumps({"record": r}) for r in recs]))
+    a, b = fds.load([str(report)]), fds.load([str(journal)])
+    assert len(a) == len(b) == 20 and a == b  # records without candidates are skipped
+    first, refined, det = a[0]
+    assert len(first) == 8 and len(refined) == 2 and det == 0.0
+    # With refine = 2 the two distractors take the slots under the default score.
+    c = first
+    assert not fds.found(c, fds.refined_slots(c, fds.design(c)[:, 8], refine=2))
+    assert fds.main(["--fit", str(report), "--check", str(journal), "--refine", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "fit: 20 queries, 160 candidates, 20 point at the object" in out, out
+    # The colour separates the object: the fitted score finds it in every query, the default in none.
+    assert "object among the 2 refined: default score 0, fitted 20" in out, out
+    # Among the refined ones, score x colour^a picks the object from a = 1 on.
+    assert "a=0: 0, a=0.5: 0, a=1: 20" in out, out
+
+
+def test_no_candidates_is_an_error(tmp_path):
+    p = tmp_path / "r.json"
+    p.write_text(json.dumps({"records": [{"candidates": []}]}))
+    with pytest.raises(SystemExit, match="no detection candidates"):
+        fds.main(["--fit", str(p), "--check", str(p)])
