@@ -41,13 +41,18 @@ def load(paths):
     return out
 
 
+def base_score(c):
+    """The detector's own score: kept share x inlier share."""
+    return c["features"]["kept"] * c["features"]["inliers"]
+
+
 def design(cands):
     """Feature matrix: the raw features, the default score, log fit (0 without a pose)."""
     rows = []
     for c in cands:
         f = c["features"]
         fit = math.log(f["fit"]) if f["fit"] > 0 else 0.0
-        rows.append([f[n] for n in NAMES] + [f["kept"] * f["inliers"], fit, float(f["fit"] > 0)])
+        rows.append([f[n] for n in NAMES] + [base_score(c), fit, float(f["fit"] > 0)])
     return np.array(rows, dtype=np.float64)
 
 
@@ -128,8 +133,7 @@ def main(argv=None):
             hit = 0
             for _, ref, _ in data:
                 if ref:
-                    f = lambda c: c["features"]
-                    best = max(ref, key=lambda c: f(c)["kept"] * f(c)["inliers"] * f(c)["colour"] ** a)
+                    best = max(ref, key=lambda c: base_score(c) * c["features"]["colour"] ** a)
                     hit += (best["iou"] or 0) >= 0.5
             row.append(f"a={a:g}: {hit}")
         print(f"{name}: detected with the refined pick by score x colour^a: " + ", ".join(row))

@@ -246,14 +246,13 @@ pub fn detection_score(e: &Estimate) -> f64 {
 }
 
 impl Estimator {
-    /// The [`CandidateFeatures`] of an estimate of `image` (`ref_hist`: [`reference_histogram`]).
+    /// The [`CandidateFeatures`] of an estimate of `image` (`target`: the
+    /// box it points at, `ref_hist`: [`reference_histogram`]).
     fn candidate_features(
         &self,
-        refs: &EncodedReferences,
         image: &RgbImage,
-        k: &Intrinsics,
         e: &Estimate,
-        refine_box: RecropBox,
+        target: Option<[f64; 4]>,
         ref_hist: &[f64],
     ) -> CandidateFeatures {
         let Some(c) = e.crop else { return CandidateFeatures::default() };
@@ -270,7 +269,7 @@ impl Estimator {
         if let (Some((kept, inl)), Ok(p)) = (shares(e), &e.result) {
             (f.kept, f.inliers, f.confidence) = (kept, inl, p.mean_confidence);
         }
-        if let Some(b) = self.next_box(refs, k, e, refine_box) {
+        if let Some(b) = target {
             f.fit = b[2].max(b[3]) / side;
             f.shift = (b[0] + 0.5 * b[2] - cx).hypot(b[1] + 0.5 * b[3] - cy) / side;
         }
@@ -297,7 +296,8 @@ impl Estimator {
         k: Intrinsics,
         opts: &DetectOptions,
     ) -> Result<Vec<Detection>> {
-        Ok(self.detect_report(refs, image, k, opts).await?.detections)
+        let search = self.search(refs, image, k, opts).await?;
+        Ok(search.refined.into_iter().map(|(d, _)| d).collect())
     }
 
     /// [`detect`](Self::detect) with every candidate's score and
@@ -309,6 +309,37 @@ impl Estimator {
         k: Intrinsics,
         opts: &DetectOptions,
     ) -> Result<DetectReport> {
+        let search = self.search(refs, image, k, opts).await?;
+        let ref_hist = reference_histogram(refs, self.options().crop_scale);
+        let candidate = |bbox: [f64; 4], target: Option<[f64; 4]>, score: f64, e: &Estimate| Candidate {
+            bbox,
+            target,
+            score,
+            features: self.candidate_features(image, e, target, &ref_hist),
+        };
+        let candidates = (search.boxes.iter().zip(&search.first).zip(&search.scores))
+            .map(|((&bbox, e), &score)| candidate(bbox, self.next_box(refs, &k, e, opts.refine_box), score, e))
+            .collect();
+        let (detections, refined) = search
+            .refined
+            .into_iter()
+            .map(|(d, target)| {
+                let c = candidate(d.bbox, target, d.score, &d.estimate);
+                (d, c)
+            })
+            .unzip();
+        Ok(DetectReport { detections, candidates, refined })
+    }
+
+    /// The grid's first stage and the refinement of its best candidates
+    /// (best first, each with the `refine_box` box of its last estimate).
+    async fn search(
+        &self,
+        refs: &EncodedReferences,
+        image: &RgbImage,
+        k: Intrinsics,
+        opts: &DetectOptions,
+    ) -> Result<Search> {
         opts.validate()?;
         if image.width() == 0 || image.height() == 0 {
             return Err(input_error("detect image", "the image is empty"));
@@ -332,34 +363,28 @@ impl Estimator {
         let refine_q: Vec<Query<'_>> = keep.iter().map(|&i| queries[i]).collect();
         let mut refined: Vec<Estimate> = keep.iter().map(|&i| first[i].clone()).collect();
         self.recrop(refs, &refine_q, &mut refined, opts.refine_rounds, opts.refine_box).await?;
-        let ref_hist = reference_histogram(refs, self.options().crop_scale);
-        let features = |e: &Estimate| self.candidate_features(refs, image, &k, e, opts.refine_box, &ref_hist);
-        let candidates: Vec<Candidate> = boxes
-            .iter()
-            .zip(&first)
-            .zip(&scores)
-            .map(|((&bbox, e), &score)| Candidate {
-                bbox,
-                target: self.next_box(refs, &k, e, opts.refine_box),
-                score,
-                features: features(e),
-            })
-            .collect();
-        let mut out: Vec<(Detection, Candidate)> = refined
+        let mut refined: Vec<(Detection, Option<[f64; 4]>)> = refined
             .into_iter()
             .zip(&keep)
             .map(|(estimate, &i)| {
                 let target = self.next_box(refs, &k, &estimate, opts.refine_box);
                 let bbox = target.unwrap_or(boxes[i]);
-                let score = detection_score(&estimate);
-                let cand = Candidate { bbox, target, score, features: features(&estimate) };
-                (Detection { bbox, score, estimate }, cand)
+                (Detection { bbox, score: detection_score(&estimate), estimate }, target)
             })
             .collect();
-        out.sort_by(|a, b| b.0.score.total_cmp(&a.0.score));
-        let (detections, refined) = out.into_iter().unzip();
-        Ok(DetectReport { detections, candidates, refined })
+        refined.sort_by(|a, b| b.0.score.total_cmp(&a.0.score));
+        Ok(Search { boxes, first, scores, refined })
     }
+}
+
+/// What `Estimator::search` measured: the grid boxes with their estimates
+/// and scores, and the refined detections (best first) with the box each
+/// one's last estimate points at.
+struct Search {
+    boxes: Vec<[f64; 4]>,
+    first: Vec<Estimate>,
+    scores: Vec<f64>,
+    refined: Vec<(Detection, Option<[f64; 4]>)>,
 }
 
 #[cfg(test)]
