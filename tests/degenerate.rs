@@ -103,7 +103,12 @@ fn injected(coords: impl Fn(usize) -> f32, conf: impl Fn(usize) -> f32) -> Outco
     let opts = EstimatorOptions::default();
     let crop = prepare_query(&q, opts.crop_scale, 32).map_err(|e| e.to_string())?;
     let n2 = 32 * 32;
-    let maps = Maps { size: 32, coords: (0..3 * n2).map(&coords).collect(), conf: (0..n2).map(&conf).collect() };
+    let maps = Maps {
+        size: 32,
+        coords: (0..3 * n2).map(&coords).collect(),
+        conf: (0..n2).map(&conf).collect(),
+        objectness: None,
+    };
     let e = estimate_from_maps(&opts, &proxy(), crop, maps);
     e.result.map(|p| Some(p.pose)).map_err(|why| format!("{} ({why})", why.tag()))
 }

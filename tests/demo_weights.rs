@@ -225,7 +225,7 @@ fn recropping_estimates_again_around_the_projected_box() {
 /// rotation errors.
 #[test]
 fn detection_finds_the_demo_object_without_a_box() {
-    use mfos::estimator::{box_iou, candidate_boxes, footprint_box, silhouette_box, DetectOptions};
+    use mfos::estimator::{box_iou, candidate_boxes, footprint_box, silhouette_box, CandidateFeatures, DetectOptions};
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
     let ckpt = Checkpoint::from_file(&root.join("mfos_demo.safetensors")).unwrap_or_else(|e| panic!("{e}"));
     let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
@@ -243,24 +243,32 @@ fn detection_finds_the_demo_object_without_a_box() {
         assert_eq!(report.candidates.len(), n, "query {i}");
         assert_eq!(report.refined.len(), found.len(), "query {i}");
         for (c, d) in report.refined.iter().zip(found) {
-            assert!(c.bbox == d.bbox && c.score == d.score && c.target == Some(d.bbox), "query {i}");
+            // An unrefined proposal reports the objectness map's box.
+            assert!(c.bbox == d.bbox && c.score == d.score && c.proposal == d.proposal, "query {i}");
+            assert!(c.target == Some(d.bbox) || (d.proposal && d.estimate.recrops == 0), "query {i}");
         }
+        // The grid's best and the objectness map's proposal are refined.
+        assert!(found.len() <= opts.refine + opts.proposals, "query {i}");
         for c in report.candidates.iter().chain(&report.refined) {
             let f = &c.features;
-            // The score is its two features' product; every feature in its range.
-            assert!((c.score - f.kept * f.inliers).abs() < 1e-12, "query {i}: {c:?}");
+            // The shipped weights have the objectness head: the score is
+            // kept share x inlier share x box objectness; every feature in its range.
+            assert!((c.score - f.kept * f.inliers * f.objectness).abs() < 1e-12, "query {i}: {c:?}");
+            assert!(f.objectness > 0.0 && f.objectness < 1.0, "query {i}: {c:?}");
             assert!((0.0..=1.0).contains(&f.colour) && f.scale > 0.0 && f.spread >= 0.0, "query {i}: {c:?}");
             assert_eq!(c.target.is_some(), f.fit > 0.0, "query {i}: {c:?}");
         }
         // The object's own crop looks more like the references than the
         // average grid box does (the demo queries have a plain background).
-        let mean_colour =
-            report.candidates.iter().map(|c| c.features.colour).sum::<f64>() / report.candidates.len() as f64;
-        assert!(
-            report.refined[0].features.colour > mean_colour,
-            "query {i}: colour {:?} vs {mean_colour}",
-            report.refined[0].features
-        );
+        // So does the objectness head: the detection's box is more "object"
+        // than the average grid box.
+        let mean = |f: fn(&CandidateFeatures) -> f64| {
+            report.candidates.iter().map(|c| f(&c.features)).sum::<f64>() / report.candidates.len() as f64
+        };
+        let (mean_colour, mean_objectness) = (mean(|f| f.colour), mean(|f| f.objectness));
+        let top = &report.refined[0].features;
+        assert!(top.colour > mean_colour, "query {i}: colour {top:?} vs {mean_colour}");
+        assert!(top.objectness > 2.0 * mean_objectness, "query {i}: objectness {top:?} vs {mean_objectness}");
         let gt = v.bbox_obj.unwrap();
         let iou = box_iou(&best.bbox, &gt);
         let err = best.estimate.pose().map_or(f64::INFINITY, |p| rotation_error_deg(&v.pose, p));
@@ -275,13 +283,23 @@ fn detection_finds_the_demo_object_without_a_box() {
         assert!(iou >= 0.5, "query {i}: IoU {iou:.2}");
         assert!(found.windows(2).all(|w| w[0].score >= w[1].score), "best first");
         // The reported box is the blend (refine_box) of the last estimate: the
-        // mean of its confident footprint and its shrunk projected proxy box.
+        // mean of its confident footprint and its shrunk projected proxy box
+        // (an unrefined proposal's is the objectness map's box it was cropped from).
         let o = est.options();
         let (qc, maps, pose) =
             (best.estimate.crop.unwrap(), best.estimate.maps.as_ref().unwrap(), best.estimate.pose().unwrap());
         let f = footprint_box(&qc, maps, o.tau_min, o.min_points).unwrap();
         let s = silhouette_box(&v.k, pose, &refs.proxy, o.silhouette_scale).unwrap();
+        let c = qc.crop;
+        let crop_box = [c.x0 + 0.5 * c.side, c.y0 + 0.5 * c.side, c.side / o.crop_scale];
         for j in 0..4 {
+            if best.proposal && best.estimate.recrops == 0 {
+                // Its crop is the crop rule's square around that box.
+                let centre = [best.bbox[0] + 0.5 * best.bbox[2], best.bbox[1] + 0.5 * best.bbox[3]];
+                assert!((centre[j % 2] - crop_box[j % 2]).abs() < 1e-6, "query {i}: {:?} vs {c:?}", best.bbox);
+                assert!((best.bbox[2].max(best.bbox[3]) - crop_box[2]).abs() < 1e-6, "query {i}");
+                continue;
+            }
             assert!(
                 (best.bbox[j] - 0.5 * (f[j] + s[j])).abs() < 1e-9,
                 "query {i}: box {:?} vs {f:?} / {s:?}",
@@ -377,7 +395,7 @@ fn detection_records_keep_every_candidate() {
         q.detect_iou
     );
     assert_eq!(first.len(), grid.len());
-    assert!(!refined.is_empty() && refined.len() <= 3);
+    assert!(!refined.is_empty() && refined.len() <= opts.refine + opts.proposals);
     for (c, b) in first.iter().zip(&grid) {
         assert_eq!(c.bbox, *b);
         assert!((c.iou.unwrap() - box_iou(b, &gt)).abs() < 1e-12);

@@ -17,14 +17,20 @@ fn read(gpu: &Gpu, t: &Tensor) -> Vec<f32> {
     t.read_blocking(gpu).unwrap()
 }
 
-/// Every tap through the public conformance entry point, in TAPS order.
+/// The taps a model gives: all of TAPS, `objectness` only with that head.
+fn model_taps(model: &Mfos) -> Vec<&'static str> {
+    TAPS.iter().copied().filter(|n| *n != "objectness" || model.objectness.is_some()).collect()
+}
+
+/// Every tap through the public conformance entry point, in [`model_taps`] order.
 fn run_taps(model: &Mfos, io: &Golden) -> Vec<Vec<f32>> {
     let inputs: Vec<(String, HostTensor)> = ["query_images", "ref_images", "ref_pointmaps"]
         .iter()
         .map(|n| (n.to_string(), HostTensor { shape: io.get(n).shape.clone(), data: io.get(n).f32().to_vec() }))
         .collect();
     let taps = pollster::block_on(compute_taps(model, &inputs)).unwrap();
-    TAPS.iter()
+    model_taps(model)
+        .iter()
         .map(|n| taps.iter().find(|(t, _)| t == n).unwrap_or_else(|| panic!("tap {n} missing")).1.data.clone())
         .collect()
 }
@@ -40,7 +46,7 @@ fn check_goldens(weights: &str, io: &str, coords_atol: f32) -> bool {
     for (variant, gpu) in variants() {
         let model = Mfos::load(&gpu, &ckpt).unwrap();
         let taps = run_taps(&model, &io);
-        for (name, got) in TAPS.iter().zip(&taps) {
+        for (name, got) in model_taps(&model).iter().zip(&taps) {
             let want = io.get(name).f32();
             // Features pass through many layers: report them with a looser rule,
             // gate on the coordinates (the output the pose is computed from).
@@ -57,6 +63,8 @@ fn check_goldens(weights: &str, io: &str, coords_atol: f32) -> bool {
 
 #[test]
 fn tiny_model_matches_torch_on_every_tap() {
+    // The tiny config carries the objectness head, so its tap is checked too.
+    assert!(MfosConfig::tiny().objectness);
     assert!(
         check_goldens("tiny.safetensors", "tiny_io.safetensors", Tolerance::NETWORK_TINY_ATOL),
         "committed tiny goldens must exist"
@@ -362,7 +370,7 @@ fn malformed_files_are_errors_not_panics() {
 fn croco_init_checkpoint_runs_the_image_encoder_alone() {
     // The tiny golden minus the MFOS-only tensors, flagged as a CroCo initialisation.
     let bytes = rewrite(|t, m| {
-        t.retain(|(n, _, _)| !(n.starts_with("pose_") || n.starts_with("head.")));
+        t.retain(|(n, _, _)| !(n.starts_with("pose_") || n.starts_with("head.") || n.starts_with("objectness.")));
         m.insert("mfos_contents".into(), "croco_init".into());
     });
     let ckpt = Checkpoint::from_bytes(&bytes, "croco.safetensors").unwrap();
@@ -505,14 +513,14 @@ fn tiny_model_with_f16_weights_matches_torch() {
     for (variant, gpu) in variants() {
         let m16 = Mfos::load_with(&gpu, &ckpt, WeightPrecision::F16).unwrap();
         let taps = run_taps(&m16, &io);
-        for (name, got) in TAPS.iter().zip(&taps) {
+        for (name, got) in model_taps(&m16).iter().zip(&taps) {
             let Tolerance { atol, rtol } = Tolerance::tap(name, Tolerance::NETWORK_TINY_ATOL);
             let s = compare(got, io.get(name).f32(), atol, rtol);
             if !report(&format!("tiny f16 weights {name} [{variant:?}]"), &s, atol, rtol) {
                 failures.push(format!("{name} [{variant:?}]"));
             }
         }
-        let coords = TAPS.iter().position(|n| *n == "coords").unwrap();
+        let coords = model_taps(&m16).iter().position(|n| *n == "coords").unwrap();
         let cost = compare(&taps[coords], io32.get("coords").f32(), 1.0, 0.0);
         eprintln!("[{variant:?}] f16 weights move coords by {:.3e} from the f32-weight golden", cost.max_abs);
     }

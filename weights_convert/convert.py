@@ -130,6 +130,7 @@ def infer_from_shapes(sd) -> dict:
     if fc1 in sd and "enc_embed_dim" in cfg:
         ratio = sd[fc1].shape[0] / cfg["enc_embed_dim"]
         cfg["mlp_ratio"] = int(ratio) if float(ratio).is_integer() else ratio
+    cfg["objectness"] = "objectness.weight" in sd  # the optional head (SPEC 5.3b)
     return cfg
 
 

@@ -60,6 +60,9 @@ class MfosConfig:
     rope_freq: float = 100.0
     norm_eps: float = 1e-6
     conf_mode: str = "exp"
+    # A per-token objectness logit from the decoder output (SPEC 5.3b), for
+    # detection; fitted after training by train_objectness.py.
+    objectness: bool = False
 
     def __post_init__(self):
         self.validate()
@@ -97,6 +100,8 @@ class MfosConfig:
             d["mlp_ratio"] = int(d["mlp_ratio"])
         d["rope_freq"] = float(d["rope_freq"])
         d["norm_eps"] = float(d["norm_eps"])
+        if not d["objectness"]:
+            del d["objectness"]  # configs without the head read as before
         return d
 
     def to_json(self) -> str:
@@ -127,11 +132,11 @@ class MfosConfig:
         return cls(img_size=32, patch_size=8,
                    enc_embed_dim=32, enc_depth=2, enc_num_heads=2,
                    pose_depth=1, pose_dec_depth=1,
-                   dec_embed_dim=48, dec_depth=2, dec_num_heads=2)
+                   dec_embed_dim=48, dec_depth=2, dec_num_heads=2, objectness=True)
 
     @classmethod
     def base_width(cls) -> "MfosConfig":
-        return cls(enc_depth=1, pose_depth=1, pose_dec_depth=1, dec_depth=2)
+        return cls(enc_depth=1, pose_depth=1, pose_dec_depth=1, dec_depth=2, objectness=True)
 
 
 def base() -> MfosConfig:
@@ -448,6 +453,10 @@ class MFOS(nn.Module):
         # `self.head(Z)` returns (coords, conf); its state_dict keys are
         # head.weight / head.bias because it is a Linear.
         self.head = PixelHead(dec, cfg.patch_size, cfg.conf_mode)
+        # objectness: Z -> one logit per token, "this patch shows the
+        # references' object" (SPEC 5.3b); its state_dict keys are
+        # objectness.weight / objectness.bias.
+        self.objectness = nn.Linear(dec, 1) if cfg.objectness else None
 
     # -- positions -------------------------------------------------------------
     def _pos(self, batch: int, device) -> torch.Tensor:
@@ -520,7 +529,7 @@ class MFOS(nn.Module):
         p, fr_aug = self.encode_pose(fr, ref_pointmaps)
         z = self.decode(fq, fr_aug)
         coords, conf = self.head(z)
-        return {
+        out = {
             "query_features": fq,
             "ref_features": fr,
             "pose_tokens": p,
@@ -529,6 +538,9 @@ class MFOS(nn.Module):
             "coords": coords,
             "conf": conf,
         }
+        if self.objectness is not None:
+            out["objectness"] = self.objectness(z)[..., 0]  # [Nq, S] logits
+        return out
 
 
 # --------------------------------------------------------------------------

@@ -49,6 +49,19 @@ pub struct DetectOptions {
     /// Candidates overlapping a better one by more than this IoU are not
     /// refined. Default 0.5.
     pub nms_iou: f64,
+    /// Boxes read off the objectness map (SPEC 6.6b) estimated beside the
+    /// grid's best, when the model has the objectness head. Default 1.
+    pub proposals: usize,
+    /// Re-crop rounds of a proposal. Default 0: the proposal's own box is
+    /// what it reports.
+    pub proposal_rounds: usize,
+    /// A proposal is the connected region around a peak of the map where
+    /// it exceeds this share of the peak. Default 0.5.
+    pub proposal_threshold: f64,
+    /// Scores are `kept * inliers * objectness^objectness_weight` (the
+    /// candidate box's mean objectness) when the model has the head.
+    /// Default 1.
+    pub objectness_weight: f64,
 }
 
 impl Default for DetectOptions {
@@ -60,6 +73,10 @@ impl Default for DetectOptions {
             refine_rounds: 2,
             refine_box: RecropBox::Blend,
             nms_iou: 0.5,
+            proposals: 1,
+            proposal_rounds: 0,
+            proposal_threshold: 0.5,
+            objectness_weight: 1.0,
         }
     }
 }
@@ -78,6 +95,12 @@ impl DetectOptions {
         if !(0.0..=1.0).contains(&self.nms_iou) {
             return bad("nms_iou", format!("must be in [0, 1], got {}", self.nms_iou));
         }
+        if !(self.proposal_threshold > 0.0 && self.proposal_threshold < 1.0) {
+            return bad("proposal_threshold", format!("must be in (0, 1), got {}", self.proposal_threshold));
+        }
+        if !(self.objectness_weight.is_finite() && self.objectness_weight >= 0.0) {
+            return bad("objectness_weight", format!("must be finite and at least 0, got {}", self.objectness_weight));
+        }
         Ok(())
     }
 }
@@ -90,11 +113,14 @@ pub struct Detection {
     /// [`silhouette_box`](super::silhouette_box)), or the candidate's box when
     /// that cannot be formed.
     pub bbox: [f64; 4],
-    /// Confident share of the crop x inlier share (0..1).
+    /// Confident share of the crop x inlier share (0..1), times the box's
+    /// objectness to the power `objectness_weight` when the model has the head.
     pub score: f64,
     /// The estimate of that crop (its pose, maps and timings; `recrops`
     /// counts the refinement rounds).
     pub estimate: Estimate,
+    /// It started from a box of the objectness map (not the grid).
+    pub proposal: bool,
 }
 
 /// What one candidate crop's estimate says about it: the inputs a candidate
@@ -121,6 +147,10 @@ pub struct CandidateFeatures {
     /// Bhattacharyya similarity (0..1) of the RGB histograms (8 levels per
     /// channel) of the central half of the crop's box and of the references' crops.
     pub colour: f64,
+    /// Mean objectness of the tokens inside the crop's box ([`box_objectness`];
+    /// 0 without the objectness head).
+    #[serde(default)]
+    pub objectness: f64,
 }
 
 /// A scored candidate: the box it was cropped around, or for a refined one
@@ -133,6 +163,8 @@ pub struct Candidate {
     pub target: Option<[f64; 4]>,
     pub score: f64,
     pub features: CandidateFeatures,
+    /// A refined candidate that started from the objectness map.
+    pub proposal: bool,
 }
 
 /// Everything one detection measured: the detections (as [`Estimator::detect`]
@@ -245,6 +277,136 @@ pub fn detection_score(e: &Estimate) -> f64 {
     shares(e).map_or(0.0, |(kept, inl)| kept * inl)
 }
 
+/// Mean objectness of the tokens inside the crop's box (the central
+/// `1 / crop_scale` of the crop); `None` without the objectness head.
+pub fn box_objectness(e: &Estimate, crop_scale: f64) -> Option<f64> {
+    let o = e.maps.as_ref()?.objectness.as_ref()?;
+    let g = (o.len() as f64).sqrt().round() as usize;
+    if g == 0 || g * g != o.len() {
+        return None;
+    }
+    let half = 0.5 / crop_scale.max(1.0);
+    let inside = |i: usize| ((i as f64 + 0.5) / g as f64 - 0.5).abs() <= half + 1e-9;
+    let (mut sum, mut n) = (0.0, 0usize);
+    for r in (0..g).filter(|&r| inside(r)) {
+        for c in (0..g).filter(|&c| inside(c)) {
+            sum += o[r * g + c] as f64;
+            n += 1;
+        }
+    }
+    (n > 0).then(|| sum / n as f64)
+}
+
+/// [`detection_score`] weighted by the box's objectness (`objectness_weight`
+/// as the exponent) when the estimate has an objectness map.
+fn candidate_score(e: &Estimate, opts: &DetectOptions, crop_scale: f64) -> f64 {
+    let s = detection_score(e);
+    match box_objectness(e, crop_scale) {
+        Some(o) if opts.objectness_weight > 0.0 => s * o.max(0.0).powf(opts.objectness_weight),
+        _ => s,
+    }
+}
+
+/// Side of an objectness-map cell in image pixels.
+const MAP_CELL: f64 = 4.0;
+
+/// The image's objectness map (SPEC 6.6b): each cell of `MAP_CELL` pixels
+/// holds the mean objectness of the candidate tokens whose patch covers it
+/// (0 where none does). `None` when no estimate has an objectness map.
+pub fn objectness_map(width: u32, height: u32, estimates: &[Estimate]) -> Option<ObjectnessMap> {
+    let (mw, mh) = ((width as f64 / MAP_CELL).ceil() as usize, (height as f64 / MAP_CELL).ceil() as usize);
+    let mut acc = vec![0.0f64; mw * mh];
+    let mut cnt = vec![0u32; mw * mh];
+    let mut any = false;
+    for e in estimates {
+        let (Some(c), Some(o)) = (e.crop, e.maps.as_ref().and_then(|m| m.objectness.as_ref())) else { continue };
+        let g = (o.len() as f64).sqrt().round() as usize;
+        if g == 0 || g * g != o.len() {
+            continue;
+        }
+        any = true;
+        let step = c.crop.side / g as f64;
+        let cells = |start: f64, i: usize, limit: usize| {
+            let a = ((start + i as f64 * step) / MAP_CELL).floor().max(0.0) as usize;
+            let b = (((start + (i + 1) as f64 * step) / MAP_CELL).ceil().max(0.0) as usize).min(limit);
+            a..b
+        };
+        for r in 0..g {
+            for col in 0..g {
+                let p = o[r * g + col] as f64;
+                for y in cells(c.crop.y0, r, mh) {
+                    for x in cells(c.crop.x0, col, mw) {
+                        acc[y * mw + x] += p;
+                        cnt[y * mw + x] += 1;
+                    }
+                }
+            }
+        }
+    }
+    any.then(|| ObjectnessMap {
+        width: mw,
+        height: mh,
+        cell: MAP_CELL,
+        values: acc.iter().zip(&cnt).map(|(a, &n)| if n > 0 { (a / n as f64) as f32 } else { 0.0 }).collect(),
+    })
+}
+
+/// Where the objectness head says the object is, over a whole image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObjectnessMap {
+    pub width: usize,
+    pub height: usize,
+    /// Side of a cell in image pixels.
+    pub cell: f64,
+    /// Row-major mean objectness per cell (0..1).
+    pub values: Vec<f32>,
+}
+
+impl ObjectnessMap {
+    /// Up to `count` boxes (x, y, w, h in image pixels), strongest first: the
+    /// bounding box of the 4-connected cells above `threshold` x the peak
+    /// around each peak; each region is cleared before the next peak.
+    pub fn proposals(&self, count: usize, threshold: f64) -> Vec<[f64; 4]> {
+        let mut v = self.values.clone();
+        let mut out = Vec::new();
+        while out.len() < count {
+            let Some((peak, &max)) = v.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else { break };
+            if max <= 0.0 {
+                break;
+            }
+            let cut = (threshold * max as f64) as f32;
+            let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+            let mut stack = vec![peak];
+            v[peak] = 0.0;
+            while let Some(i) = stack.pop() {
+                let (x, y) = (i % self.width, i / self.width);
+                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+                let mut visit = |j: usize| {
+                    if v[j] > cut {
+                        v[j] = 0.0;
+                        stack.push(j);
+                    }
+                };
+                if x > 0 {
+                    visit(i - 1);
+                }
+                if x + 1 < self.width {
+                    visit(i + 1);
+                }
+                if y > 0 {
+                    visit(i - self.width);
+                }
+                if y + 1 < self.height {
+                    visit(i + self.width);
+                }
+            }
+            let c = self.cell;
+            out.push([x0 as f64 * c, y0 as f64 * c, (x1 - x0 + 1) as f64 * c, (y1 - y0 + 1) as f64 * c]);
+        }
+        out
+    }
+}
+
 impl Estimator {
     /// The [`CandidateFeatures`] of an estimate of `image` (`target`: the
     /// box it points at, `ref_hist`: [`reference_histogram`]).
@@ -264,6 +426,7 @@ impl Estimator {
         let mut f = CandidateFeatures {
             scale: side / image.width().min(image.height()).max(1) as f64,
             colour: bhattacharyya(&hist, ref_hist),
+            objectness: box_objectness(e, self.options().crop_scale).unwrap_or(0.0),
             ..CandidateFeatures::default()
         };
         if let (Some((kept, inl)), Ok(p)) = (shares(e), &e.result) {
@@ -316,6 +479,7 @@ impl Estimator {
             target,
             score,
             features: self.candidate_features(image, e, target, &ref_hist),
+            proposal: false,
         };
         let candidates = (search.boxes.iter().zip(&search.first).zip(&search.scores))
             .map(|((&bbox, e), &score)| candidate(bbox, self.next_box(refs, &k, e, opts.refine_box), score, e))
@@ -324,7 +488,7 @@ impl Estimator {
             .refined
             .into_iter()
             .map(|(d, target)| {
-                let c = candidate(d.bbox, target, d.score, &d.estimate);
+                let c = Candidate { proposal: d.proposal, ..candidate(d.bbox, target, d.score, &d.estimate) };
                 (d, c)
             })
             .unzip();
@@ -344,10 +508,11 @@ impl Estimator {
         if image.width() == 0 || image.height() == 0 {
             return Err(input_error("detect image", "the image is empty"));
         }
-        let boxes = candidate_boxes(image.width(), image.height(), opts, self.options().crop_scale);
+        let crop_scale = self.options().crop_scale;
+        let boxes = candidate_boxes(image.width(), image.height(), opts, crop_scale);
         let queries: Vec<Query<'_>> = boxes.iter().map(|&bbox| Query { image, k, bbox }).collect();
         let first = self.estimate_crops(refs, &queries).await?;
-        let scores: Vec<f64> = first.iter().map(detection_score).collect();
+        let scores: Vec<f64> = first.iter().map(|e| candidate_score(e, opts, crop_scale)).collect();
         let mut order: Vec<usize> = (0..first.len()).filter(|&i| scores[i] > 0.0).collect();
         order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]));
         // Non-maximum suppression on the candidate boxes.
@@ -363,13 +528,29 @@ impl Estimator {
         let refine_q: Vec<Query<'_>> = keep.iter().map(|&i| queries[i]).collect();
         let mut refined: Vec<Estimate> = keep.iter().map(|&i| first[i].clone()).collect();
         self.recrop(refs, &refine_q, &mut refined, opts.refine_rounds, opts.refine_box).await?;
+        let mut origin: Vec<([f64; 4], bool)> = keep.iter().map(|&i| (boxes[i], false)).collect();
+        // The objectness map's proposals: one pass each, then their own rounds.
+        let proposals = match objectness_map(image.width(), image.height(), &first) {
+            Some(map) if opts.proposals > 0 => map.proposals(opts.proposals, opts.proposal_threshold),
+            _ => Vec::new(),
+        };
+        if !proposals.is_empty() {
+            let pq: Vec<Query<'_>> = proposals.iter().map(|&bbox| Query { image, k, bbox }).collect();
+            let mut pe = self.estimate_crops(refs, &pq).await?;
+            self.recrop(refs, &pq, &mut pe, opts.proposal_rounds, opts.refine_box).await?;
+            refined.extend(pe);
+            origin.extend(proposals.iter().map(|&b| (b, true)));
+        }
         let mut refined: Vec<(Detection, Option<[f64; 4]>)> = refined
             .into_iter()
-            .zip(&keep)
-            .map(|(estimate, &i)| {
+            .zip(&origin)
+            .map(|(estimate, &(from, proposal))| {
                 let target = self.next_box(refs, &k, &estimate, opts.refine_box);
-                let bbox = target.unwrap_or(boxes[i]);
-                (Detection { bbox, score: detection_score(&estimate), estimate }, target)
+                // An unrefined proposal reports the map's box; everything else
+                // the box its last estimate points at.
+                let bbox = if proposal && estimate.recrops == 0 { Some(from) } else { target }.unwrap_or(from);
+                let score = candidate_score(&estimate, opts, crop_scale);
+                (Detection { bbox, score, estimate, proposal }, target)
             })
             .collect();
         refined.sort_by(|a, b| b.0.score.total_cmp(&a.0.score));
@@ -413,6 +594,50 @@ mod tests {
         let small = 0.27 * 480.0 / 1.2;
         assert!(c.iter().any(|b| (b[2] - small).abs() < 1e-9 && b[0] < 20.0 && b[1] < 20.0));
         assert!(c.iter().any(|b| (b[2] - small).abs() < 1e-9 && b[0] + b[2] > 620.0 && b[1] + b[3] > 460.0));
+    }
+
+    /// A 40 px crop at (x0, y0) of a 4 x 4 token map with objectness `v` on
+    /// `hot` tokens and 0.1 elsewhere.
+    fn token_estimate(x0: f64, y0: f64, hot: &[usize], v: f32) -> Estimate {
+        let mut o = vec![0.1f32; 16];
+        hot.iter().for_each(|&i| o[i] = v);
+        let crop = crate::geometry::CropBox { x0, y0, side: 40.0 };
+        let k = Intrinsics { fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0 };
+        let mut e = Estimate::invalid(super::super::NoPose::InvalidQuery("test".into()), 0.0);
+        e.crop = Some(super::super::QueryCrop { crop, k, size: 8 });
+        e.maps = Some(super::super::Maps { size: 8, coords: vec![0.0; 192], conf: vec![0.0; 64], objectness: Some(o) });
+        e
+    }
+
+    #[test]
+    fn objectness_map_and_its_proposals() {
+        // Two crops side by side; the first has the object on its tokens (1, 1)
+        // and (1, 2) (pixels 10-30 wide, 10-20 high), the second a weaker one
+        // on (2, 3) (pixels 70-80, 20-30). Cells under two tokens average them.
+        let a = token_estimate(0.0, 0.0, &[5, 6], 0.9);
+        let b = token_estimate(40.0, 0.0, &[11], 0.8);
+        let map = objectness_map(80, 40, &[a.clone(), b]).unwrap();
+        assert_eq!((map.width, map.height, map.cell), (20, 10, 4.0));
+        assert!((map.values[3 * 20 + 3] - 0.9).abs() < 1e-6, "a cell under token (1, 1)");
+        assert!((map.values[0] - 0.1).abs() < 1e-6);
+        let p = map.proposals(3, 0.5);
+        // Strongest first, each region (cells above half its peak, the
+        // half-covered border cells at 0.5 included) cleared before the next;
+        // the third is what is left of the first crop's border.
+        assert_eq!(p[0], [8.0, 8.0, 24.0, 12.0], "{p:?}");
+        assert_eq!(p[1], [68.0, 20.0, 12.0, 12.0], "{p:?}");
+        assert_eq!(p.len(), 3);
+        // A low threshold joins the background to the region.
+        assert_eq!(map.proposals(1, 0.05)[0], [0.0, 0.0, 80.0, 40.0]);
+        // Box objectness: the tokens whose centre is in the central 1 / crop_scale
+        // of the crop: all 16 at 1.2 on this coarse grid, the middle 2 x 2 at 2.
+        assert!((box_objectness(&a, 1.2).unwrap() - (2.0 * 0.9 + 14.0 * 0.1) / 16.0).abs() < 1e-6);
+        assert!((box_objectness(&a, 2.0).unwrap() - (0.9 + 0.9 + 0.1 + 0.1) / 4.0).abs() < 1e-6);
+        // Without the head there is no map and the score is the plain one.
+        let mut plain = a.clone();
+        plain.maps.as_mut().unwrap().objectness = None;
+        assert!(objectness_map(80, 40, &[plain.clone()]).is_none() && box_objectness(&plain, 1.2).is_none());
+        assert_eq!(candidate_score(&plain, &DetectOptions::default(), 1.2), 0.0);
     }
 
     #[test]

@@ -81,7 +81,8 @@ use std::path::Path;
 use image::RgbImage;
 
 pub use detect::{
-    box_iou, candidate_boxes, detection_score, Candidate, CandidateFeatures, DetectOptions, DetectReport, Detection,
+    box_iou, box_objectness, candidate_boxes, detection_score, objectness_map, Candidate, CandidateFeatures,
+    DetectOptions, DetectReport, Detection, ObjectnessMap,
 };
 pub use error::{Context, EstimatorError, NoPose, Result};
 pub use options::{EstimatorOptions, RecropBox, DEFAULT_SILHOUETTE_SCALE, DEFAULT_TAU_MIN};
@@ -321,7 +322,8 @@ impl Estimator {
             let network_ms = clock.ms() / batch.len() as f64;
             for (j, (i, crop, _, crop_ms)) in batch.iter().enumerate() {
                 let (coords, conf) = pred.query(j);
-                let maps = Maps { size: n, coords: coords.to_vec(), conf: conf.to_vec() };
+                let objectness = pred.objectness(j).map(|o| o.iter().map(|&l| 1.0 / (1.0 + (-l).exp())).collect());
+                let maps = Maps { size: n, coords: coords.to_vec(), conf: conf.to_vec(), objectness };
                 let mut e = estimate_from_maps(&self.options, &refs.proxy, *crop, maps);
                 e.timings.crop_ms = *crop_ms;
                 e.timings.network_ms = network_ms;

@@ -18,7 +18,7 @@ pub const ORACLE_CONFIDENCE: f32 = 10.0;
 pub fn oracle_maps(proxy: &ProxyBox, kind: ProxyKind, crop: &QueryCrop, gt: &Pose) -> Result<Maps, GeometryError> {
     let pm = proxy_pointmap(proxy, kind, &crop.k, gt, crop.size)?;
     let conf = pm.mask.iter().map(|&m| if m { ORACLE_CONFIDENCE } else { 0.0 }).collect();
-    Ok(Maps { size: crop.size, coords: pm.coords, conf })
+    Ok(Maps { size: crop.size, coords: pm.coords, conf, objectness: None })
 }
 
 /// The PnP stage fed with the ground-truth proxy pointmap of the query

@@ -112,9 +112,9 @@ mod tests {
         let opts = EstimatorOptions::default();
         let proxy = ProxyBox { centre: [0.0; 3], size: [0.1; 3] };
         let k = Intrinsics::new(100.0, 100.0, 16.0, 16.0);
-        let maps = Maps { size: 32, coords: vec![0.0; 10], conf: vec![0.0; 1024] };
+        let maps = Maps { size: 32, coords: vec![0.0; 10], conf: vec![0.0; 1024], objectness: None };
         assert!(matches!(solve_from_maps(&opts, &proxy, &k, &maps), Err(NoPose::InvalidQuery(_))));
-        let maps = Maps { size: 32, coords: vec![f32::NAN; 3 * 1024], conf: vec![5.0; 1024] };
+        let maps = Maps { size: 32, coords: vec![f32::NAN; 3 * 1024], conf: vec![5.0; 1024], objectness: None };
         assert!(matches!(solve_from_maps(&opts, &proxy, &k, &maps), Err(NoPose::TooFewPixels { kept: 0, .. })));
     }
 }

@@ -32,6 +32,9 @@ pub struct Maps {
     pub coords: Vec<f32>,
     /// Confidence `tau`, `[N, N]`.
     pub conf: Vec<f32>,
+    /// Objectness probability per token, `[G, G]` row-major, when the model
+    /// has the head (SPEC 5.3b); detection uses it.
+    pub objectness: Option<Vec<f32>>,
 }
 
 impl Maps {
@@ -235,7 +238,7 @@ mod tests {
                 conf[v * 10 + u] = 5.0;
             }
         }
-        let maps = Maps { size: 10, coords: vec![0.0; 300], conf };
+        let maps = Maps { size: 10, coords: vec![0.0; 300], conf, objectness: None };
         // Columns 3..=7, rows 2..=5 -> x 115..140, y 210..230.
         assert_eq!(footprint_box(&crop, &maps, 1.2, 16), Some([115.0, 210.0, 25.0, 20.0]));
         assert_eq!(footprint_box(&crop, &maps, 1.2, 21), None, "20 pixels < 21");

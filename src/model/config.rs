@@ -21,6 +21,10 @@ pub struct MfosConfig {
     pub rope_freq: f64,
     pub norm_eps: f64,
     pub conf_mode: String,
+    /// The checkpoint holds the objectness head (SPEC 5.3b): one logit per
+    /// decoder token. Absent from the JSON when false, as in older files.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub objectness: bool,
 }
 
 impl MfosConfig {
@@ -41,6 +45,7 @@ impl MfosConfig {
             rope_freq: 100.0,
             norm_eps: 1e-6,
             conf_mode: "exp".into(),
+            objectness: false,
         }
     }
 
@@ -57,6 +62,7 @@ impl MfosConfig {
             dec_embed_dim: 48,
             dec_depth: 2,
             dec_num_heads: 2,
+            objectness: true,
             ..Self::base()
         }
     }

@@ -46,3 +46,24 @@ impl Head {
         Ok(ops::unpatchify(rec, &t, self.patch, 4, self.conf_mode.last_channel())?)
     }
 }
+
+/// Objectness: a linear layer to one logit per decoder token, "this patch
+/// shows the references' object" (SPEC 5.3b). Fitted on the frozen network's
+/// decoder outputs (weights_convert/train_objectness.py); detection ranks and
+/// places its candidates with it.
+pub struct Objectness<T = Tensor> {
+    pub linear: Linear<T>,
+}
+
+impl<T> Objectness<T> {
+    pub fn load(vb: &VarBuilder<T>, dim: usize) -> Result<Self> {
+        Ok(Objectness { linear: Linear::load(vb, dim, 1)? })
+    }
+}
+
+impl Objectness {
+    /// `Z` `[Nq, S, dec]` -> logits `[Nq, S, 1]`.
+    pub fn forward(&self, rec: &mut Recorder, z: &Tensor) -> Result<Tensor> {
+        self.linear.forward(rec, z, Act::None, None)
+    }
+}

@@ -29,7 +29,7 @@ pub use config::MfosConfig;
 pub use decoder::{Decoder, ReferenceSet};
 pub use encoder::ImageEncoder;
 pub use error::{ModelError, Result};
-pub use head::{ConfMode, Head};
+pub use head::{ConfMode, Head, Objectness};
 pub use pose_encoder::PoseEncoder;
 pub use taps::{compute_taps, TAP_NAMES};
 pub use weights::{expected_tensors, read_f32_tensors, Checkpoint, Contents, HostTensor, FORMAT_VERSION};
@@ -49,6 +49,8 @@ pub struct Prediction {
     pub coords: Vec<f32>,
     /// `[Nq, 1, N, N]` confidence tau.
     pub conf: Vec<f32>,
+    /// `[Nq, S]` objectness logits, when the checkpoint holds the head (SPEC 5.3b).
+    pub objectness: Option<Vec<f32>>,
 }
 
 impl Prediction {
@@ -56,6 +58,13 @@ impl Prediction {
     pub fn query(&self, i: usize) -> (&[f32], &[f32]) {
         let n2 = self.size * self.size;
         (&self.coords[i * 3 * n2..(i + 1) * 3 * n2], &self.conf[i * n2..(i + 1) * n2])
+    }
+
+    /// Objectness logits `[S]` of query `i`, when the model has the head.
+    pub fn objectness(&self, i: usize) -> Option<&[f32]> {
+        let o = self.objectness.as_ref()?;
+        let s = o.len() / self.num_queries.max(1);
+        o.get(i * s..(i + 1) * s)
     }
 }
 
@@ -68,6 +77,8 @@ pub struct Modules<T = Tensor> {
     pub pose_encoder: Option<PoseEncoder<T>>,
     pub decoder: Decoder<T>,
     pub head: Option<Head<T>>,
+    /// Only when the config says `objectness` (and the checkpoint is full).
+    pub objectness: Option<Objectness<T>>,
 }
 
 impl<T> Modules<T> {
@@ -79,6 +90,11 @@ impl<T> Modules<T> {
             decoder: Decoder::load(vb, c)?,
             head: if full {
                 Some(Head::load(&vb.pp("head"), c.dec_embed_dim, c.patch_size, c.conf_mode())?)
+            } else {
+                None
+            },
+            objectness: if full && c.objectness {
+                Some(Objectness::load(&vb.pp("objectness"), c.dec_embed_dim)?)
             } else {
                 None
             },
@@ -120,6 +136,7 @@ pub struct Mfos {
     pub pose_encoder: Option<PoseEncoder>,
     pub decoder: Decoder,
     pub head: Option<Head>,
+    pub objectness: Option<Objectness>,
     rope_enc: Tensor,
     rope_dec: Tensor,
     /// Cap on one reference set's cache (bytes); see [`DEFAULT_MEMORY_BUDGET`].
@@ -155,7 +172,7 @@ impl Mfos {
                 })
             }
         };
-        let Modules { encoder, pose_encoder, decoder, head } =
+        let Modules { encoder, pose_encoder, decoder, head, objectness } =
             Modules::load(&VarBuilder::new(&GpuUpload { ckpt, gpu, f16_matrices }), c, ckpt.contents)?;
         let pos = grid_positions(c.grid());
         Ok(Mfos {
@@ -165,6 +182,7 @@ impl Mfos {
             pose_encoder,
             decoder,
             head,
+            objectness,
             rope_enc: ops::rope_table(gpu, &pos, c.enc_head_dim(), c.rope_freq as f32)?,
             rope_dec: ops::rope_table(gpu, &pos, c.dec_head_dim(), c.rope_freq as f32)?,
             memory_budget: DEFAULT_MEMORY_BUDGET,
@@ -419,7 +437,12 @@ impl Mfos {
             coords.extend_from_slice(&q[..3 * n2]);
             conf.extend_from_slice(&q[3 * n2..]);
         }
-        Prediction { num_queries: nq, size: n, coords, conf }
+        Prediction { num_queries: nq, size: n, coords, conf, objectness: None }
+    }
+
+    /// Objectness logits `[Nq, S, 1]` of `Z`; `None` without the head.
+    pub fn run_objectness(&self, rec: &mut Recorder, z: &Tensor) -> Result<Option<Tensor>> {
+        self.objectness.as_ref().map(|o| o.forward(rec, z)).transpose()
     }
 
     /// Encoder + packed decoder + head for `nq` normalized query crops.
@@ -429,8 +452,13 @@ impl Mfos {
         let fq = self.encode_images(&mut rec, &q)?;
         let z = self.decode(&mut rec, &fq, refs)?;
         let out = self.run_head(&mut rec, &z)?;
+        let obj = self.run_objectness(&mut rec, &z)?;
         rec.submit()?;
         let raw = out.read(&self.gpu).await?;
-        Ok(self.split_head(&raw, nq))
+        let mut pred = self.split_head(&raw, nq);
+        if let Some(o) = obj {
+            pred.objectness = Some(o.read(&self.gpu).await?);
+        }
+        Ok(pred)
     }
 }

@@ -8,8 +8,9 @@ use super::weights::HostTensor;
 use super::Mfos;
 
 /// Tap names in pipeline order.
-pub const TAP_NAMES: [&str; 7] =
-    ["query_features", "ref_features", "pose_tokens", "ref_augmented", "decoder_out", "coords", "conf"];
+/// `objectness` only when the checkpoint holds that head.
+pub const TAP_NAMES: [&str; 8] =
+    ["query_features", "ref_features", "pose_tokens", "ref_augmented", "decoder_out", "coords", "conf", "objectness"];
 
 fn input<'a>(inputs: &'a [(String, HostTensor)], name: &str) -> Option<&'a HostTensor> {
     inputs.iter().find(|(n, _)| n == name).map(|(_, t)| t)
@@ -41,6 +42,7 @@ pub async fn compute_taps(model: &Mfos, inputs: &[(String, HostTensor)]) -> Resu
     let refs = (input(inputs, "ref_images"), input(inputs, "ref_pointmaps"));
     let full = model.pose_encoder.is_some() && model.head.is_some();
     let mut head = None;
+    let mut objectness = None;
     if let (true, (Some(ri), Some(rp))) = (full, refs) {
         let k = count(model, "ref_images", ri)?;
         if count(model, "ref_pointmaps", rp)? != k {
@@ -54,6 +56,7 @@ pub async fn compute_taps(model: &Mfos, inputs: &[(String, HostTensor)]) -> Resu
         let set = model.build_memory(&mut rec, &f_aug)?;
         let z = model.decode(&mut rec, &fq, &set)?;
         head = Some(model.run_head(&mut rec, &z)?);
+        objectness = model.run_objectness(&mut rec, &z)?;
         out.extend([
             ("ref_features".into(), fr),
             ("pose_tokens".into(), p),
@@ -72,6 +75,10 @@ pub async fn compute_taps(model: &Mfos, inputs: &[(String, HostTensor)]) -> Resu
         let n = pred.size;
         taps.push(("coords".into(), HostTensor { shape: vec![nq, 3, n, n], data: pred.coords }));
         taps.push(("conf".into(), HostTensor { shape: vec![nq, 1, n, n], data: pred.conf }));
+    }
+    if let Some(o) = objectness {
+        let data = o.read(gpu).await?;
+        taps.push(("objectness".into(), HostTensor { shape: vec![nq, data.len() / nq.max(1)], data }));
     }
     Ok(taps)
 }

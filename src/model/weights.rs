@@ -207,16 +207,24 @@ mod tests {
     use super::*;
 
     #[test]
-    fn croco_init_is_the_full_list_without_pose_encoder_and_head() {
+    fn croco_init_is_the_full_list_without_pose_encoder_and_heads() {
         let c = MfosConfig::tiny();
         let full = expected_tensors(&c, Contents::Full).unwrap();
         let croco = expected_tensors(&c, Contents::CrocoInit).unwrap();
-        let kept: Vec<_> =
-            full.iter().filter(|(n, _)| !n.starts_with("pose_") && !n.starts_with("head.")).cloned().collect();
+        let mfos_only = |n: &str| n.starts_with("pose_") || n.starts_with("head.") || n.starts_with("objectness.");
+        let kept: Vec<_> = full.iter().filter(|(n, _)| !mfos_only(n)).cloned().collect();
         assert_eq!(croco, kept);
         assert!(full.len() > croco.len());
         // Names are unique: two modules asking for one name would silently share it.
         let names: std::collections::BTreeSet<_> = full.iter().map(|(n, _)| n).collect();
         assert_eq!(names.len(), full.len());
+        // The objectness head is in the list exactly when the config says so.
+        let head = |c: &MfosConfig| {
+            expected_tensors(c, Contents::Full).unwrap().into_iter().filter(|(n, _)| n.starts_with("objectness.")).count()
+        };
+        assert_eq!(head(&c), 2);
+        assert_eq!(head(&MfosConfig { objectness: false, ..c.clone() }), 0);
+        let json = MfosConfig { objectness: false, ..c }.to_json();
+        assert!(!json.contains("objectness"), "older readers see the same JSON: {json}");
     }
 }

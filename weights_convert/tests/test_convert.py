@@ -89,7 +89,7 @@ def test_croco_checkpoint(tmp_path, tiny_sd):
     tensors, meta = st_io.load_file(dst)
     assert meta["mfos_contents"] == "croco_init"
     cfg = ref.MfosConfig.from_json(meta["mfos_config"])
-    assert cfg == ref.tiny()
+    assert cfg == ref.tiny().replace(objectness=False)  # a CroCo release has no objectness head
     absent = json.loads(meta["mfos_absent"])
     assert absent == rep["absent"]
     assert {k.split(".")[0] for k in absent} == {"pose_embed", "pose_blocks", "pose_norm",

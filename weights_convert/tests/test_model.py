@@ -40,7 +40,8 @@ def test_state_dict_keys():
               "pose_embed.proj.bias", "pose_blocks.0.mlp.fc2.weight", "pose_norm.weight",
               "pose_dec_blocks.0.norm_y.weight", "pose_dec_blocks.0.cross_attn.projk.bias",
               "pose_dec_norm.weight", "decoder_embed.weight", "dec_blocks.1.norm3.weight",
-              "dec_blocks.0.cross_attn.proj.weight", "dec_norm.bias", "head.weight", "head.bias"):
+              "dec_blocks.0.cross_attn.proj.weight", "dec_norm.bias", "head.weight", "head.bias",
+              "objectness.weight", "objectness.bias"):
         assert k in keys, k
     assert not any("rope" in k for k in keys)
 
@@ -52,8 +53,12 @@ def test_forward_shapes(tiny_model):
     s, e, d, n = cfg.num_tokens, cfg.enc_embed_dim, cfg.dec_embed_dim, cfg.img_size
     expect = {"query_features": (2, s, e), "ref_features": (3, s, e), "pose_tokens": (3, s, e),
               "ref_augmented": (3, s, e), "decoder_out": (2, s, d),
-              "coords": (2, 3, n, n), "conf": (2, 1, n, n)}
+              "coords": (2, 3, n, n), "conf": (2, 1, n, n), "objectness": (2, s)}
     assert {k: tuple(v.shape) for k, v in out.items()} == expect
+    # Without the head the forward has no objectness tap.
+    plain = ref.MFOS(cfg.replace(objectness=False)).double().eval()
+    with torch.no_grad():
+        assert "objectness" not in plain(*_inputs(cfg, 1, 1))
     assert (out["conf"] > 0).all()
 
 

@@ -388,6 +388,7 @@ pub async fn evaluate_journaled(
                             target_iou: gt.zip(c.target).map(|(g, t)| crate::estimator::box_iou(&t, &g)),
                             score: c.score,
                             features: c.features,
+                            proposal: c.proposal,
                         };
                         cand_records[i] = report.candidates.iter().map(|c| rec(false, c)).collect();
                         cand_records[i].extend(report.refined.iter().map(|c| rec(true, c)));

@@ -156,6 +156,9 @@ pub struct CandidateRecord {
     pub target_iou: Option<f64>,
     pub score: f64,
     pub features: crate::estimator::CandidateFeatures,
+    /// A refined candidate that started from the objectness map's proposal.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub proposal: bool,
 }
 
 impl QueryRecord {
