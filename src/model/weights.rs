@@ -220,7 +220,11 @@ mod tests {
         assert_eq!(names.len(), full.len());
         // The objectness head is in the list exactly when the config says so.
         let head = |c: &MfosConfig| {
-            expected_tensors(c, Contents::Full).unwrap().into_iter().filter(|(n, _)| n.starts_with("objectness.")).count()
+            expected_tensors(c, Contents::Full)
+                .unwrap()
+                .into_iter()
+                .filter(|(n, _)| n.starts_with("objectness."))
+                .count()
         };
         assert_eq!(head(&c), 2);
         assert_eq!(head(&MfosConfig { objectness: false, ..c.clone() }), 0);
