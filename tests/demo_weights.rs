@@ -249,11 +249,13 @@ fn detection_finds_the_demo_object_without_a_box() {
         }
         // The grid's best and the objectness map's proposal are refined.
         assert!(found.len() <= opts.refine + opts.proposals, "query {i}");
-        for c in report.candidates.iter().chain(&report.refined) {
+        for (j, c) in report.candidates.iter().chain(&report.refined).enumerate() {
             let f = &c.features;
-            // The shipped weights have the objectness head: the score is
-            // kept share x inlier share x box objectness; every feature in its range.
-            assert!((c.score - f.kept * f.inliers * f.objectness).abs() < 1e-12, "query {i}: {c:?}");
+            // The shipped weights have the objectness head: a grid candidate's
+            // score is kept share x inlier share x box objectness, a refined
+            // one's kept share x inlier share; every feature in its range.
+            let o = if j < report.candidates.len() { f.objectness } else { 1.0 };
+            assert!((c.score - f.kept * f.inliers * o).abs() < 1e-12, "query {i}: {c:?}");
             assert!(f.objectness > 0.0 && f.objectness < 1.0, "query {i}: {c:?}");
             assert!((0.0..=1.0).contains(&f.colour) && f.scale > 0.0 && f.spread >= 0.0, "query {i}: {c:?}");
             assert_eq!(c.target.is_some(), f.fit > 0.0, "query {i}: {c:?}");

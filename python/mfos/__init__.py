@@ -92,11 +92,13 @@ class EstimateResult:
     recrops: int = 0
     #: with ``Estimator.track``: the box behind the frame's estimate, whether it was lost and
     #: whether it came from a detection in the whole frame; with ``Estimator.detect`` (or
-    #: ``estimate`` without a box): the detected box and its score
+    #: ``estimate`` without a box): the detected box, its score and whether it came from the
+    #: objectness map's proposal rather than the candidate grid
     box: Optional[List[float]] = None
     lost: bool = False
     redetected: bool = False
     score: Optional[float] = None
+    proposal: bool = False
     #: crop, network, pnp, total (the Rust side's wall times) and binding (this call's
     #: wall time minus the Rust total: conversions and the Python/Rust crossing)
     timings_ms: Dict[str, float] = field(default_factory=dict)
@@ -257,11 +259,13 @@ class Estimator:
                maps: bool = False, **options: Any) -> List[EstimateResult]:
         """Find the object in the whole image from the references, without a box:
         square candidate crops on a multi-scale grid go through the network, the best
-        (confident share x inlier share) are re-cropped around the object's box
-        estimated from their maps and pose. Returns the detections best first (empty
-        if no crop gave a pose), each with ``box`` and ``score``. ``options``: the
-        Rust ``DetectOptions`` (``scales``, ``stride``, ``refine``, ``refine_rounds``,
-        ``refine_box``, ``nms_iou``)."""
+        (confident share x inlier share x objectness, when the weights have that head)
+        are re-cropped around the object's box estimated from their maps and pose, and
+        the peak of the objectness map is one more candidate. Returns the detections
+        best first (empty if no crop gave a pose), each with ``box``, ``score`` and
+        ``proposal``. ``options``: the Rust ``DetectOptions`` (``scales``, ``stride``,
+        ``refine``, ``refine_rounds``, ``refine_box``, ``nms_iou``, ``proposals``,
+        ``proposal_rounds``, ``proposal_threshold``, ``objectness_weight``)."""
         if not isinstance(refs, References):
             raise ValueError(f"refs: expected the References from encode_references, got {type(refs).__name__}")
         img = as_image(image, "image", bgr)

@@ -449,6 +449,7 @@ impl Estimator {
             .map(|d| {
                 let out = boxed_estimate_dict(py, &d.estimate, maps, d.bbox)?;
                 out.set_item("score", d.score)?;
+                out.set_item("proposal", d.proposal)?;
                 Ok(out)
             })
             .collect()

@@ -351,6 +351,8 @@ def test_detect_finds_the_object_without_a_box(est, refs, demo_queries):
     img, v = demo_queries[0]
     found = est.detect(refs, img, v["K"], bgr=True, scales=[0.9, 0.6])
     assert found and found[0].ok and found[0].score > 0
+    assert all(isinstance(d.proposal, bool) for d in found)
+    assert sum(d.proposal for d in found) == 1  # the shipped weights have the objectness head: one proposal
     assert all(a.score >= b.score for a, b in zip(found, found[1:]))
     x, y, w, h = found[0].box
     gx, gy, gw, gh = v["bbox_obj"]

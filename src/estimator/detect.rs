@@ -6,18 +6,25 @@
 //! many confident pixels whose coordinates agree on one pose, a crop of
 //! background gets the background confidence (`tau` near 1) everywhere. So a
 //! candidate's score is the share of its crop that is confident times the
-//! share of RANSAC inliers among its sampled points. The best few
-//! (non-overlapping) candidates are then re-cropped around the object's box
-//! estimated from their maps and pose ([`RecropBox::Blend`]) and scored
-//! again, and the best one is the detection. [`Estimator::detect_report`]
-//! also returns every candidate with the [`CandidateFeatures`] a score could
-//! use (`evaluate --detect-candidates` keeps them; demo/MODEL.md has what
-//! they were measured to separate).
+//! share of RANSAC inliers among its sampled points. That score alone does
+//! not tell the object from a distractor (every crop in training showed the
+//! references' object), so a model with the objectness head (SPEC 5.3b)
+//! multiplies it by the crop's mean objectness, and also builds the image's
+//! objectness map from every candidate's tokens, whose peak region is one
+//! more candidate (a *proposal*): it finds the object where no grid crop is
+//! centred on it. The best few (non-overlapping) grid candidates are then
+//! re-cropped around the object's box estimated from their maps and pose
+//! ([`RecropBox::Blend`]) and scored again (kept x inliers) with the
+//! proposals, and the best one is the detection. [`Estimator::detect_report`] also returns every
+//! candidate with the [`CandidateFeatures`] a score could use (`evaluate
+//! --detect-candidates` keeps them; demo/MODEL.md has what they were
+//! measured to separate).
 //!
 //! Cost: one decoder pass per candidate (the default grid has 78 on a square
 //! image, 103 on 4:3; 44 % and 61 % of them at the smallest scale) plus at
-//! most `refine x refine_rounds` (10) passes; the references are encoded once.
-//! Candidates are batched like queries (`query_batch`).
+//! most `refine x refine_rounds` (10) passes and one per proposal; the
+//! references are encoded once. Candidates are batched like queries
+//! (`query_batch`).
 
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
@@ -58,8 +65,10 @@ pub struct DetectOptions {
     /// A proposal is the connected region around a peak of the map where
     /// it exceeds this share of the peak. Default 0.5.
     pub proposal_threshold: f64,
-    /// Scores are `kept * inliers * objectness^objectness_weight` (the
-    /// candidate box's mean objectness) when the model has the head.
+    /// The grid's first-stage scores are `kept * inliers *
+    /// objectness^objectness_weight` (the candidate box's mean objectness)
+    /// when the model has the head; the refined candidates are ranked by
+    /// `kept * inliers` (objectness favours crops inside the object there).
     /// Default 1.
     pub objectness_weight: f64,
 }
@@ -113,8 +122,7 @@ pub struct Detection {
     /// [`silhouette_box`](super::silhouette_box)), or the candidate's box when
     /// that cannot be formed.
     pub bbox: [f64; 4],
-    /// Confident share of the crop x inlier share (0..1), times the box's
-    /// objectness to the power `objectness_weight` when the model has the head.
+    /// Confident share of the crop x inlier share (0..1).
     pub score: f64,
     /// The estimate of that crop (its pose, maps and timings; `recrops`
     /// counts the refinement rounds).
@@ -549,8 +557,7 @@ impl Estimator {
                 // An unrefined proposal reports the map's box; everything else
                 // the box its last estimate points at.
                 let bbox = if proposal && estimate.recrops == 0 { Some(from) } else { target }.unwrap_or(from);
-                let score = candidate_score(&estimate, opts, crop_scale);
-                (Detection { bbox, score, estimate, proposal }, target)
+                (Detection { bbox, score: detection_score(&estimate), estimate, proposal }, target)
             })
             .collect();
         refined.sort_by(|a, b| b.0.score.total_cmp(&a.0.score));

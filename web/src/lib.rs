@@ -91,8 +91,8 @@ export interface DetectOptions {
   scales?: number[]; stride?: number; refine?: number; refineRounds?: number;
   refineBox?: RecropBox; nmsIou?: number;
 }
-/** One detection of `detect`, best first: an estimate plus the detected box and its score. */
-export interface DetectedResult extends EstimateResult { box: number[]; score: number }
+/** One detection of `detect`, best first: an estimate plus the detected box, its score and whether it came from the objectness map's proposal. */
+export interface DetectedResult extends EstimateResult { box: number[]; score: number; proposal: boolean }
 "#;
 
 /// The error every API call rejects with: the Rust error's whole message.
@@ -624,6 +624,7 @@ impl Estimator {
             let mut v = estimate_json(&d.estimate, &refs.inner, &k, decode_ms);
             v["box"] = json!(d.bbox);
             v["score"] = json!(d.score);
+            v["proposal"] = json!(d.proposal);
             out.push(&to_js(&v)?);
         }
         Ok(out.into())
