@@ -285,14 +285,17 @@ pub fn detection_score(e: &Estimate) -> f64 {
     shares(e).map_or(0.0, |(kept, inl)| kept * inl)
 }
 
+/// Side `G` of a square `G x G` token map; `None` for an empty or non-square one.
+fn token_grid(o: &[f32]) -> Option<usize> {
+    let g = (o.len() as f64).sqrt().round() as usize;
+    (g > 0 && g * g == o.len()).then_some(g)
+}
+
 /// Mean objectness of the tokens inside the crop's box (the central
 /// `1 / crop_scale` of the crop); `None` without the objectness head.
 pub fn box_objectness(e: &Estimate, crop_scale: f64) -> Option<f64> {
     let o = e.maps.as_ref()?.objectness.as_ref()?;
-    let g = (o.len() as f64).sqrt().round() as usize;
-    if g == 0 || g * g != o.len() {
-        return None;
-    }
+    let g = token_grid(o)?;
     let half = 0.5 / crop_scale.max(1.0);
     let inside = |i: usize| ((i as f64 + 0.5) / g as f64 - 0.5).abs() <= half + 1e-9;
     let (mut sum, mut n) = (0.0, 0usize);
@@ -328,10 +331,7 @@ pub fn objectness_map(width: u32, height: u32, estimates: &[Estimate]) -> Option
     let mut any = false;
     for e in estimates {
         let (Some(c), Some(o)) = (e.crop, e.maps.as_ref().and_then(|m| m.objectness.as_ref())) else { continue };
-        let g = (o.len() as f64).sqrt().round() as usize;
-        if g == 0 || g * g != o.len() {
-            continue;
-        }
+        let Some(g) = token_grid(o) else { continue };
         any = true;
         let step = c.crop.side / g as f64;
         let cells = |start: f64, i: usize, limit: usize| {
