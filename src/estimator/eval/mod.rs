@@ -389,9 +389,17 @@ pub async fn evaluate_journaled(
                             score: c.score,
                             features: c.features,
                             proposal: c.proposal,
+                            metrics: None,
                         };
                         cand_records[i] = report.candidates.iter().map(|c| rec(false, c)).collect();
-                        cand_records[i].extend(report.refined.iter().map(|c| rec(true, c)));
+                        // `refined` and `detections` are in the same order.
+                        for (c, d) in report.refined.iter().zip(&report.detections) {
+                            let metrics = match &d.estimate.result {
+                                Ok(p) => Some(query_metrics(&model, &q.k, &chunk[i].1.pose, &p.pose)?),
+                                Err(_) => None,
+                            };
+                            cand_records[i].push(CandidateRecord { metrics, ..rec(true, c) });
+                        }
                         let best = report.detections.into_iter().next();
                         out.push(match best {
                             Some(d) => {

@@ -159,6 +159,11 @@ pub struct CandidateRecord {
     /// A refined candidate that started from the objectness map's proposal.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub proposal: bool,
+    /// A refined candidate's pose scored against the ground truth (`None`
+    /// for grid candidates and without a pose), so that another pick among
+    /// the refined ones can be measured offline.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub metrics: Option<QueryMetrics>,
 }
 
 impl QueryRecord {
