@@ -365,7 +365,7 @@ fn tracker_without_a_box_detects_the_first_frame() {
 /// An evaluation with detection keeps every candidate of a query in its
 /// record: one per grid box and one per refined candidate, each with its IoU
 /// with `bbox_obj`, and the best refined one is the detection the record
-/// reports (`detect_iou`, the same pose).
+/// reports (`detect_iou`, the same pose and metrics).
 #[test]
 fn detection_records_keep_every_candidate() {
     use mfos::estimator::eval::{evaluate, BoxSource, EvalConfig, SplitMode};
@@ -407,4 +407,8 @@ fn detection_records_keep_every_candidate() {
     assert!(refined.windows(2).all(|w| w[0].score >= w[1].score));
     assert_eq!(q.bbox, Some(refined[0].bbox));
     assert_eq!(q.detect_iou, refined[0].iou);
+    // Refined candidates carry their pose's metrics (the first one's are the
+    // record's own); grid candidates none.
+    assert!(first.iter().all(|c| c.metrics.is_none()));
+    assert_eq!(refined[0].metrics, q.metrics);
 }
