@@ -68,7 +68,8 @@ struct Args {
     detect: Option<String>,
     /// With --detect: keep every detection candidate of every query in the
     /// --json report (box, IoU with bbox_obj, score and the features of
-    /// `CandidateFeatures`; about 50 kB a query), to tune the detector on
+    /// `CandidateFeatures`, and for the refined ones their pose's metrics;
+    /// about 50 kB a query), to tune the detector on
     /// (weights_convert/fit_detect_score.py).
     #[arg(long, requires = "detect")]
     detect_candidates: bool,
