@@ -166,14 +166,6 @@ fn main() -> ExitCode {
     }
 }
 
-/// The detection candidates stay in the report only with --detect-candidates.
-fn keep_candidates(mut r: EvalReport, a: &Args) -> EvalReport {
-    if !a.detect_candidates {
-        r.records.iter_mut().for_each(|q| q.candidates.clear());
-    }
-    r
-}
-
 fn run(a: &Args) -> AnyResult<()> {
     let report = if !a.merge.is_empty() {
         let parts = a.merge.iter().map(|p| EvalReport::load(p)).collect::<Result<Vec<_>, _>>()?;
@@ -249,6 +241,7 @@ fn config(
             Kind::Ellipsoid => ProxyKind::Ellipsoid,
         },
         max_queries: a.max_queries,
+        keep_candidates: a.detect_candidates,
     }
 }
 
@@ -299,13 +292,13 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
             } else {
                 Journal::create(&path, &cfg, shard)?
             };
-            let r = keep_candidates(run_method_journaled(&cfg, method, shard, Some(&mut journal))?, a);
+            let r = run_method_journaled(&cfg, method, shard, Some(&mut journal))?;
             // Saved before the journal goes, so one of the two always holds the work.
             r.save(json)?;
             journal.finish()?;
             r
         }
-        None => keep_candidates(run_method(&cfg, method, shard)?, a),
+        None => run_method(&cfg, method, shard)?,
     };
     if a.compare {
         let mut rows = vec![("network".to_string(), report.summary.mean.clone())];

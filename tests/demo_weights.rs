@@ -379,6 +379,7 @@ fn detection_records_keep_every_candidate() {
     let cfg = EvalConfig {
         max_queries: Some(1),
         boxes: BoxSource::Detect(opts.clone()),
+        keep_candidates: true,
         ..EvalConfig::for_estimator(&root, split, weights.to_string_lossy(), &est)
     };
     let r = pollster::block_on(evaluate(&cfg, Some(&est), None, |_, _| {})).unwrap_or_else(|e| panic!("{e}"));
@@ -411,4 +412,10 @@ fn detection_records_keep_every_candidate() {
     // record's own); grid candidates none.
     assert!(first.iter().all(|c| c.metrics.is_none()));
     assert_eq!(refined[0].metrics, q.metrics);
+    // Without keep_candidates the record is the same, less the candidates.
+    let lean = EvalConfig { keep_candidates: false, ..cfg };
+    let r2 = pollster::block_on(evaluate(&lean, Some(&est), None, |_, _| {})).unwrap_or_else(|e| panic!("{e}"));
+    let q2 = &r2.records[0];
+    assert!(q2.candidates.is_empty());
+    assert_eq!((q2.bbox, q2.detect_iou, &q2.pose, &q2.metrics), (q.bbox, q.detect_iou, &q.pose, &q.metrics));
 }

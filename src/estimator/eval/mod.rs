@@ -107,6 +107,12 @@ pub struct EvalConfig {
     pub proxy_kind: ProxyKind,
     /// Stop after this many queries (before sharding); `None` = all.
     pub max_queries: Option<usize>,
+    /// With [`BoxSource::Detect`]: every record keeps its detection's
+    /// candidates (`QueryRecord::candidates`, with the refined ones' metrics).
+    /// The numbers do not change, but the records do, so it is part of the
+    /// config (shards merge only when it is equal).
+    #[serde(default)]
+    pub keep_candidates: bool,
 }
 
 impl EvalConfig {
@@ -129,6 +135,7 @@ impl EvalConfig {
             img_size,
             proxy_kind: ProxyKind::Cuboid,
             max_queries: None,
+            keep_candidates: false,
         }
     }
 
@@ -380,25 +387,8 @@ pub async fn evaluate_journaled(
                     let mut out = Vec::with_capacity(queries.len());
                     for (&i, q) in with_box.iter().zip(&queries) {
                         let report = e.detect_report(r, q.image, q.k, o).await?;
-                        let gt = chunk[i].1.bbox_obj;
-                        let rec = |refined: bool, c: &crate::estimator::Candidate| CandidateRecord {
-                            refined,
-                            bbox: c.bbox,
-                            iou: gt.map(|g| crate::estimator::box_iou(&c.bbox, &g)),
-                            target_iou: gt.zip(c.target).map(|(g, t)| crate::estimator::box_iou(&t, &g)),
-                            score: c.score,
-                            features: c.features,
-                            proposal: c.proposal,
-                            metrics: None,
-                        };
-                        cand_records[i] = report.candidates.iter().map(|c| rec(false, c)).collect();
-                        // `refined` and `detections` are in the same order.
-                        for (c, d) in report.refined.iter().zip(&report.detections) {
-                            let metrics = match &d.estimate.result {
-                                Ok(p) => Some(query_metrics(&model, &q.k, &chunk[i].1.pose, &p.pose)?),
-                                Err(_) => None,
-                            };
-                            cand_records[i].push(CandidateRecord { metrics, ..rec(true, c) });
+                        if cfg.keep_candidates {
+                            cand_records[i] = candidate_records(&report, &chunk[i].1, &model)?;
                         }
                         let best = report.detections.into_iter().next();
                         out.push(match best {

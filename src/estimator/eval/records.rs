@@ -231,6 +231,36 @@ pub fn record(
     Ok(r)
 }
 
+/// The records of a detection's candidates: every grid candidate, then the
+/// refined ones (best first) with their poses' metrics.
+pub fn candidate_records(
+    report: &crate::estimator::DetectReport,
+    view: &BopView,
+    model: &ObjectModel,
+) -> Result<Vec<CandidateRecord>> {
+    let gt = view.bbox_obj;
+    let rec = |refined: bool, c: &crate::estimator::Candidate| CandidateRecord {
+        refined,
+        bbox: c.bbox,
+        iou: gt.map(|g| crate::estimator::box_iou(&c.bbox, &g)),
+        target_iou: gt.zip(c.target).map(|(g, t)| crate::estimator::box_iou(&t, &g)),
+        score: c.score,
+        features: c.features,
+        proposal: c.proposal,
+        metrics: None,
+    };
+    let mut out: Vec<CandidateRecord> = report.candidates.iter().map(|c| rec(false, c)).collect();
+    // `refined` and `detections` are in the same order.
+    for (c, d) in report.refined.iter().zip(&report.detections) {
+        let metrics = match &d.estimate.result {
+            Ok(p) => Some(query_metrics(model, &view.k, &view.pose, &p.pose)?),
+            Err(_) => None,
+        };
+        out.push(CandidateRecord { metrics, ..rec(true, c) });
+    }
+    Ok(out)
+}
+
 pub(super) fn no_box_record(index: usize, view: &BopView, obj_id: u32, source: &BoxSource) -> QueryRecord {
     let reason = match source {
         BoxSource::Obj | BoxSource::Jittered { .. } => "no bbox_obj for this instance".to_string(),
