@@ -13,6 +13,15 @@ under the default score (kept share x inlier share) and under the fitted one.
 
     python weights_convert/fit_detect_score.py --fit train.s0.json train.s1.json \\
         --check val.s0.json val.s1.json
+
+`--picks R.json ...` compares instead the final pick among the *refined*
+candidates: for each rule (the shipped kept x inliers, the best IoU that no
+score can know, and the variants demo/MODEL.md reports) how many queries it
+detects (IoU >= 0.5 with `bbox_obj`) and how many of its poses are correct
+by ADD(S)-0.1d (the refined candidates' `metrics`, kept by `evaluate
+--detect-candidates`).
+
+    python weights_convert/fit_detect_score.py --picks val.s0.json val.s1.json val.s2.json val.s3.json
 """
 import argparse
 import json
@@ -103,13 +112,90 @@ def found(cands, keep):
     return any((cands[i]["target_iou"] or 0) >= 0.5 or (cands[i]["iou"] or 0) >= 0.5 for i in keep)
 
 
+def _ki(c):
+    return base_score(c)
+
+
+def _map_box(ref):
+    """The objectness map's box (the refined candidate that started from it), or None."""
+    return next((c["bbox"] for c in ref if c.get("proposal")), None)
+
+
+def pick_rules():
+    """(name, key(candidate, map box, refined list)): the pick is the refined
+    candidate with the largest key. The first is the detector's own."""
+    f = lambda c: c["features"]  # noqa: E731
+    rules = [("kept x inliers (shipped)", lambda c, pb, r: _ki(c)),
+             ("best IoU (oracle)", lambda c, pb, r: c["iou"] or 0.0)]
+    for w in (0.25, 0.5, 1.0, 2.0):
+        rules.append((f"x objectness^{w:g}", lambda c, pb, r, w=w: _ki(c) * f(c)["objectness"] ** w))
+    for a in (0.5, 1.0, 2.0, 4.0):
+        rules.append((f"x (1 + {a:g} IoU with the map's box)",
+                      lambda c, pb, r, a=a: _ki(c) * (1 + a * (iou(c["bbox"], pb) if pb else 0.0))))
+    for a in (1.0, 2.0, 4.0):
+        rules.append((f"x (1 + {a:g} IoU with the map's box), that box itself unweighted",
+                      lambda c, pb, r, a=a: _ki(c) * (1 + a * (iou(c["bbox"], pb) if pb and not c.get("proposal")
+                                                               else 0.0))))
+    for w in (0.5, 1.0, 2.0):
+        rules.append((f"x confidence^{w:g}", lambda c, pb, r, w=w: _ki(c) * f(c)["confidence"] ** w))
+    rules.append(("the map's box whenever there is one", lambda c, pb, r: (float(bool(c.get("proposal"))), _ki(c))))
+    for a in (1.0, 2.0, 4.0):
+        rules.append((f"x (1 + {a:g} max IoU with the other refined)",
+                      lambda c, pb, r, a=a: _ki(c) * (1 + a * max([iou(c["bbox"], o["bbox"]) for o in r if o is not c]
+                                                                  + [0.0]))))
+        rules.append((f"x (1 + {a:g} summed IoU with the other refined)",
+                      lambda c, pb, r, a=a: _ki(c) * (1 + a * sum(iou(c["bbox"], o["bbox"]) for o in r if o is not c))))
+    for sc in (0.1, 0.2, 0.3):
+        rules.append((f"x exp(-|ln fit| / {sc:g})",
+                      lambda c, pb, r, sc=sc: _ki(c) * math.exp(-abs(math.log(max(f(c)["fit"], 1e-3))) / sc)))
+    for sc in (0.1, 0.2, 0.3):
+        rules.append((f"x exp(-shift / {sc:g})", lambda c, pb, r, sc=sc: _ki(c) * math.exp(-f(c)["shift"] / sc)))
+    return rules
+
+
+def picks(data):
+    """Per rule: (name, detected, ADD(S) correct, queries). `data` as `load` returns it."""
+    out = []
+    for name, key in pick_rules():
+        hit = add = 0
+        for _, ref, _ in data:
+            if not ref:
+                continue
+            pb = _map_box(ref)
+            best = max(ref, key=lambda c: key(c, pb, ref))  # the first of equal keys, as the detector ranks
+            hit += (best["iou"] or 0.0) >= 0.5
+            add += bool((best.get("metrics") or {}).get("add_correct"))
+        out.append((name, hit, add, len(data)))
+    return out
+
+
+def print_picks(data):
+    with_metrics = sum(any(c.get("metrics") for c in ref) for _, ref, _ in data)
+    print(f"{len(data)} queries ({with_metrics} with the refined candidates' pose metrics)")
+    print("| pick among the refined candidates | detected (IoU >= 0.5) | ADD(S)-0.1d correct |")
+    print("|---|---:|---:|")
+    for name, hit, add, n in picks(data):
+        print(f"| {name} | {hit} of {n} | {add} of {n} |")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--fit", nargs="+", required=True, help="evaluate --json reports (or journals) to fit on")
-    ap.add_argument("--check", nargs="+", required=True, help="reports to compare the scores on")
+    ap.add_argument("--fit", nargs="+", help="evaluate --json reports (or journals) to fit on")
+    ap.add_argument("--check", nargs="+", help="reports to compare the scores on")
+    ap.add_argument("--picks", nargs="+", help="reports whose refined candidates' picks to compare (no fit)")
     ap.add_argument("--l2", type=float, default=1e-2)
     ap.add_argument("--refine", type=int, default=5)
     args = ap.parse_args(argv)
+    if args.picks:
+        if args.fit or args.check:
+            ap.error("--picks compares the refined picks only; give it without --fit / --check")
+        data = load(args.picks)
+        if not data:
+            sys.exit("fit_detect_score: no detection candidates in the records (run evaluate --detect-candidates)")
+        print_picks(data)
+        return 0
+    if not (args.fit and args.check):
+        ap.error("give --fit and --check (or --picks)")
     train, check = load(args.fit), load(args.check)
     if not train or not check:
         sys.exit("fit_detect_score: no detection candidates in the records (run evaluate --detect)")

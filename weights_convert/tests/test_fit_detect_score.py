@@ -56,3 +56,36 @@ def test_no_candidates_is_an_error(tmp_path):
     p.write_text(json.dumps({"records": [{"candidates": []}]}))
     with pytest.raises(SystemExit, match="no detection candidates"):
         fds.main(["--fit", str(p), "--check", str(p)])
+
+
+def refined(x, iou, kept, shift, correct, proposal=False):
+    c = cand(x, iou, iou, kept, 0.8, 0.5, refined=True)
+    c["features"]["shift"] = shift
+    c["features"]["objectness"] = 0.3
+    c["proposal"] = proposal
+    c["metrics"] = {"add_correct": correct}
+    return c
+
+
+def test_picks_compare_the_rules_on_the_refined_candidates(tmp_path, capsys):
+    # 1: a distractor off its crop's centre outscores the object (shift 0.5 against 0):
+    #    the shipped pick misses, the best IoU and exp(-shift / s) find it and its correct pose.
+    q1 = [refined(0.0, 0.0, 0.5, 0.5, False), refined(40.0, 0.7, 0.2, 0.0, True)]
+    # 2: the shipped pick is right but its pose is wrong; the best-IoU crop's pose is wrong too.
+    q2 = [refined(0.0, 0.6, 0.5, 0.0, False), refined(2.0, 0.8, 0.1, 0.0, False)]
+    # 3: the map's box (a proposal) is on the object with a lower score.
+    q3 = [refined(0.0, 0.0, 0.5, 0.0, False), refined(40.0, 0.9, 0.2, 0.0, True, proposal=True)]
+    recs = [{"candidates": q, "detect_iou": q[0]["iou"]} for q in (q1, q2, q3)]
+    p = tmp_path / "r.json"
+    p.write_text(json.dumps({"records": recs}))
+    rows = {name: (hit, add, n) for name, hit, add, n in fds.picks(fds.load([str(p)]))}
+    assert rows["kept x inliers (shipped)"] == (1, 0, 3)
+    assert rows["best IoU (oracle)"] == (3, 2, 3)
+    assert rows["x exp(-shift / 0.2)"] == (2, 1, 3)
+    assert rows["the map's box whenever there is one"] == (2, 1, 3)
+    assert fds.main(["--picks", str(p)]) == 0
+    out = capsys.readouterr().out
+    assert "3 queries (3 with the refined candidates' pose metrics)" in out, out
+    assert "| kept x inliers (shipped) | 1 of 3 | 0 of 3 |" in out, out
+    with pytest.raises(SystemExit):
+        fds.main(["--picks", str(p), "--fit", str(p)])
