@@ -17,6 +17,10 @@ and `"objectness": true` in its config (matrices stay f16 when they were).
         ~/.cache/mfos/data/train_scatter --out demo/mfos_demo.safetensors \\
         --cache ~/.cache/mfos/objectness/train_scatter.npz --check ~/.cache/mfos/data/val_scatter
 
+`--probe-mlp 128:15` also fits a small MLP on the same tokens and reports it
+beside the linear head on the `--check` sets (demo/MODEL.md: it ranks tokens
+a little better but does not change the detector; nothing of it is written).
+
 `--cache` keeps the decoder outputs of a set (they take minutes to compute on
 2 cores) and reuses them when the file exists. `--check` reports the token
 AUC and how often the peak of the image's objectness map lies on the object,
@@ -124,33 +128,73 @@ def features(model, root, cache_path, max_queries=None):
     return d
 
 
+def _train_bce(net, z, y, epochs, lr, batch, min_steps=0, cosine=False):
+    """Train `net` (already built after the seed was set) on standardized
+    features with the BCE loss, positives weighted by sqrt(neg/pos), AdamW;
+    at least `min_steps` steps. Returns the standardization (mu, sd)."""
+    zt = torch.from_numpy(z.astype(np.float32))
+    yt = torch.from_numpy(y.astype(np.float32))
+    mu, sd = zt.mean(0), zt.std(0) + 1e-6
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    pos = float(yt.sum())
+    if pos == 0 or pos == len(yt):
+        raise SystemExit("train_objectness: the labels are all one class (no object pixels in the crops?)")
+    pw = torch.tensor(((len(yt) - pos) / pos) ** 0.5)
+    per_epoch = -(-len(yt) // batch)
+    epochs = max(epochs, -(-min_steps // per_epoch))
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs * per_epoch) if cosine else None
+    for _ in range(epochs):
+        perm = torch.randperm(len(yt))
+        for i in range(0, len(yt), batch):
+            b = perm[i:i + batch]
+            loss = torch.nn.functional.binary_cross_entropy_with_logits(net((zt[b] - mu) / sd)[:, 0], yt[b], pos_weight=pw)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            if sched:
+                sched.step()
+    return mu, sd
+
+
 def fit(z: np.ndarray, y: np.ndarray, epochs=6, lr=3e-3, seed=0, min_steps=1500, batch=8192):
     """Logistic regression on standardized features (AdamW, positives weighted
     by sqrt(neg/pos)) -> (weight [dec], bias) acting on the raw features.
     At least `min_steps` steps: a small set gets more epochs (the shipped fit,
     2.2 M tokens, is 6 epochs of 264 steps)."""
     torch.manual_seed(seed)
-    zt = torch.from_numpy(z.astype(np.float32))
-    yt = torch.from_numpy(y.astype(np.float32))
-    mu, sd = zt.mean(0), zt.std(0) + 1e-6
-    lin = torch.nn.Linear(zt.shape[1], 1)
-    opt = torch.optim.AdamW(lin.parameters(), lr=lr, weight_decay=1e-4)
-    pos = float(yt.sum())
-    if pos == 0 or pos == len(yt):
-        raise SystemExit("train_objectness: the labels are all one class (no object pixels in the crops?)")
-    pw = torch.tensor(((len(yt) - pos) / pos) ** 0.5)
-    per_epoch = -(-len(yt) // batch)
-    for _ in range(max(epochs, -(-min_steps // per_epoch))):
-        perm = torch.randperm(len(yt))
-        for i in range(0, len(yt), batch):
-            b = perm[i:i + batch]
-            loss = torch.nn.functional.binary_cross_entropy_with_logits(lin((zt[b] - mu) / sd)[:, 0], yt[b], pos_weight=pw)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
+    lin = torch.nn.Linear(z.shape[1], 1)
+    mu, sd = _train_bce(lin, z, y, epochs, lr, batch, min_steps)
     w = (lin.weight.detach()[0] / sd).numpy().astype(np.float64)
     b = float(lin.bias.detach()[0] - (lin.weight.detach()[0] * mu / sd).sum())
     return w, b
+
+
+def fit_mlp(z: np.ndarray, y: np.ndarray, hidden: int, epochs: int, lr=2e-3, seed=0, batch=8192):
+    """A small MLP in the head's place, for comparison only (never written):
+    Linear(dec -> hidden), GELU, Linear(hidden -> 1) on standardized
+    features, AdamW with a cosine schedule, the linear fit's loss weighting.
+    Returns a function raw features -> probability."""
+    torch.manual_seed(seed)
+    net = torch.nn.Sequential(torch.nn.Linear(z.shape[1], hidden), torch.nn.GELU(), torch.nn.Linear(hidden, 1))
+    mu, sd = _train_bce(net, z, y, epochs, lr, batch, cosine=True)
+
+    def predict(x: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            xt = torch.from_numpy(x.reshape(-1, x.shape[-1]).astype(np.float32))
+            p = torch.sigmoid(net((xt - mu) / sd)[:, 0]).numpy().astype(np.float64)
+        return p.reshape(x.shape[:-1])
+
+    return predict
+
+
+def _probe_spec(s: str):
+    try:
+        h, e = (int(v) for v in s.split(":"))
+        if h > 0 and e > 0:
+            return h, e
+    except ValueError:
+        pass
+    raise argparse.ArgumentTypeError(f"expected HIDDEN:EPOCHS (two positive integers), got {s!r}")
 
 
 def auc(score, label) -> float:
@@ -188,6 +232,67 @@ def heat_peaks(d, prob, ds=4):
     return np.array(hits)
 
 
+def box_objectness(prob: np.ndarray, crop_scale=td.CROP_SCALE) -> np.ndarray:
+    """[C, S] token probabilities -> [C]: the mean over the tokens inside the
+    crop's box (detect.rs `box_objectness`)."""
+    g = int(round(np.sqrt(prob.shape[1])))
+    half = 0.5 / max(crop_scale, 1.0)
+    inside = np.array([abs((i + 0.5) / g - 0.5) <= half + 1e-9 for i in range(g)])
+    return prob[:, (inside[:, None] & inside[None, :]).reshape(-1)].mean(1)
+
+
+def _grid_records(root: Path, reports, d):
+    """The dumped grid candidates of `evaluate --detect --detect-candidates`
+    reports on the set at `root`, each with the rows of `d` (its decoder
+    outputs) that are its candidates: [(candidates, rows)]."""
+    order = [(int(o.name), int(im)) for o in sorted((root / "test").iterdir()) if o.is_dir()
+             for im in sorted(json.loads((o / "scene_gt.json").read_text()), key=int)]
+    index = {k: i for i, k in enumerate(order)}
+    out = []
+    for path in reports:
+        for r in json.loads(Path(path).read_text())["records"]:
+            grid = [c for c in r.get("candidates") or [] if not c["refined"]]
+            qi = index.get((r["scene_id"], r["im_id"]))
+            if not grid or qi is None:
+                continue
+            rows = np.where(d["q"] == qi)[0]
+            if len(rows) != len(grid) or not np.allclose(d["box"][rows], [c["bbox"] for c in grid], atol=1e-3):
+                raise SystemExit(f"train_objectness: {path}: scene {r['scene_id']} image {r['im_id']}: its grid "
+                                 f"candidates are not the decoder outputs' of {root} (another set or grid?)")
+            out.append((grid, rows))
+    if not out:
+        raise SystemExit(f"train_objectness: no detection candidates of {root} in {', '.join(map(str, reports))} "
+                         "(run evaluate --detect --detect-candidates on it)")
+    return out
+
+
+def _iou(a, b):
+    iw = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
+    ih = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
+    u = a[2] * a[3] + b[2] * b[3] - iw * ih
+    return iw * ih / u if u > 0 else 0.0
+
+
+def rerank(grids, box_obj, refine=5, nms=0.5):
+    """The detector's first stage with another box objectness: score = kept x
+    inliers x objectness, the best `refine` after suppression. -> (queries whose
+    best candidate has IoU >= 0.5, whose refined slots hold a box with IoU >= 0.5,
+    whose slots hold an estimate pointing at one (target IoU >= 0.5))."""
+    top1 = box = target = 0
+    for grid, rows in grids:
+        sc = np.array([c["features"]["kept"] * c["features"]["inliers"] for c in grid]) * box_obj[rows]
+        keep = []
+        for j in np.argsort(-sc, kind="stable"):
+            if sc[j] <= 0 or len(keep) >= refine:
+                break
+            if all(_iou(grid[j]["bbox"], grid[k]["bbox"]) <= nms for k in keep):
+                keep.append(j)
+        top1 += bool(keep) and (grid[keep[0]]["iou"] or 0) >= 0.5
+        box += any((grid[j]["iou"] or 0) >= 0.5 for j in keep)
+        target += any((grid[j]["target_iou"] or 0) >= 0.5 for j in keep)
+    return top1, box, target
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("weights", help="full MFOS .safetensors (its network is not changed)")
@@ -198,8 +303,16 @@ def main(argv=None):
     ap.add_argument("--check-cache", nargs="*", default=[])
     ap.add_argument("--max-queries", type=int, help="per set (tests)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--probe-mlp", nargs="*", type=_probe_spec, default=[], metavar="HIDDEN:EPOCHS",
+                    help="also fit an MLP head of each size on the same tokens and report it on --check "
+                         "(comparison only: the written head stays linear)")
+    ap.add_argument("--rerank", nargs="*", default=[], metavar="REPORT",
+                    help="evaluate --detect --detect-candidates reports of the one --check set: re-rank their "
+                         "grid candidates with each head's box objectness (the detector's first stage)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
+    if args.rerank and len(args.check) != 1:
+        ap.error("--rerank: give exactly one --check set (the one the reports were made on)")
     if not args.weights.endswith(".safetensors") or not args.out.endswith(".safetensors"):
         ap.error("weights and --out must be .safetensors files")
     for name, sets, caches in (("--cache", args.data, args.cache), ("--check-cache", args.check, args.check_cache)):
@@ -214,13 +327,30 @@ def main(argv=None):
     w, b = fit(z, y)
     prob = lambda s: 1 / (1 + np.exp(-(s["z"].astype(np.float64) @ w + b)))  # noqa: E731
     print(f"fit set: token AUC {auc(prob(sets[0]).reshape(-1), sets[0]['lab'].reshape(-1) > 0.5):.4f}")
+    probes = []
+    for h, e in args.probe_mlp:
+        t0 = time.time()
+        probes.append((f"MLP probe (hidden {h}, {e} epochs)", fit_mlp(z, y, h, e)))
+        print(f"fitted the MLP probe (hidden {h}, {e} epochs) in {time.time() - t0:.0f} s")
     check_cache = args.check_cache or [None] * len(args.check)
     for root, c in zip(args.check, check_cache):
         d = features(model, root, c, args.max_queries)
-        pr = prob(d)
-        a = auc(pr.reshape(-1), d["lab"].reshape(-1) > 0.5)
-        conf_free = heat_peaks(d, pr)
-        print(f"check {root}: token AUC {a:.4f}; objectness peak on the object in {conf_free.sum()} of {len(conf_free)} queries")
+        heads = [("linear head", prob(d))] + [(name, f(d["z"])) for name, f in probes]
+        for name, pr in heads:
+            a = auc(pr.reshape(-1), d["lab"].reshape(-1) > 0.5)
+            peaks = heat_peaks(d, pr)
+            print(f"check {root}: {name}: token AUC {a:.4f}; objectness peak on the object in {peaks.sum()} of "
+                  f"{len(peaks)} queries")
+        if args.rerank:
+            grids = _grid_records(Path(root), args.rerank, d)
+            diff = np.concatenate([np.abs(box_objectness(heads[0][1][rows]) -
+                                          [c["features"]["objectness"] for c in grid]) for grid, rows in grids])
+            print(f"re-ranking the grid candidates of {len(grids)} queries (box objectness here against the "
+                  f"reports' own: median |difference| {np.median(diff):.4f})")
+            for name, pr in heads:
+                top1, box, target = rerank(grids, box_objectness(pr))
+                print(f"  {name}: best candidate on the object (IoU >= 0.5) in {top1}; among the 5 refined a box "
+                      f"on it in {box}, an estimate pointing at it in {target}")
 
     from safetensors.numpy import load_file
     from safetensors import safe_open
