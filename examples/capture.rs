@@ -65,7 +65,8 @@ struct ImportArgs {
     /// queries (in capture order: a sequence for `track`).
     #[arg(long, requires = "every")]
     invert: bool,
-    /// Write a BOP folder: train = references, test = held-out queries with ground truth.
+    /// Write a BOP folder: train = references, test = held-out queries with ground truth
+    /// (and `mask_visib/` when the capture has masks).
     #[arg(long)]
     bop: Option<PathBuf>,
     /// In the BOP folder, the copy task instead: train = K references by FPS, test = the same frames.

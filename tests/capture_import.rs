@@ -58,6 +58,7 @@ fn import_and_oracle(name: &str, opts: ImportOptions) -> (ImportReport, f64, f64
         report.mask_coverage(),
         report.notes
     );
+    check_masks(name, &report, &bop, opts.copy_task.is_none());
     let split = SplitMode::Splits { references: "train".into(), queries: "test".into() };
     let cfg = EvalConfig::new(bop, split, "oracle", EstimatorOptions::default(), 64);
     let r = pollster::block_on(evaluate(&cfg, None, None, |_, _| {})).unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -68,6 +69,32 @@ fn import_and_oracle(name: &str, opts: ImportOptions) -> (ImportReport, f64, f64
     );
     let _ = std::fs::remove_dir_all(&out);
     (report, m.cm_deg_5, m.add_01d, m.queries)
+}
+
+/// The BOP folder holds one `mask_visib` PNG per frame with a mask (every
+/// frame is in one split unless `--copy-task`), at its image's size, not empty.
+fn check_masks(name: &str, report: &ImportReport, bop: &Path, one_split_each: bool) {
+    let mut files = 0;
+    for split in ["train", "test"] {
+        let dir = bop.join(split).join("000001");
+        let Ok(list) = std::fs::read_dir(dir.join("mask_visib")) else { continue };
+        for entry in list {
+            let path = entry.unwrap().path();
+            let mask = image::open(&path).unwrap_or_else(|e| panic!("{name}: {}: {e}", path.display())).to_luma8();
+            let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
+            let (im, gt) = stem.split_once('_').unwrap_or_else(|| panic!("{name}: mask name {stem}"));
+            assert_eq!(gt, "000000", "{name}: {stem}");
+            let rgb = image::open(dir.join("rgb").join(format!("{im}.jpg"))).unwrap();
+            assert_eq!(mask.dimensions(), (rgb.width(), rgb.height()), "{name}: {stem} against its image");
+            let on = mask.pixels().filter(|p| p.0[0] == 255).count();
+            assert!(on > 0 && mask.pixels().all(|p| p.0[0] == 0 || p.0[0] == 255), "{name}: {stem}: {on} pixels on");
+            files += 1;
+        }
+    }
+    eprintln!("{name}: {files} mask_visib PNGs ({} frames with a mask)", report.masks);
+    if one_split_each {
+        assert_eq!(files, report.masks, "{name}: a mask_visib per frame with a mask");
+    }
 }
 
 fn check_common(name: &str, report: &ImportReport, frames: usize, cm5: f64, add: f64, queries: usize) {

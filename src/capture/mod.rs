@@ -12,8 +12,9 @@
 //!   the same nine numbers back), the scale, the frames and their roles,
 //! * `<stem>_box.png`: the box projected on 8 views spread around the capture,
 //! * optionally a BOP folder (train = references, test = held-out frames with
-//!   their ground truth and boxes, the model a point cloud of the object) that
-//!   `evaluate` runs on unchanged.
+//!   their ground truth and boxes, the model a point cloud of the object, and
+//!   `mask_visib/` from the capture's masks when it has them) that `evaluate`
+//!   runs on unchanged.
 //!
 //! Everything is staged in a hidden folder and moved into place at the end:
 //! a failed import leaves nothing half written.
@@ -408,7 +409,7 @@ pub fn import(folder: &Path, out: &Path, opts: &ImportOptions, progress: Progres
     if let Some(bop) = &opts.bop {
         progress("writing the BOP folder", 0, 1);
         let staged_bop = stage.dir.join("bop");
-        let splits = write_bop(&staged_bop, &frames, &proxy, &model, opts.copy_task)?;
+        let splits = write_bop(&staged_bop, &frames, &masks, &proxy, &model, opts.copy_task)?;
         let rgb = |root: &Path, split: &str, i: usize| {
             root.join(split).join("000001").join("rgb").join(format!("{i:06}.jpg"))
         };
@@ -656,6 +657,7 @@ pub use crate::geometry::projected_proxy_rect as projected_rect;
 fn write_bop(
     root: &Path,
     frames: &[ImportedFrame],
+    masks: &[Option<Mask>],
     proxy: &ProxyBox,
     model: &[DVec3],
     copy: Option<usize>,
@@ -716,11 +718,20 @@ fn write_bop(
             None => (f.role == Role::Reference, f.role == Role::Query),
         };
         splits.push((is_train, is_test));
-        if is_train {
-            train.add_image(i as u32, cam, None, vec![annotation(f)])?;
-        }
-        if is_test {
-            test.add_image(i as u32, cam, None, vec![annotation(f)])?;
+        for (on, scene) in [(is_train, &mut train), (is_test, &mut test)] {
+            if !on {
+                continue;
+            }
+            scene.add_image(i as u32, cam, None, vec![annotation(f)])?;
+            // The frame's mask (undistorted and scaled as its image) as BOP's
+            // visible-object mask: what a detector or an objectness head is scored on.
+            if let Some(m) = &masks[i] {
+                let png = GrayImage::from_fn(m.width, m.height, |x, y| {
+                    image::Luma([if m.data[(y * m.width + x) as usize] { 255 } else { 0 }])
+                });
+                let path = scene.mask_visib_path(i as u32, 0);
+                crate::data::save_gray(&png, &path)?;
+            }
         }
     }
     train.finish()?;

@@ -79,7 +79,19 @@ pub fn is_image_path(p: &Path) -> bool {
 
 /// Save an RGB image; the format follows the extension (png, jpg).
 pub fn save_rgb(img: &RgbImage, path: impl AsRef<Path>) -> Result<()> {
-    let path = path.as_ref();
+    save_image(img, path.as_ref())
+}
+
+/// Save a grey image (a mask); the format follows the extension.
+pub fn save_gray(img: &image::GrayImage, path: impl AsRef<Path>) -> Result<()> {
+    save_image(img, path.as_ref())
+}
+
+/// Creates the parent folder first.
+fn save_image<P: image::PixelWithColorType>(img: &image::ImageBuffer<P, Vec<P::Subpixel>>, path: &Path) -> Result<()>
+where
+    [P::Subpixel]: image::EncodableLayout,
+{
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     }

@@ -735,7 +735,7 @@ pub fn generate_with(
                 buf.extend_from_slice(r.rgb.as_raw());
                 scene.add_image(im_id, SceneCamera { k, depth_scale: None }, None, vec![r.annotation])?;
             } else {
-                save_mask(&r.mask, &scene.mask_visib_path(im_id, 0))?;
+                crate::data::save_gray(&r.mask, scene.mask_visib_path(im_id, 0))?;
                 scene.add_image(im_id, SceneCamera { k, depth_scale: None }, Some(&r.rgb), vec![r.annotation])?;
             }
             if view < cfg.refs {
@@ -784,11 +784,4 @@ fn write_npy_u8(path: &Path, shape: &[usize], data: &[u8]) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     }
     std::fs::write(path, bytes).map_err(|e| DataError::io(path, e))
-}
-
-fn save_mask(mask: &GrayImage, path: &Path) -> Result<()> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
-    }
-    mask.save(path).map_err(|source| DataError::Image { path: path.to_path_buf(), source })
 }
