@@ -169,6 +169,24 @@ def picks(data):
     return out
 
 
+def misses(data):
+    """Why the shipped detection missed (its IoU < 0.5), per query:
+    -> {"refined": a refined candidate is on the object (IoU >= 0.5) but not
+    picked, "grid": none is, but a grid candidate is (not sent to refinement),
+    "none": no candidate is on the object}."""
+    out = {"refined": 0, "grid": 0, "none": 0}
+    for first, ref, det in data:
+        if (det or 0) >= 0.5:
+            continue
+        if any((c["iou"] or 0) >= 0.5 for c in ref):
+            out["refined"] += 1
+        elif any((c["iou"] or 0) >= 0.5 for c in first):
+            out["grid"] += 1
+        else:
+            out["none"] += 1
+    return out
+
+
 def print_picks(data):
     with_metrics = sum(any(c.get("metrics") for c in ref) for _, ref, _ in data)
     print(f"{len(data)} queries ({with_metrics} with the refined candidates' pose metrics)")
@@ -176,6 +194,9 @@ def print_picks(data):
     print("|---|---:|---:|")
     for name, hit, add, n in picks(data):
         print(f"| {name} | {hit} of {n} | {add} of {n} |")
+    m = misses(data)
+    print(f"missed by the shipped detection: {sum(m.values())}; a refined candidate on the object but not picked "
+          f"{m['refined']}, only a grid candidate on it (not refined) {m['grid']}, no candidate on it {m['none']}")
 
 
 def main(argv=None):

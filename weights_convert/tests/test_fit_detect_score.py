@@ -87,5 +87,10 @@ def test_picks_compare_the_rules_on_the_refined_candidates(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "3 queries (3 with the refined candidates' pose metrics)" in out, out
     assert "| kept x inliers (shipped) | 1 of 3 | 0 of 3 |" in out, out
+    # q1 and q3 missed with the object among the refined ones.
+    assert "missed by the shipped detection: 2; a refined candidate on the object but not picked 2," in out, out
+    grid = [cand(0.0, 0.6, 0.6, 0.1, 0.5, 0.5), cand(20.0, 0.0, 0.0, 0.1, 0.5, 0.5)]
+    ref = [refined(20.0, 0.0, 0.5, 0.0, False)]
+    assert fds.misses([(grid, ref, 0.0), (grid[1:], ref, 0.0), (grid, ref, 0.6)]) == {"refined": 0, "grid": 1, "none": 1}
     with pytest.raises(SystemExit):
         fds.main(["--picks", str(p), "--fit", str(p)])
