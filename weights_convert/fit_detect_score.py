@@ -95,9 +95,12 @@ def iou(a, b):
     return inter / union if union > 0 else 0.0
 
 
-def refined_slots(cands, scores, refine=5, nms=0.5):
-    """The candidates the detector refines: best first, suppressed on the grid boxes."""
-    order = [i for i in np.argsort(-scores, kind="stable") if cands[i]["features"]["inliers"] > 0]
+def refined_slots(cands, scores, refine=5, nms=0.5, eligible=None):
+    """The candidates the detector refines: best first, suppressed on the grid
+    boxes, among the `eligible` ones (a mask; default: those with inliers)."""
+    if eligible is None:
+        eligible = [c["features"]["inliers"] > 0 for c in cands]
+    order = [i for i in np.argsort(-scores, kind="stable") if eligible[i]]
     keep = []
     for i in order:
         if len(keep) >= refine:
@@ -112,10 +115,6 @@ def found(cands, keep):
     return any((cands[i]["target_iou"] or 0) >= 0.5 or (cands[i]["iou"] or 0) >= 0.5 for i in keep)
 
 
-def _ki(c):
-    return base_score(c)
-
-
 def _map_box(ref):
     """The objectness map's box (the refined candidate that started from it), or None."""
     return next((c["bbox"] for c in ref if c.get("proposal")), None)
@@ -125,31 +124,31 @@ def pick_rules():
     """(name, key(candidate, map box, refined list)): the pick is the refined
     candidate with the largest key. The first is the detector's own."""
     f = lambda c: c["features"]  # noqa: E731
-    rules = [("kept x inliers (shipped)", lambda c, pb, r: _ki(c)),
+    rules = [("kept x inliers (shipped)", lambda c, pb, r: base_score(c)),
              ("best IoU (oracle)", lambda c, pb, r: c["iou"] or 0.0)]
     for w in (0.25, 0.5, 1.0, 2.0):
-        rules.append((f"x objectness^{w:g}", lambda c, pb, r, w=w: _ki(c) * f(c)["objectness"] ** w))
+        rules.append((f"x objectness^{w:g}", lambda c, pb, r, w=w: base_score(c) * f(c)["objectness"] ** w))
     for a in (0.5, 1.0, 2.0, 4.0):
         rules.append((f"x (1 + {a:g} IoU with the map's box)",
-                      lambda c, pb, r, a=a: _ki(c) * (1 + a * (iou(c["bbox"], pb) if pb else 0.0))))
+                      lambda c, pb, r, a=a: base_score(c) * (1 + a * (iou(c["bbox"], pb) if pb else 0.0))))
     for a in (1.0, 2.0, 4.0):
         rules.append((f"x (1 + {a:g} IoU with the map's box), that box itself unweighted",
-                      lambda c, pb, r, a=a: _ki(c) * (1 + a * (iou(c["bbox"], pb) if pb and not c.get("proposal")
+                      lambda c, pb, r, a=a: base_score(c) * (1 + a * (iou(c["bbox"], pb) if pb and not c.get("proposal")
                                                                else 0.0))))
     for w in (0.5, 1.0, 2.0):
-        rules.append((f"x confidence^{w:g}", lambda c, pb, r, w=w: _ki(c) * f(c)["confidence"] ** w))
-    rules.append(("the map's box whenever there is one", lambda c, pb, r: (float(bool(c.get("proposal"))), _ki(c))))
+        rules.append((f"x confidence^{w:g}", lambda c, pb, r, w=w: base_score(c) * f(c)["confidence"] ** w))
+    rules.append(("the map's box whenever there is one", lambda c, pb, r: (float(bool(c.get("proposal"))), base_score(c))))
     for a in (1.0, 2.0, 4.0):
         rules.append((f"x (1 + {a:g} max IoU with the other refined)",
-                      lambda c, pb, r, a=a: _ki(c) * (1 + a * max([iou(c["bbox"], o["bbox"]) for o in r if o is not c]
+                      lambda c, pb, r, a=a: base_score(c) * (1 + a * max([iou(c["bbox"], o["bbox"]) for o in r if o is not c]
                                                                   + [0.0]))))
         rules.append((f"x (1 + {a:g} summed IoU with the other refined)",
-                      lambda c, pb, r, a=a: _ki(c) * (1 + a * sum(iou(c["bbox"], o["bbox"]) for o in r if o is not c))))
+                      lambda c, pb, r, a=a: base_score(c) * (1 + a * sum(iou(c["bbox"], o["bbox"]) for o in r if o is not c))))
     for sc in (0.1, 0.2, 0.3):
         rules.append((f"x exp(-|ln fit| / {sc:g})",
-                      lambda c, pb, r, sc=sc: _ki(c) * math.exp(-abs(math.log(max(f(c)["fit"], 1e-3))) / sc)))
+                      lambda c, pb, r, sc=sc: base_score(c) * math.exp(-abs(math.log(max(f(c)["fit"], 1e-3))) / sc)))
     for sc in (0.1, 0.2, 0.3):
-        rules.append((f"x exp(-shift / {sc:g})", lambda c, pb, r, sc=sc: _ki(c) * math.exp(-f(c)["shift"] / sc)))
+        rules.append((f"x exp(-shift / {sc:g})", lambda c, pb, r, sc=sc: base_score(c) * math.exp(-f(c)["shift"] / sc)))
     return rules
 
 

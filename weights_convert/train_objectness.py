@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import fit_detect_score as fds  # noqa: E402
 import st_io  # noqa: E402
 import train  # noqa: E402
 import train_data as td  # noqa: E402
@@ -266,13 +267,6 @@ def _grid_records(root: Path, reports, d):
     return out
 
 
-def _iou(a, b):
-    iw = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
-    ih = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
-    u = a[2] * a[3] + b[2] * b[3] - iw * ih
-    return iw * ih / u if u > 0 else 0.0
-
-
 def rerank(grids, box_obj, refine=5, nms=0.5):
     """The detector's first stage with another box objectness: score = kept x
     inliers x objectness, the best `refine` after suppression. -> (queries whose
@@ -280,13 +274,8 @@ def rerank(grids, box_obj, refine=5, nms=0.5):
     whose slots hold an estimate pointing at one (target IoU >= 0.5))."""
     top1 = box = target = 0
     for grid, rows in grids:
-        sc = np.array([c["features"]["kept"] * c["features"]["inliers"] for c in grid]) * box_obj[rows]
-        keep = []
-        for j in np.argsort(-sc, kind="stable"):
-            if sc[j] <= 0 or len(keep) >= refine:
-                break
-            if all(_iou(grid[j]["bbox"], grid[k]["bbox"]) <= nms for k in keep):
-                keep.append(j)
+        sc = np.array([fds.base_score(c) for c in grid]) * box_obj[rows]
+        keep = fds.refined_slots(grid, sc, refine, nms, eligible=sc > 0)  # the detector's scores > 0
         top1 += bool(keep) and (grid[keep[0]]["iou"] or 0) >= 0.5
         box += any((grid[j]["iou"] or 0) >= 0.5 for j in keep)
         target += any((grid[j]["target_iou"] or 0) >= 0.5 for j in keep)
@@ -343,12 +332,13 @@ def main(argv=None):
                   f"{len(peaks)} queries")
         if args.rerank:
             grids = _grid_records(Path(root), args.rerank, d)
-            diff = np.concatenate([np.abs(box_objectness(heads[0][1][rows]) -
-                                          [c["features"]["objectness"] for c in grid]) for grid, rows in grids])
+            box_obj = [box_objectness(pr) for _, pr in heads]
+            diff = np.concatenate([np.abs(box_obj[0][rows] - [c["features"]["objectness"] for c in grid])
+                                   for grid, rows in grids])
             print(f"re-ranking the grid candidates of {len(grids)} queries (box objectness here against the "
                   f"reports' own: median |difference| {np.median(diff):.4f})")
-            for name, pr in heads:
-                top1, box, target = rerank(grids, box_objectness(pr))
+            for (name, _), bo in zip(heads, box_obj):
+                top1, box, target = rerank(grids, bo)
                 print(f"  {name}: best candidate on the object (IoU >= 0.5) in {top1}; among the 5 refined a box "
                       f"on it in {box}, an estimate pointing at it in {target}")
 
