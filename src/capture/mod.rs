@@ -718,19 +718,16 @@ fn write_bop(
             None => (f.role == Role::Reference, f.role == Role::Query),
         };
         splits.push((is_train, is_test));
+        // The frame's mask (undistorted and scaled as its image) as BOP's
+        // visible-object mask: what a detector or an objectness head is scored on.
+        let mask = masks[i].as_ref().map(Mask::to_gray);
         for (on, scene) in [(is_train, &mut train), (is_test, &mut test)] {
             if !on {
                 continue;
             }
             scene.add_image(i as u32, cam, None, vec![annotation(f)])?;
-            // The frame's mask (undistorted and scaled as its image) as BOP's
-            // visible-object mask: what a detector or an objectness head is scored on.
-            if let Some(m) = &masks[i] {
-                let png = GrayImage::from_fn(m.width, m.height, |x, y| {
-                    image::Luma([if m.data[(y * m.width + x) as usize] { 255 } else { 0 }])
-                });
-                let path = scene.mask_visib_path(i as u32, 0);
-                crate::data::save_gray(&png, &path)?;
+            if let Some(m) = &mask {
+                crate::data::save_gray(m, scene.mask_visib_path(i as u32, 0))?;
             }
         }
     }

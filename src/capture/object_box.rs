@@ -95,6 +95,12 @@ impl Mask {
             .then(|| self.data[y as usize * self.width as usize + x as usize])
     }
 
+    /// As a grey image: 255 on the object, 0 elsewhere (BOP's `mask_visib`).
+    pub fn to_gray(&self) -> image::GrayImage {
+        let px = self.data.iter().map(|&on| if on { 255 } else { 0 }).collect();
+        image::GrayImage::from_raw(self.width, self.height, px).expect("a mask holds width x height pixels")
+    }
+
     /// Bounding rectangle `(x0, y0, x1, y1)` of the object pixels (edge coordinates).
     pub fn bounds(&self) -> Option<[f64; 4]> {
         let mut b = [f64::MAX, f64::MAX, f64::MIN, f64::MIN];
