@@ -22,6 +22,12 @@ by ADD(S)-0.1d (the refined candidates' `metrics`, kept by `evaluate
 --detect-candidates`).
 
     python weights_convert/fit_detect_score.py --picks val.s0.json val.s1.json val.s2.json val.s3.json
+
+`--gt-boxes G.json ...` (with `--picks`: plain `evaluate --json` reports of
+the same queries from their ground-truth boxes) also splits the detection
+rate by how well the network poses each query from its ground-truth box
+(rotation error under 15 deg, 15-45, 45 or more, no pose): whether the
+detector misses the objects the network can pose, or the ones it cannot.
 """
 import argparse
 import json
@@ -34,19 +40,25 @@ import numpy as np
 NAMES = ["kept", "inliers", "confidence", "scale", "fit", "shift", "spread", "colour"]
 
 
-def load(paths):
-    """Per query: (first-stage candidates, refined candidates, detect_iou)."""
+def records(paths):
+    """Every query record of `evaluate --json` reports (or their journals)."""
     out = []
     for p in paths:
         text = Path(p).read_text()
         if p.endswith(".jsonl"):
-            recs = [json.loads(x)["record"] for x in text.splitlines() if '"record"' in x]
+            out += [json.loads(x)["record"] for x in text.splitlines() if '"record"' in x]
         else:
-            recs = json.loads(text)["records"]
-        for r in recs:
-            c = r.get("candidates") or []
-            if c:
-                out.append(([x for x in c if not x["refined"]], [x for x in c if x["refined"]], r.get("detect_iou")))
+            out += json.loads(text)["records"]
+    return out
+
+
+def load(paths):
+    """Per query: (first-stage candidates, refined candidates, detect_iou)."""
+    out = []
+    for r in records(paths):
+        c = r.get("candidates") or []
+        if c:
+            out.append(([x for x in c if not x["refined"]], [x for x in c if x["refined"]], r.get("detect_iou")))
     return out
 
 
@@ -186,6 +198,41 @@ def misses(data):
     return out
 
 
+GT_POSE_BUCKETS = ("under 15 deg", "15-45 deg", "45 deg or more", "no pose")
+
+
+def by_gt_pose(detected, gt):
+    """Detection rate per bucket of the ground-truth-box pose's rotation error:
+    {bucket: (detected, queries)} over the detection records (`records`) whose
+    query (`index`) is in the ground-truth-box records, and the count of those
+    that are not."""
+    err = {}
+    for r in gt:
+        m = r.get("metrics") or {}
+        err[r["index"]] = m.get("rotation_error_deg") if r.get("pose") is not None else None
+    out = {b: [0, 0] for b in GT_POSE_BUCKETS}
+    unmatched = 0
+    for r in detected:
+        if r["index"] not in err:
+            unmatched += 1
+            continue
+        e = err[r["index"]]
+        b = GT_POSE_BUCKETS[3] if e is None else GT_POSE_BUCKETS[0 if e < 15 else 1 if e < 45 else 2]
+        out[b][0] += (r.get("detect_iou") or 0.0) >= 0.5
+        out[b][1] += 1
+    return {b: tuple(v) for b, v in out.items()}, unmatched
+
+
+def print_by_gt_pose(detected, gt):
+    rows, unmatched = by_gt_pose(detected, gt)
+    print("| pose from the ground-truth box (rotation error) | detected (IoU >= 0.5) |")
+    print("|---|---:|")
+    for b, (hit, n) in rows.items():
+        print(f"| {b} | {hit} of {n}" + (f" ({100 * hit / n:.1f} %)" if n else "") + " |")
+    if unmatched:
+        print(f"{unmatched} detection records have no ground-truth-box record of the same query")
+
+
 def print_picks(data):
     with_metrics = sum(any(c.get("metrics") for c in ref) for _, ref, _ in data)
     print(f"{len(data)} queries ({with_metrics} with the refined candidates' pose metrics)")
@@ -203,6 +250,7 @@ def main(argv=None):
     ap.add_argument("--fit", nargs="+", help="evaluate --json reports (or journals) to fit on")
     ap.add_argument("--check", nargs="+", help="reports to compare the scores on")
     ap.add_argument("--picks", nargs="+", help="reports whose refined candidates' picks to compare (no fit)")
+    ap.add_argument("--gt-boxes", nargs="+", help="with --picks: ground-truth-box reports of the same queries")
     ap.add_argument("--l2", type=float, default=1e-2)
     ap.add_argument("--refine", type=int, default=5)
     args = ap.parse_args(argv)
@@ -213,7 +261,11 @@ def main(argv=None):
         if not data:
             sys.exit("fit_detect_score: no detection candidates in the records (run evaluate --detect-candidates)")
         print_picks(data)
+        if args.gt_boxes:
+            print_by_gt_pose(records(args.picks), records(args.gt_boxes))
         return 0
+    if args.gt_boxes:
+        ap.error("--gt-boxes goes with --picks")
     if not (args.fit and args.check):
         ap.error("give --fit and --check (or --picks)")
     train, check = load(args.fit), load(args.check)

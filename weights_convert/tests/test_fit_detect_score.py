@@ -94,3 +94,28 @@ def test_picks_compare_the_rules_on_the_refined_candidates(tmp_path, capsys):
     assert fds.misses([(grid, ref, 0.0), (grid[1:], ref, 0.0), (grid, ref, 0.6)]) == {"refined": 0, "grid": 1, "none": 1}
     with pytest.raises(SystemExit):
         fds.main(["--picks", str(p), "--fit", str(p)])
+
+
+def test_detection_split_by_the_ground_truth_box_pose(tmp_path, capsys):
+    # Four detected queries: 0 and 1 posed well from their ground-truth boxes
+    # (one detected), 2 posed 60 deg off (missed), 3 with no pose (missed);
+    # query 4 has no ground-truth-box record.
+    ref = [refined(0.0, 0.7, 0.5, 0.0, True)]
+    det = [{"index": i, "candidates": ref, "detect_iou": d} for i, d in enumerate([0.8, 0.3, 0.1, 0.0, 0.9])]
+    gt = [{"index": 0, "pose": {}, "metrics": {"rotation_error_deg": 3.0}},
+          {"index": 1, "pose": {}, "metrics": {"rotation_error_deg": 14.9}},
+          {"index": 2, "pose": {}, "metrics": {"rotation_error_deg": 60.0}},
+          {"index": 3, "pose": None, "metrics": None, "failure": "pnp_failed"}]
+    rows, unmatched = fds.by_gt_pose(det, gt)
+    assert rows == {"under 15 deg": (1, 2), "15-45 deg": (0, 0), "45 deg or more": (0, 1), "no pose": (0, 1)}
+    assert unmatched == 1
+    d, g = tmp_path / "d.json", tmp_path / "g.json"
+    d.write_text(json.dumps({"records": det}))
+    g.write_text(json.dumps({"records": gt}))
+    assert fds.main(["--picks", str(d), "--gt-boxes", str(g)]) == 0
+    out = capsys.readouterr().out
+    assert "| under 15 deg | 1 of 2 (50.0 %) |" in out, out
+    assert "| 15-45 deg | 0 of 0 |" in out, out
+    assert "1 detection records have no ground-truth-box record" in out, out
+    with pytest.raises(SystemExit):
+        fds.main(["--fit", str(d), "--check", str(d), "--gt-boxes", str(g)])
