@@ -85,11 +85,13 @@ export interface EstimateResult {
 export interface TrackedResult extends EstimateResult { box: number[]; lost: boolean; redetected: boolean }
 /** The Rust `DetectOptions` in camelCase: candidate crop sides as fractions of the image's
  *  shorter side, grid step as a fraction of the side, how many of the best are re-cropped
- *  and how often, around which box (as `recropBox`; default "blend"), and the overlap
- *  that suppresses one. */
+ *  and how often, around which box (as `recropBox`; default "blend"), the overlap
+ *  that suppresses one, and the objectness map's part (how many of its boxes, their
+ *  rounds and threshold, and the weight of objectness in the first stage's score). */
 export interface DetectOptions {
   scales?: number[]; stride?: number; refine?: number; refineRounds?: number;
-  refineBox?: RecropBox; nmsIou?: number;
+  refineBox?: RecropBox; nmsIou?: number; proposals?: number; proposalRounds?: number;
+  proposalThreshold?: number; objectnessWeight?: number;
 }
 /** One detection of `detect`, best first: an estimate plus the detected box, its score and whether it came from the objectness map's proposal. */
 export interface DetectedResult extends EstimateResult { box: number[]; score: number; proposal: boolean }
