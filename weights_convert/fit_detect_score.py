@@ -54,8 +54,13 @@ def records(paths):
 
 def load(paths):
     """Per query: (first-stage candidates, refined candidates, detect_iou)."""
+    return by_query(records(paths))
+
+
+def by_query(recs):
+    """`load` of records already read: the queries with candidates."""
     out = []
-    for r in records(paths):
+    for r in recs:
         c = r.get("candidates") or []
         if c:
             out.append(([x for x in c if not x["refined"]], [x for x in c if x["refined"]], r.get("detect_iou")))
@@ -257,12 +262,13 @@ def main(argv=None):
     if args.picks:
         if args.fit or args.check:
             ap.error("--picks compares the refined picks only; give it without --fit / --check")
-        data = load(args.picks)
+        recs = records(args.picks)
+        data = by_query(recs)
         if not data:
             sys.exit("fit_detect_score: no detection candidates in the records (run evaluate --detect-candidates)")
         print_picks(data)
         if args.gt_boxes:
-            print_by_gt_pose(records(args.picks), records(args.gt_boxes))
+            print_by_gt_pose(recs, records(args.gt_boxes))
         return 0
     if args.gt_boxes:
         ap.error("--gt-boxes goes with --picks")
