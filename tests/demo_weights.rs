@@ -218,6 +218,84 @@ fn recropping_estimates_again_around_the_projected_box() {
     }
 }
 
+/// The local pass (`local_refs`) on the demo queries: the first pass is the
+/// plain estimator's (the pool's first `num_refs` views are the FPS
+/// selection); the local pass's references are the `local_refs` pool views
+/// nearest the first pose's viewing direction, then the FPS order; and its
+/// maps are the ones a plain estimator gives with exactly those references
+/// encoded on their own, from the first pass's crop.
+#[test]
+fn local_pass_uses_the_references_around_the_first_pose() {
+    use mfos::estimator::ReferenceCandidate;
+    use mfos::geometry::viewing_direction;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
+    let ckpt = Checkpoint::from_file(&root.join("mfos_demo.safetensors")).unwrap_or_else(|e| panic!("{e}"));
+    let load = |o: EstimatorOptions| Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), o).unwrap();
+    let plain = load(EstimatorOptions::default());
+    let local = load(EstimatorOptions { local_refs: 12, ref_pool: 40, ..Default::default() });
+    let set = RefSet::load(root.join("refsets/obj_000001.json")).unwrap();
+    let (prefs, lrefs) = (plain.references_from_refset(&set).unwrap(), local.references_from_refset(&set).unwrap());
+    let pool = lrefs.pool.as_ref().expect("a pool of 40 of the 64 views");
+    let src = |v: &[mfos::estimator::EncodedView]| v.iter().map(|v| v.source_index).collect::<Vec<_>>();
+    let fps = src(&pool.views);
+    assert_eq!(fps.len(), 40);
+    assert_eq!(src(&lrefs.views), src(&prefs.views), "the first pass's references are the FPS selection");
+    assert_eq!(fps[..16], src(&prefs.views)[..], "the pool starts with them");
+    assert!(plain.references_from_refset(&set).unwrap().pool.is_none(), "no pool without local_refs");
+    let ds = BopDataset::open(&root).unwrap();
+    let views = object_views(&ds, "test", 1).unwrap();
+    let images: Vec<_> = views.iter().map(|v| load_rgb(&v.rgb_path).unwrap()).collect();
+    let queries: Vec<Query<'_>> =
+        views.iter().zip(&images).map(|(v, img)| Query { image: img, k: v.k, bbox: v.bbox_obj.unwrap() }).collect();
+    let first = pollster::block_on(plain.estimate(&prefs, &queries)).unwrap();
+    let second = pollster::block_on(local.estimate(&lrefs, &queries)).unwrap();
+    let centre = glam::DVec3::from_array(set.proxy.centre);
+    for (i, (a, b)) in first.iter().zip(&second).enumerate() {
+        let p0 = a.pose().expect("the demo queries get a pose");
+        assert!(a.local_refs.is_none());
+        let chosen = b.local_refs.clone().unwrap_or_else(|| panic!("query {i}: the local pass gave no pose"));
+        assert_eq!(chosen.len(), 16, "query {i}");
+        // The 12 pool views nearest the first pose's view, then the FPS order.
+        let d = viewing_direction(p0, centre).unwrap();
+        let angle = |j: usize| viewing_direction(&set.views[j].pose, centre).unwrap().dot(d).clamp(-1.0, 1.0).acos();
+        let mut by_angle = fps.clone();
+        by_angle.sort_by(|&x, &y| angle(x).total_cmp(&angle(y)));
+        assert_eq!(chosen[..12], by_angle[..12], "query {i}");
+        let fill: Vec<usize> = fps.iter().copied().filter(|j| !chosen[..12].contains(j)).take(4).collect();
+        assert_eq!(chosen[12..], fill[..], "query {i}");
+        // Those references encoded on their own give the same maps from the same crop.
+        let cands: Vec<ReferenceCandidate> = chosen.iter().map(|&j| ReferenceCandidate::from(&set.views[j])).collect();
+        let alone = plain
+            .build_references_with(&cands, set.proxy, set.kind, |k| Ok(set.views[chosen[k]].load_image().unwrap()))
+            .unwrap();
+        let mut alone_src: Vec<usize> = alone.views.iter().map(|v| chosen[v.source_index]).collect();
+        alone_src.sort();
+        let mut want = chosen.clone();
+        want.sort();
+        assert_eq!(alone_src, want, "query {i}: all 16 encoded");
+        let c = a.crop.unwrap().crop;
+        let side = c.side / plain.options().crop_scale;
+        let bbox = [c.x0 + 0.5 * (c.side - side), c.y0 + 0.5 * (c.side - side), side, side];
+        let direct = pollster::block_on(plain.estimate(&alone, &[Query { bbox, ..queries[i] }])).unwrap().remove(0);
+        assert_eq!(direct.crop.unwrap().crop, b.crop.unwrap().crop, "query {i}: the first pass's crop");
+        let (mb, md) = (b.maps.as_ref().unwrap(), direct.maps.as_ref().unwrap());
+        let diff = |x: &[f32], y: &[f32]| x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+        let (dc, dt) = (diff(&mb.coords, &md.coords), diff(&mb.conf, &md.conf));
+        let v = &views[i];
+        let err = |e: &mfos::estimator::Estimate| e.pose().map_or(f64::INFINITY, |p| rotation_error_deg(&v.pose, p));
+        eprintln!(
+            "query {i}: |coords - alone| {dc:.2e}, |conf - alone| {dt:.2e}; rotation error {:.2} -> {:.2} deg \
+             (alone {:.2}), nearest reference {:.1} deg from the first pose",
+            err(a),
+            err(b),
+            err(&direct),
+            angle(chosen[0]).to_degrees()
+        );
+        assert!(dc <= 1e-4 && dt <= 1e-4, "query {i}: the pool's subset is not those references' own memory");
+        assert!(b.timings.network_ms > a.timings.network_ms, "query {i}: two passes cost more than one");
+    }
+}
+
 /// Detection without a box (`Estimator::detect`) on the demo queries: the
 /// best detection's box overlaps `bbox_obj` (IoU >= 0.5), and its estimate is
 /// what `estimate` gives for the crop it came from (the detector is the

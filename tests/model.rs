@@ -170,6 +170,46 @@ fn pruned_memory_equals_the_memory_of_the_kept_tokens() {
     );
 }
 
+/// A subset of a reference set is the memory of those references encoded on
+/// their own: references 2 and 0 of a 4-reference set give the decoder output
+/// of a set built from references 0 and 2 alone (the order of the memory
+/// rows does not matter to attention). Bad subsets are errors that say why.
+#[test]
+fn reference_subset_equals_the_memory_of_those_references() {
+    let gpu = gpu();
+    let cfg = MfosConfig::tiny();
+    let model = Mfos::load(gpu, &Checkpoint::random(&cfg, 7).unwrap()).unwrap();
+    let (n, s, k) = (cfg.img_size, cfg.tokens(), 4);
+    let (imgs, pms) = (random_inputs(n, k, 2), random_inputs(n, k, 3));
+    let q = model.upload_images("q", &random_inputs(n, 2, 1), 2).unwrap();
+    let full = model.reference_set(&imgs, &pms, k).unwrap();
+    let sub = model.reference_subset(&full, &[2, 0]).unwrap();
+    let pick = |x: &[f32]| -> Vec<f32> {
+        let per = 3 * n * n;
+        [0, 2].iter().flat_map(|&r| x[r * per..(r + 1) * per].to_vec()).collect()
+    };
+    let alone = model.reference_set(&pick(&imgs), &pick(&pms), 2).unwrap();
+    assert_eq!((sub.num_refs, sub.tokens(), alone.tokens()), (2, 2 * s, 2 * s));
+    let mut rec = Recorder::new(gpu);
+    let fq = model.encode_images(&mut rec, &q).unwrap();
+    let outs: Vec<Tensor> = [&full, &sub, &alone].iter().map(|r| model.decode(&mut rec, &fq, r).unwrap()).collect();
+    rec.submit().unwrap();
+    let o: Vec<Vec<f32>> = outs.iter().map(|t| read(gpu, t)).collect();
+    let (d_alone, d_full) = (max_diff(&o[1], &o[2]), max_diff(&o[0], &o[1]));
+    eprintln!("|subset {{2, 0}} - refs 0, 2 alone| = {d_alone:.2e}, |full - subset| = {d_full:.2e}");
+    assert!(d_alone <= 1e-5, "the subset differs from its references' own memory by {d_alone}");
+    assert!(d_full > 1e-3, "dropping two of four references should change the output (got {d_full})");
+    let err = |refs: &[usize]| model.reference_subset(&full, refs).unwrap_err().to_string();
+    assert!(err(&[]).contains("no reference chosen"), "{}", err(&[]));
+    assert!(err(&[1, 4]).contains("reference 4 of a set of 4"), "{}", err(&[1, 4]));
+    assert!(err(&[3, 3]).contains("reference 3 chosen twice"), "{}", err(&[3, 3]));
+    let mut keep = vec![true; k * s];
+    keep[0] = false;
+    let pruned = model.reference_set_pruned(&imgs, &pms, k, Some(&keep)).unwrap();
+    let e = model.reference_subset(&pruned, &[0]).unwrap_err().to_string();
+    assert!(e.contains("pruned set"), "{e}");
+}
+
 /// The silhouette mask: a proxy that covers one pixel of one patch keeps that
 /// patch, and with dilation 1 its 8 neighbours (fewer at the border).
 #[test]

@@ -90,6 +90,9 @@ class EstimateResult:
     crop: Optional[Dict[str, float]] = None
     #: re-cropping rounds behind the result (option ``recrop_rounds``; 0: the given box's crop)
     recrops: int = 0
+    #: with the option ``local_refs``: the reference views (indices into the reference set's
+    #: views) of the second pass that gave the result; None: the first pass's references
+    local_refs: Optional[List[int]] = None
     #: with ``Estimator.track``: the box behind the frame's estimate, whether it was lost and
     #: whether it came from a detection in the whole frame; with ``Estimator.detect`` (or
     #: ``estimate`` without a box): the detected box, its score and whether it came from the

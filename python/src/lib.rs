@@ -159,6 +159,7 @@ fn estimate_dict<'py>(py: Python<'py>, e: &Estimate, maps: bool) -> PyResult<Bou
         }
     }
     d.set_item("recrops", e.recrops)?;
+    d.set_item("local_refs", e.local_refs.clone())?;
     if let Some(c) = &e.crop {
         let crop = PyDict::new(py);
         crop.set_item("x0", c.crop.x0)?;

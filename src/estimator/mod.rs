@@ -94,7 +94,7 @@ pub use query::{
 };
 pub use references::{
     prepare_references, select_reference_views, EncodedReferences, EncodedView, PreparedReference, ReferenceCandidate,
-    ReferenceView,
+    ReferencePool, ReferenceView,
 };
 pub use track::{TrackOptions, TrackedFrame, Tracker};
 
@@ -104,6 +104,7 @@ use crate::gpu::Gpu;
 use crate::model::{Checkpoint, Mfos};
 use clock::Clock;
 use query::{crop_motion, crop_query};
+use references::prepare_reference_views;
 
 /// The network plus the options of the geometric stages.
 pub struct Estimator {
@@ -139,10 +140,12 @@ impl Estimator {
         self.model.config().img_size
     }
 
-    /// Indices of the `num_refs` views chosen by farthest-point sampling of
-    /// the viewing directions about the proxy centre (SPEC 7), in selection order.
+    /// Indices of the views the builder encodes, chosen by farthest-point
+    /// sampling of the viewing directions about the proxy centre (SPEC 7), in
+    /// selection order: `num_refs`, or the pool with `local_refs`
+    /// ([`EstimatorOptions::encoded_refs`]).
     pub fn select_references(&self, poses: &[Pose], proxy: &ProxyBox) -> Result<Vec<usize>> {
-        select_reference_views(poses, proxy, self.options.num_refs, self.options.seed)
+        select_reference_views(poses, proxy, self.options.encoded_refs(), self.options.seed)
     }
 
     /// Select, crop, render and encode in-memory reference views.
@@ -168,7 +171,8 @@ impl Estimator {
     ) -> Result<EncodedReferences> {
         let clock = Clock::start();
         let n = self.img_size();
-        let prepared = prepare_references(&self.options, candidates, &proxy, kind, n, &mut load)?;
+        let count = self.options.encoded_refs();
+        let prepared = prepare_reference_views(&self.options, count, candidates, &proxy, kind, n, &mut load)?;
         let (mut images, mut pointmaps) = (Vec::new(), Vec::new());
         for p in &prepared {
             images.extend(normalize_chw(&p.view.image));
@@ -179,7 +183,19 @@ impl Estimator {
             .model
             .reference_set_pruned(&images, &pointmaps, prepared.len(), keep.as_deref())
             .context(|| format!("encoding {} reference views", prepared.len()))?;
-        let views = prepared.into_iter().map(|p| p.view).collect();
+        let mut views: Vec<EncodedView> = prepared.into_iter().map(|p| p.view).collect();
+        // With a pool, the first pass attends to its first `num_refs` views
+        // (the FPS selection); the pool is kept for the local pass.
+        let (set, pool) = if views.len() > self.options.num_refs {
+            let first: Vec<usize> = (0..self.options.num_refs).collect();
+            let sub =
+                self.model.reference_subset(&set, &first).context(|| "the first pass's references".to_string())?;
+            let pool_views = views.clone();
+            views.truncate(self.options.num_refs);
+            (sub, Some(ReferencePool::new(pool_views, &proxy, set)?))
+        } else {
+            (set, None)
+        };
         // Natively, wait for the encoder so that `encode_ms` is the whole cost and
         // the first query's network time is its own (wasm cannot block here: the
         // web wrapper awaits `Gpu::idle` instead).
@@ -189,7 +205,7 @@ impl Estimator {
             .wait_idle()
             .map_err(crate::model::ModelError::from)
             .context(|| "waiting for the reference encoder".to_string())?;
-        Ok(EncodedReferences { proxy, kind, views, encode_ms: clock.ms(), set })
+        Ok(EncodedReferences { proxy, kind, views, encode_ms: clock.ms(), set, pool })
     }
 
     /// References from a reference-set file (SPEC 9); only the selected images are read.
@@ -209,11 +225,50 @@ impl Estimator {
     /// (the re-cropped queries of a round batched together), until its crop
     /// moves by less than `recrop_tolerance` or the rounds are used up; a
     /// round without a pose keeps the previous one.
+    ///
+    /// With [`EstimatorOptions::local_refs`] > 0, every query with a pose is
+    /// then estimated once more from its last crop with the references
+    /// around that pose (one query per pass: each has its own references).
     pub async fn estimate(&self, refs: &EncodedReferences, queries: &[Query<'_>]) -> Result<Vec<Estimate>> {
         let mut out = self.estimate_crops(refs, queries).await?;
         let (rounds, kind) = (self.options.recrop_rounds, self.options.recrop_box);
         self.recrop(refs, queries, &mut out, rounds, kind).await?;
+        self.local_pass(refs, queries, &mut out).await?;
         Ok(out)
+    }
+
+    /// The pass of [`EstimatorOptions::local_refs`] over `out` (the estimates
+    /// of `queries`); a no-op without a pool.
+    async fn local_pass(&self, refs: &EncodedReferences, queries: &[Query<'_>], out: &mut [Estimate]) -> Result<()> {
+        let Some(pool) = refs.pool.as_ref().filter(|_| self.options.local_refs > 0) else { return Ok(()) };
+        for (i, q) in queries.iter().enumerate() {
+            let (Some(pose), Some(crop)) = (out[i].pose(), out[i].crop) else { continue };
+            let Some(chosen) = pool.around(pose, &refs.proxy, self.options.local_refs, self.options.num_refs) else {
+                continue;
+            };
+            let clock = Clock::start();
+            let set =
+                self.model.reference_subset(&pool.set, &chosen).context(|| format!("references around query {i}"))?;
+            let select_ms = clock.ms();
+            // The square box whose crop is the last pass's crop.
+            let c = crop.crop;
+            let side = c.side / self.options.crop_scale;
+            let bbox = [c.x0 + 0.5 * (c.side - side), c.y0 + 0.5 * (c.side - side), side, side];
+            let q = Query { bbox, ..*q };
+            let mut e = self.estimate_crops_with(&refs.proxy, &set, &[q]).await?.remove(0);
+            e.timings.network_ms += select_ms;
+            e.timings.total_ms += select_ms;
+            let spent = out[i].timings.add(&e.timings);
+            if e.result.is_ok() {
+                e.recrops = out[i].recrops;
+                e.local_refs = Some(chosen.iter().map(|&j| pool.views[j].source_index).collect());
+                e.timings = spent;
+                out[i] = e;
+            } else {
+                out[i].timings = spent;
+            }
+        }
+        Ok(())
     }
 
     /// Up to `rounds` re-cropping rounds over `out` (the estimates of
@@ -291,6 +346,16 @@ impl Estimator {
 
     /// One pass: crop every query around its box, the network, PnP.
     async fn estimate_crops(&self, refs: &EncodedReferences, queries: &[Query<'_>]) -> Result<Vec<Estimate>> {
+        self.estimate_crops_with(&refs.proxy, refs.reference_set(), queries).await
+    }
+
+    /// [`Estimator::estimate_crops`] with the memory `set` of references of `proxy`.
+    async fn estimate_crops_with(
+        &self,
+        proxy: &ProxyBox,
+        set: &crate::model::ReferenceSet,
+        queries: &[Query<'_>],
+    ) -> Result<Vec<Estimate>> {
         let n = self.img_size();
         let mut out: Vec<Option<Estimate>> = vec![None; queries.len()];
         // `query_batch` queries at a time, cropped just before their network
@@ -316,7 +381,7 @@ impl Estimator {
             let last = batch.last().map_or(0, |b| b.0);
             let pred = self
                 .model
-                .predict(&input, batch.len(), refs.reference_set())
+                .predict(&input, batch.len(), set)
                 .await
                 .context(|| format!("network on queries {first}..={last}"))?;
             let network_ms = clock.ms() / batch.len() as f64;
@@ -324,7 +389,7 @@ impl Estimator {
                 let (coords, conf) = pred.query(j);
                 let objectness = pred.objectness(j).map(|o| o.iter().map(|&l| 1.0 / (1.0 + (-l).exp())).collect());
                 let maps = Maps { size: n, coords: coords.to_vec(), conf: conf.to_vec(), objectness };
-                let mut e = estimate_from_maps(&self.options, &refs.proxy, *crop, maps);
+                let mut e = estimate_from_maps(&self.options, proxy, *crop, maps);
                 e.timings.crop_ms = *crop_ms;
                 e.timings.network_ms = network_ms;
                 e.timings.total_ms = crop_ms + network_ms + e.timings.pnp_ms;

@@ -153,6 +153,20 @@ pub struct EstimatorOptions {
     /// shortens every cross-attention. Default `None` (demo/MODEL.md: accuracy
     /// and time of d = 0, 1, 2).
     pub memory_dilation: Option<usize>,
+    /// References around the pose: after the last pass (the re-crops
+    /// included), estimate each posed query once more from the same crop,
+    /// with the `local_refs` views of the reference pool (`ref_pool`) nearest
+    /// the pose's viewing direction, filled up to `num_refs` in FPS order; the
+    /// new pose replaces the first when it has one. The first pass sees
+    /// references spread over the whole sphere (FPS), the second the ones
+    /// near the object's side in view, at one more network pass per query and
+    /// a pool encoded instead of `num_refs` views. 0 = off. Default 0
+    /// (demo/MODEL.md: accuracy and cost).
+    pub local_refs: usize,
+    /// Reference views encoded when `local_refs` > 0: the first `ref_pool` of
+    /// the FPS order (its first `num_refs` are the first pass's references).
+    /// Default 64.
+    pub ref_pool: usize,
 }
 
 impl Default for EstimatorOptions {
@@ -172,6 +186,8 @@ impl Default for EstimatorOptions {
             silhouette_scale: DEFAULT_SILHOUETTE_SCALE,
             weight_precision: WeightPrecision::Auto,
             memory_dilation: None,
+            local_refs: 0,
+            ref_pool: 64,
         }
     }
 }
@@ -206,6 +222,18 @@ impl EstimatorOptions {
         if !(self.silhouette_scale.is_finite() && self.silhouette_scale > 0.0 && self.silhouette_scale <= 2.0) {
             return bad("silhouette_scale", format!("must be in (0, 2], got {}", self.silhouette_scale));
         }
+        if self.local_refs > self.num_refs {
+            return bad("local_refs", format!("at most num_refs ({}), got {}", self.num_refs, self.local_refs));
+        }
+        if self.local_refs > 0 && self.ref_pool < self.num_refs {
+            return bad("ref_pool", format!("at least num_refs ({}), got {}", self.num_refs, self.ref_pool));
+        }
+        if self.local_refs > 0 && self.memory_dilation.is_some() {
+            return bad(
+                "local_refs",
+                "cannot be combined with memory_dilation (a pruned memory has no whole references)".into(),
+            );
+        }
         let px = self.ransac.threshold_px;
         if !(px.is_finite() && px > 0.0) {
             return bad("ransac threshold_px", format!("must be finite and > 0, got {px}"));
@@ -214,6 +242,16 @@ impl EstimatorOptions {
             return bad("ransac max_iterations", "must be at least 1".into());
         }
         Ok(())
+    }
+
+    /// Reference views the builder encodes: the pool when `local_refs` is on,
+    /// else `num_refs`.
+    pub fn encoded_refs(&self) -> usize {
+        if self.local_refs > 0 {
+            self.ref_pool.max(self.num_refs)
+        } else {
+            self.num_refs
+        }
     }
 
     pub(crate) fn ransac(&self) -> RansacOptions {
@@ -267,6 +305,12 @@ mod tests {
         assert!(e.contains("silhouette_scale") && e.contains("(0, 2]"), "{e}");
         let e = err(r#"{"recrop_box": "tight"}"#);
         assert!(e.contains("recrop_box") && e.contains("blend"), "{e}");
+        let e = err(r#"{"local_refs": 17}"#);
+        assert!(e.contains("local_refs") && e.contains("at most num_refs (16)"), "{e}");
+        let e = err(r#"{"local_refs": 8, "ref_pool": 12}"#);
+        assert!(e.contains("ref_pool") && e.contains("at least num_refs"), "{e}");
+        let e = err(r#"{"local_refs": 8, "memory_dilation": 1}"#);
+        assert!(e.contains("local_refs") && e.contains("memory_dilation"), "{e}");
         let o = EstimatorOptions::from_json(r#"{"recrop_box": "silhouette", "silhouette_scale": 0.8}"#).unwrap();
         assert_eq!((o.recrop_box, o.silhouette_scale), (RecropBox::Silhouette, 0.8));
         let e = err("[1, 2]");

@@ -22,6 +22,7 @@ pub fn estimate_from_maps(opts: &EstimatorOptions, proxy: &ProxyBox, crop: Query
         result,
         timings: Timings { pnp_ms, total_ms: pnp_ms, ..Timings::default() },
         recrops: 0,
+        local_refs: None,
     }
 }
 

@@ -94,6 +94,10 @@ pub struct Estimate {
     /// Re-cropping rounds that gave this result (0: the crop of the given box;
     /// [`EstimatorOptions::recrop_rounds`](super::EstimatorOptions::recrop_rounds)).
     pub recrops: usize,
+    /// The references of the local pass that gave this result, as indices
+    /// into the views given to the builder ([`EstimatorOptions::local_refs`](super::EstimatorOptions::local_refs));
+    /// `None`: the first pass's references.
+    pub local_refs: Option<Vec<usize>>,
 }
 
 impl Estimate {
@@ -108,6 +112,7 @@ impl Estimate {
             result: Err(why),
             timings: Timings { crop_ms, total_ms: crop_ms, ..Timings::default() },
             recrops: 0,
+            local_refs: None,
         }
     }
 }

@@ -7,7 +7,8 @@ use image::RgbImage;
 use super::error::{input_error, Context, Result};
 use super::options::EstimatorOptions;
 use crate::geometry::{
-    crop_image, proxy_pointmap, select_views, CropBox, FpsStart, Intrinsics, Pose, ProxyBox, ProxyKind,
+    crop_image, proxy_pointmap, select_views, viewing_direction, CropBox, FpsStart, Intrinsics, Pose, ProxyBox,
+    ProxyKind,
 };
 use crate::model::ReferenceSet;
 
@@ -64,6 +65,61 @@ pub struct EncodedReferences {
     /// JS API's `encodeMs` adds its wait for the GPU).
     pub encode_ms: f64,
     pub(crate) set: ReferenceSet,
+    /// The pool a local pass picks from ([`EstimatorOptions::local_refs`]);
+    /// `None` when it is off or the pool would hold no more than `views`.
+    pub pool: Option<ReferencePool>,
+}
+
+/// Encoded reference views beyond the first pass's: what
+/// [`EstimatorOptions::local_refs`] chooses the references around a pose from.
+pub struct ReferencePool {
+    /// The pool's views in FPS order; its first `num_refs` are
+    /// [`EncodedReferences::views`].
+    pub views: Vec<EncodedView>,
+    /// Each view's viewing direction about the proxy centre (SPEC 7).
+    dirs: Vec<DVec3>,
+    pub(crate) set: ReferenceSet,
+}
+
+impl ReferencePool {
+    pub(crate) fn new(views: Vec<EncodedView>, proxy: &ProxyBox, set: ReferenceSet) -> Result<Self> {
+        let centre = DVec3::from_array(proxy.centre);
+        let dirs = views
+            .iter()
+            .map(|v| {
+                viewing_direction(&v.pose, centre).ok_or_else(|| {
+                    input_error(format!("reference view {}", v.source_index), "camera at the proxy centre")
+                })
+            })
+            .collect::<Result<_>>()?;
+        Ok(ReferencePool { views, dirs, set })
+    }
+
+    /// Pool indices of the references around `pose`: the `near` views whose
+    /// viewing direction is closest to the pose's (nearest first), then the
+    /// rest in FPS order, `count` in all. `None` when the pose's camera sits
+    /// at the proxy centre.
+    pub fn around(&self, pose: &Pose, proxy: &ProxyBox, near: usize, count: usize) -> Option<Vec<usize>> {
+        let d = viewing_direction(pose, DVec3::from_array(proxy.centre))?;
+        let mut order: Vec<usize> = (0..self.dirs.len()).collect();
+        order.sort_by(|&a, &b| self.dirs[b].dot(d).total_cmp(&self.dirs[a].dot(d)).then(a.cmp(&b)));
+        let mut chosen: Vec<usize> = order.into_iter().take(near.min(count)).collect();
+        for i in 0..self.dirs.len() {
+            if chosen.len() >= count {
+                break;
+            }
+            if !chosen.contains(&i) {
+                chosen.push(i);
+            }
+        }
+        Some(chosen)
+    }
+}
+
+impl std::fmt::Debug for ReferencePool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReferencePool").field("views", &self.views.len()).finish()
+    }
 }
 
 impl EncodedReferences {
@@ -85,6 +141,7 @@ impl std::fmt::Debug for EncodedReferences {
             .field("kind", &self.kind)
             .field("views", &self.views.len())
             .field("encode_ms", &self.encode_ms)
+            .field("pool", &self.pool)
             .finish()
     }
 }
@@ -112,13 +169,26 @@ pub fn prepare_references(
     proxy: &ProxyBox,
     kind: ProxyKind,
     n: usize,
+    load: impl FnMut(usize) -> Result<RgbImage>,
+) -> Result<Vec<PreparedReference>> {
+    prepare_reference_views(opts, opts.num_refs, candidates, proxy, kind, n, load)
+}
+
+/// [`prepare_references`] for the first `count` views of the FPS order.
+pub(crate) fn prepare_reference_views(
+    opts: &EstimatorOptions,
+    count: usize,
+    candidates: &[ReferenceCandidate],
+    proxy: &ProxyBox,
+    kind: ProxyKind,
+    n: usize,
     mut load: impl FnMut(usize) -> Result<RgbImage>,
 ) -> Result<Vec<PreparedReference>> {
     if candidates.is_empty() {
         return Err(input_error("references", "no reference views given"));
     }
     let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
-    let chosen = select_reference_views(&poses, proxy, opts.num_refs, opts.seed)?;
+    let chosen = select_reference_views(&poses, proxy, count, opts.seed)?;
     let mut out = Vec::with_capacity(chosen.len());
     for i in chosen {
         let image = load(i)?;

@@ -35,6 +35,15 @@ impl ReferenceSet {
     /// tokens keep theirs; contiguous runs are copied buffer to buffer, and a
     /// mask that keeps every row returns the set as it is.
     pub fn prune(self, rec: &mut Recorder, keep: &[bool]) -> Result<ReferenceSet> {
+        if keep.len() == self.tokens() && keep.iter().all(|&k| k) {
+            return Ok(self);
+        }
+        self.gather(rec, keep, self.num_refs)
+    }
+
+    /// A new set of the rows `keep[r]` (copied, even when every row is kept),
+    /// counted as `num_refs` references.
+    pub(crate) fn gather(&self, rec: &mut Recorder, keep: &[bool], num_refs: usize) -> Result<ReferenceSet> {
         let rows = self.tokens();
         if keep.len() != rows {
             return Err(ModelError::Input {
@@ -53,9 +62,6 @@ impl ReferenceSet {
         if kept == 0 {
             return Err(ModelError::Input { what: "memory mask".into(), message: "keeps no token".into() });
         }
-        if kept == rows {
-            return Ok(self);
-        }
         let gather = |rec: &mut Recorder, t: &Tensor| -> Result<Tensor> {
             let d = t.shape()[2];
             let out = rec.alloc(&format!("{} (pruned)", t.name()), &[1, kept, d])?;
@@ -71,7 +77,7 @@ impl ReferenceSet {
             .iter()
             .map(|m| Ok(MemoryKv { k: gather(rec, &m.k)?, v: gather(rec, &m.v)?, shared: m.shared }))
             .collect::<Result<_>>()?;
-        Ok(ReferenceSet { num_refs: self.num_refs, memory })
+        Ok(ReferenceSet { num_refs, memory })
     }
 }
 

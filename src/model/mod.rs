@@ -367,6 +367,41 @@ impl Mfos {
         Ok(refs)
     }
 
+    /// The memory of references `refs` of `set` (indices into its K, each
+    /// at most once; kept in `set`'s order), copied on the GPU. Each
+    /// reference's tokens are encoded on their own (the pose encoder and the
+    /// memory projections work per reference), so this is the memory that
+    /// encoding just those references would give, without encoding them again.
+    /// `set` must be unpruned (K x N rows).
+    pub fn reference_subset(&self, set: &ReferenceSet, refs: &[usize]) -> Result<ReferenceSet> {
+        let n = self.config.tokens();
+        let bad = |message: String| ModelError::Input { what: "reference subset".into(), message };
+        if set.tokens() != set.num_refs * n {
+            return Err(bad(format!(
+                "the set holds {} memory tokens, not {} x {n}: a pruned set (memory_dilation) has no whole references",
+                set.tokens(),
+                set.num_refs
+            )));
+        }
+        if refs.is_empty() {
+            return Err(bad("no reference chosen".into()));
+        }
+        let mut keep = vec![false; set.tokens()];
+        for &r in refs {
+            if r >= set.num_refs {
+                return Err(bad(format!("reference {r} of a set of {}", set.num_refs)));
+            }
+            if keep[r * n] {
+                return Err(bad(format!("reference {r} chosen twice")));
+            }
+            keep[r * n..(r + 1) * n].fill(true);
+        }
+        let mut rec = Recorder::new(&self.gpu);
+        let out = set.gather(&mut rec, &keep, refs.len())?;
+        rec.submit()?;
+        Ok(out)
+    }
+
     /// Tokens (K x N, reference-major) whose patch lies within `dilation`
     /// patches (Chebyshev) of a patch that holds proxy points: pointmaps
     /// `[K, 3, N, N]`, 0 off the proxy.

@@ -57,6 +57,7 @@ export interface EstimatorOptions {
   recropRounds?: number; recropTolerance?: number; recropBox?: RecropBox;
   silhouetteScale?: number;
   weightPrecision?: "auto" | "f32" | "f16"; memoryDilation?: number | null;
+  localRefs?: number; refPool?: number;
 }
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
 /** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean
@@ -75,6 +76,9 @@ export interface EstimateResult {
   crop?: { x0: number; y0: number; side: number; size: number };
   /** re-cropping rounds behind the result (option `recropRounds`; 0: the given box's crop) */
   recrops: number;
+  /** with the option `localRefs`: the reference views (indices into the reference set's views)
+   *  of the second pass that gave the result; null: the first pass's references */
+  localRefs: number[] | null;
   /** the 8 proxy-box corners projected at the estimate, query pixels ([x, y]) */
   boxCorners?: number[][];
   timingsMs: Timings;
@@ -353,6 +357,7 @@ fn estimate_json(e: &est::Estimate, refs: &EncodedReferences, k: &Intrinsics, de
     let mut v = json!({
         "ok": e.result.is_ok(),
         "recrops": e.recrops,
+        "localRefs": e.local_refs,
         "timingsMs": {"cropMs": t.crop_ms, "networkMs": t.network_ms, "pnpMs": t.pnp_ms,
                       "totalMs": t.total_ms + decode_ms, "decodeMs": decode_ms},
     });

@@ -190,7 +190,7 @@ fn nearest_ref_estimate(refs: &[Pose], proxy: &crate::geometry::ProxyBox, gt: &P
             mean_confidence: 0.0,
         })
         .ok_or_else(|| super::NoPose::InvalidQuery("no reference views".into()));
-    Estimate { crop: None, maps: None, result, timings: Default::default(), recrops: 0 }
+    Estimate { crop: None, maps: None, result, timings: Default::default(), recrops: 0, local_refs: None }
 }
 
 /// The box of a query for a box source (`None` when it has none).
@@ -339,8 +339,9 @@ pub async fn evaluate_journaled(
                 let r = e.build_references_with(&cands, proxy, cfg.proxy_kind, |i| {
                     load_rgb(&p.references[i].rgb_path).context(|| format!("object {} reference {i}", p.obj_id))
                 })?;
+                let pool = r.pool.as_ref().map_or(String::new(), |p| format!(" (a pool of {})", p.views.len()));
                 eprintln!(
-                    "object {}: {} references encoded in {:.0} ms, {} memory tokens",
+                    "object {}: {} references{pool} encoded in {:.0} ms, {} memory tokens",
                     p.obj_id,
                     r.views.len(),
                     r.encode_ms,
