@@ -294,14 +294,6 @@ fn local_pass_uses_the_references_around_the_first_pose() {
         assert!(dc <= 1e-4 && dt <= 1e-4, "query {i}: the pool's subset is not those references' own memory");
         assert!(b.timings.network_ms > a.timings.network_ms, "query {i}: two passes cost more than one");
     }
-    // A detection runs the local pass on its best candidate only.
-    use mfos::estimator::{box_iou, DetectOptions};
-    let found = pollster::block_on(local.detect(&lrefs, &images[0], views[0].k, &DetectOptions::default())).unwrap();
-    let best = found.first().expect("the demo object is detected");
-    let iou = box_iou(&best.bbox, &views[0].bbox_obj.unwrap());
-    eprintln!("detection with the local pass: IoU {iou:.2}, {} candidates refined", found.len());
-    assert!(best.estimate.local_refs.is_some() && found[1..].iter().all(|d| d.estimate.local_refs.is_none()));
-    assert!(iou >= 0.5, "the detected box misses the object (IoU {iou:.2})");
 }
 
 /// Detection without a box (`Estimator::detect`) on the demo queries: the

@@ -125,11 +125,7 @@ pub struct Detection {
     /// Confident share of the crop x inlier share (0..1).
     pub score: f64,
     /// The estimate of that crop (its pose, maps and timings; `recrops`
-    /// counts the refinement rounds). With
-    /// [`EstimatorOptions::local_refs`](super::EstimatorOptions::local_refs)
-    /// the best detection's estimate is the local pass's (and its box the
-    /// one that estimate points at); the ranking and `score` are the first
-    /// pass's.
+    /// counts the refinement rounds).
     pub estimate: Estimate,
     /// It started from a box of the objectness map (not the grid).
     pub proposal: bool,
@@ -565,15 +561,6 @@ impl Estimator {
             })
             .collect();
         refined.sort_by(|a, b| b.0.score.total_cmp(&a.0.score));
-        // The local pass for the pose reported, not for every candidate.
-        if let Some((best, target)) = refined.first_mut().filter(|_| self.options().local_refs > 0) {
-            let q = Query { image, k, bbox: best.bbox };
-            self.local_pass(refs, &[q], std::slice::from_mut(&mut best.estimate)).await?;
-            if best.estimate.local_refs.is_some() {
-                *target = self.next_box(refs, &k, &best.estimate, opts.refine_box);
-                best.bbox = target.unwrap_or(best.bbox);
-            }
-        }
         Ok(Search { boxes, first, scores, refined })
     }
 }

@@ -160,8 +160,10 @@ pub struct EstimatorOptions {
     /// new pose replaces the first when it has one. The first pass sees
     /// references spread over the whole sphere (FPS), the second the ones
     /// near the object's side in view, at one more network pass per query and
-    /// a pool encoded instead of `num_refs` views. 0 = off. Default 0
-    /// (demo/MODEL.md: accuracy and cost).
+    /// a pool encoded instead of `num_refs` views. Detection does not use it
+    /// (measured without a gain). 0 = off. Default 0 (demo/MODEL.md: 8 gives
+    /// 53.1 % ADD(S) on the synthetic test set against 46.2 %, at twice the
+    /// network time).
     pub local_refs: usize,
     /// Reference views encoded when `local_refs` > 0: the first `ref_pool` of
     /// the FPS order (its first `num_refs` are the first pass's references).
