@@ -273,9 +273,7 @@ fn local_pass_uses_the_references_around_the_first_pose() {
         let mut want = chosen.clone();
         want.sort();
         assert_eq!(alone_src, want, "query {i}: all 16 encoded");
-        let c = a.crop.unwrap().crop;
-        let side = c.side / plain.options().crop_scale;
-        let bbox = [c.x0 + 0.5 * (c.side - side), c.y0 + 0.5 * (c.side - side), side, side];
+        let bbox = a.crop.unwrap().crop.square_box(plain.options().crop_scale);
         let direct = pollster::block_on(plain.estimate(&alone, &[Query { bbox, ..queries[i] }])).unwrap().remove(0);
         assert_eq!(direct.crop.unwrap().crop, b.crop.unwrap().crop, "query {i}: the first pass's crop");
         let (mb, md) = (b.maps.as_ref().unwrap(), direct.maps.as_ref().unwrap());

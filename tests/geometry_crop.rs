@@ -77,6 +77,11 @@ fn crop_geometry_conventions() {
     let c = CropBox::from_bbox([10.0, 20.0, 40.0, 20.0], 1.2).unwrap();
     assert!((c.side - 48.0).abs() < 1e-12);
     assert!((c.x0 + c.side / 2.0 - 30.0).abs() < 1e-12 && (c.y0 + c.side / 2.0 - 30.0).abs() < 1e-12);
+    // square_box: the square box that crops back to it (side 48 / 1.2 = 40, same centre).
+    let b = c.square_box(1.2);
+    assert!((b[0] - 10.0).abs() < 1e-12 && (b[1] - 10.0).abs() < 1e-12 && b[2] == b[3] && (b[2] - 40.0).abs() < 1e-12);
+    let back = CropBox::from_bbox(b, 1.2).unwrap();
+    assert!((back.x0 - c.x0).abs() < 1e-12 && (back.y0 - c.y0).abs() < 1e-12 && (back.side - c.side).abs() < 1e-12);
     // Reference crop from the projected proxy corners.
     let k = Intrinsics::new(500.0, 500.0, 319.5, 239.5);
     let pose = Pose::new(glam::DMat3::IDENTITY, DVec3::new(0.0, 0.0, 1.0));

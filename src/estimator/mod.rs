@@ -256,11 +256,8 @@ impl Estimator {
             let set =
                 self.model.reference_subset(&pool.set, &chosen).context(|| format!("references around query {i}"))?;
             let select_ms = clock.ms();
-            // The square box whose crop is the last pass's crop.
-            let c = crop.crop;
-            let side = c.side / self.options.crop_scale;
-            let bbox = [c.x0 + 0.5 * (c.side - side), c.y0 + 0.5 * (c.side - side), side, side];
-            let q = Query { bbox, ..*q };
+            // The box whose crop is the last pass's crop.
+            let q = Query { bbox: crop.crop.square_box(self.options.crop_scale), ..*q };
             let mut e = self.estimate_crops_with(&refs.proxy, &set, &[q]).await?.remove(0);
             e.timings.network_ms += select_ms;
             e.timings.total_ms += select_ms;

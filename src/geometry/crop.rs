@@ -61,6 +61,14 @@ impl CropBox {
         Self::new(x + 0.5 * w - 0.5 * side, y + 0.5 * h - 0.5 * side, side)
     }
 
+    /// The square box `[x, y, s, s]` whose [`CropBox::from_bbox`] at `scale`
+    /// is this crop (`s = side / scale`, same centre): the box to hand the
+    /// estimator again to get this crop back.
+    pub fn square_box(&self, scale: f64) -> [f64; 4] {
+        let s = self.side / scale;
+        [self.x0 + 0.5 * (self.side - s), self.y0 + 0.5 * (self.side - s), s, s]
+    }
+
     /// The crop for a set of 2D points given in pixel-*centre* coordinates (e.g.
     /// projections): their bounding box (converted to edge coordinates), then
     /// [`CropBox::from_bbox`]. Non-finite points are ignored.
