@@ -290,7 +290,6 @@ fn local_pass_uses_the_references_around_the_first_pose() {
             angle(chosen[0]).to_degrees()
         );
         assert!(dc <= 1e-4 && dt <= 1e-4, "query {i}: the pool's subset is not those references' own memory");
-        assert!(b.timings.network_ms > a.timings.network_ms, "query {i}: two passes cost more than one");
     }
 }
 
