@@ -157,6 +157,9 @@ fn every_nth_split_and_detection_boxes() {
     for q in &r.records {
         let scene = ds.open_scene(&q.split, q.scene_id).unwrap();
         assert_eq!(q.k, scene.image(q.im_id).unwrap().camera.k, "query {}", q.index);
+        // ... and the crop it was cut to: the crop rule around its box.
+        let c = mfos::geometry::CropBox::from_bbox(q.bbox.unwrap(), mfos::geometry::DEFAULT_CROP_SCALE).unwrap();
+        assert_eq!(q.crop, Some([c.x0, c.y0, c.side]), "query {}", q.index);
     }
 
     // Detections for object 1 only (one decoy with a lower score): the others fail with "no_box".
@@ -181,6 +184,7 @@ fn every_nth_split_and_detection_boxes() {
             assert!(q.pose.is_some(), "object 1 query {}: {:?}", q.index, q.reason);
         } else {
             assert_eq!(q.failure.as_deref(), Some("no_box"));
+            assert_eq!(q.crop, None, "query {}: no box, no crop", q.index);
         }
     }
     assert_eq!(d.summary.objects[0].add_01d, 100.0);

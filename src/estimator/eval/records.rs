@@ -130,6 +130,10 @@ pub struct QueryRecord {
     /// Re-cropping rounds behind the estimate (`Estimate::recrops`).
     #[serde(default)]
     pub recrops: usize,
+    /// The crop behind the estimate, `[x0, y0, side]` in image pixels (after
+    /// any re-cropping; `None` when the query could not be cropped).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crop: Option<[f64; 3]>,
     /// With detection ([`BoxSource::Detect`]): IoU of the detected box with
     /// `bbox_obj`; `None` otherwise or when nothing was detected.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -187,6 +191,7 @@ impl QueryRecord {
             iterations: None,
             mean_confidence: None,
             recrops: 0,
+            crop: None,
             detect_iou: None,
             candidates: Vec::new(),
             crop_ms: 0.0,
@@ -213,6 +218,7 @@ pub fn record(
         pnp_ms: t.pnp_ms,
         total_ms: t.total_ms,
         recrops: est.recrops,
+        crop: est.crop.map(|c| [c.crop.x0, c.crop.y0, c.crop.side]),
         ..QueryRecord::empty(index, view, obj_id, bbox)
     };
     match &est.result {
