@@ -26,7 +26,8 @@ import sys
 from pathlib import Path
 from typing import Dict, List, Optional
 
-CROP_SCALE = 1.2  # DEFAULT_CROP_SCALE (src/geometry/crop.rs)
+from train_data import CropBox  # the crop rule (SPEC 3), as the estimator cuts it
+
 BANDS = [(0.0, 0.03), (0.03, 0.06), (0.06, 0.10), (0.10, math.inf)]
 MISSING = 999.0  # error of a query without a pose: counted as wrong everywhere
 
@@ -67,10 +68,9 @@ def summary(base: Dict[int, dict], rep: Dict[int, dict]) -> dict:
 
 
 def rule_crop(bbox) -> List[float]:
-    """[x0, y0, side] of the crop rule around a box (SPEC 3)."""
-    x, y, w, h = bbox
-    side = CROP_SCALE * max(w, h)
-    return [x + 0.5 * w - 0.5 * side, y + 0.5 * h - 0.5 * side, side]
+    """[x0, y0, side] of the crop rule around a box (SPEC 3, the default scale)."""
+    c = CropBox.from_bbox(bbox)
+    return [c.x0, c.y0, c.side]
 
 
 def crop_distance(crop, gt) -> tuple:
