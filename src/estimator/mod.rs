@@ -179,16 +179,14 @@ impl Estimator {
             pointmaps.extend_from_slice(&p.pointmap);
         }
         let keep = self.options.memory_dilation.map(|d| self.model.silhouette_tokens(&pointmaps, prepared.len(), d));
-        let set =
-            self.model.reference_set_pruned(&images, &pointmaps, prepared.len(), keep.as_deref()).context(|| {
-                match prepared.len() > self.options.num_refs {
-                    true => format!(
-                        "encoding {} reference views (the local_refs pool: a smaller ref_pool needs less)",
-                        prepared.len()
-                    ),
-                    false => format!("encoding {} reference views", prepared.len()),
-                }
-            })?;
+        let pool_hint = match prepared.len() > self.options.num_refs {
+            true => " (the local_refs pool: a smaller ref_pool needs less)",
+            false => "",
+        };
+        let set = self
+            .model
+            .reference_set_pruned(&images, &pointmaps, prepared.len(), keep.as_deref())
+            .context(|| format!("encoding {} reference views{pool_hint}", prepared.len()))?;
         let mut views: Vec<EncodedView> = prepared.into_iter().map(|p| p.view).collect();
         // With a pool, the first pass attends to its first `num_refs` views
         // (the FPS selection); the pool is kept for the local pass.
