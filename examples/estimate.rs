@@ -348,6 +348,9 @@ fn network_estimate(
         let mut out = pollster::block_on(est.estimate(&encoded, &[query_of(query)]))?;
         out.pop().ok_or("no estimate returned")?
     };
+    if let Some(c) = encoded.measured_depth_calibration().filter(|c| c.views > 0) {
+        eprintln!("  depth scale {:.4} from {} of {} calibration views in {:.0} ms", c.scale, c.used(), c.views, c.ms);
+    }
     Ok((e, encoded.views, encoded.encode_ms))
 }
 

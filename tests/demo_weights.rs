@@ -494,3 +494,73 @@ fn detection_records_keep_every_candidate() {
     assert!(q2.candidates.is_empty());
     assert_eq!((q2.bbox, q2.detect_iou, &q2.pose, &q2.metrics), (q.bbox, q.detect_iou, &q.pose, &q.metrics));
 }
+
+/// Depth self-calibration (`depth_calibration`) on the demo references: the
+/// calibration views are the FPS order's next views after the first pass's
+/// 16, and each one's log depth ratio is the one a plain estimate gives for
+/// that reference image as a query (its projected proxy box x 0.88, the
+/// first pass's memory); the scale is the median of those within 45 deg, and
+/// the calibrated estimator's poses are the plain ones with the translation
+/// divided by it.
+#[test]
+fn depth_calibration_estimates_the_next_references_as_queries() {
+    use mfos::estimator::{select_reference_views, silhouette_box, CALIBRATION_MAX_ROTATION_DEG};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
+    let ckpt = Checkpoint::from_file(&root.join("mfos_demo.safetensors")).unwrap_or_else(|e| panic!("{e}"));
+    let load = |o: EstimatorOptions| Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), o).unwrap();
+    const M: usize = 6;
+    let plain = load(EstimatorOptions::default());
+    let cal = load(EstimatorOptions { depth_calibration: M, ..Default::default() });
+    let set = RefSet::load(root.join("refsets/obj_000001.json")).unwrap();
+    let (prefs, crefs) = (plain.references_from_refset(&set).unwrap(), cal.references_from_refset(&set).unwrap());
+    assert!(prefs.calibration_views.is_empty(), "off by default");
+    let off = pollster::block_on(plain.depth_calibration(&prefs)).unwrap();
+    assert_eq!((off.scale, off.views), (1.0, 0));
+    let c = pollster::block_on(cal.depth_calibration(&crefs)).unwrap().clone();
+    assert_eq!(c.views, M);
+    let poses: Vec<_> = set.views.iter().map(|v| v.pose).collect();
+    let order = select_reference_views(&poses, &set.proxy, 16 + M, 0).unwrap();
+    let src: Vec<usize> = crefs.calibration_views.iter().map(|v| v.source_index).collect();
+    assert_eq!(src, order[16..], "the FPS order's next views");
+    let mut want = Vec::new();
+    for &j in &src {
+        let v = &set.views[j];
+        let image = v.load_image().unwrap();
+        let bbox = silhouette_box(&v.k, &v.pose, &set.proxy, cal.options().depth_calibration_box).unwrap();
+        let e = pollster::block_on(plain.estimate(&prefs, &[Query { image: &image, k: v.k, bbox }])).unwrap();
+        let Some(p) = e[0].pose() else { continue };
+        let rot = rotation_error_deg(&v.pose, p);
+        let ratio = (p.t.z / v.pose.t.z).ln();
+        eprintln!("reference view {j}: rotation error {rot:.2} deg, ln(depth ratio) {ratio:+.4}");
+        if rot < CALIBRATION_MAX_ROTATION_DEG {
+            want.push(ratio);
+        }
+    }
+    eprintln!("depth scale {:.4} from {} of {M} views, ln ratios {:?}", c.scale, c.used(), c.log_ratios);
+    assert_eq!(c.log_ratios.len(), want.len(), "{:?} vs {want:?}", c.log_ratios);
+    let worst = c.log_ratios.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f64, f64::max);
+    eprintln!("max |ln ratio - the same view as a plain query| = {worst:.2e}");
+    assert!(worst < 1e-3, "the calibration's views are not estimated as queries: {worst:.2e}");
+    assert!(c.used() >= 3 && c.scale != 1.0, "the demo references calibrate: {c:?}");
+    // Every pose of the calibrated estimator is the plain one with t / scale.
+    let ds = BopDataset::open(&root).unwrap();
+    let views = object_views(&ds, "test", 1).unwrap();
+    let images: Vec<_> = views.iter().map(|v| load_rgb(&v.rgb_path).unwrap()).collect();
+    let queries: Vec<Query<'_>> =
+        views.iter().zip(&images).map(|(v, img)| Query { image: img, k: v.k, bbox: v.bbox_obj.unwrap() }).collect();
+    let a = pollster::block_on(plain.estimate(&prefs, &queries)).unwrap();
+    let b = pollster::block_on(cal.estimate(&crefs, &queries)).unwrap();
+    for (i, ((a, b), v)) in a.iter().zip(&b).zip(&views).enumerate() {
+        let (pa, pb) = (a.pose().unwrap(), b.pose().unwrap());
+        assert!((pa.r - pb.r).abs().to_cols_array().iter().all(|d| *d < 1e-12), "query {i}: same rotation");
+        assert!((pa.t / c.scale - pb.t).length() < 1e-12, "query {i}: t / scale");
+        eprintln!(
+            "demo query {i}: depth {:.4} -> {:.4} m (true {:.4}), translation error {:.2} -> {:.2} cm",
+            pa.t.z,
+            pb.t.z,
+            v.pose.t.z,
+            translation_error(&v.pose, pa) * 100.0,
+            translation_error(&v.pose, pb) * 100.0
+        );
+    }
+}

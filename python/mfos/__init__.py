@@ -142,6 +142,13 @@ class References:
         return self._native.encode_ms
 
     @property
+    def depth_scale(self) -> Optional[float]:
+        """With the option ``depth_calibration``: estimated over true depth on the
+        calibration views (every pose's translation is divided by it); ``None``
+        before the first estimate with this set, 1.0 when off."""
+        return self._native.depth_scale
+
+    @property
     def proxy(self) -> Dict[str, Any]:
         """The proxy box: centre, size (metres, object frame) and kind."""
         return {"centre": list(self._native.proxy_centre), "size": list(self._native.proxy_size),

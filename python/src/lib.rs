@@ -234,6 +234,14 @@ impl References {
         self.inner.encode_ms
     }
 
+    /// The depth scale of the option ``depth_calibration`` (estimated over true
+    /// depth on the calibration views; poses are divided by it), or ``None``
+    /// before the first estimate with this set.
+    #[getter]
+    fn depth_scale(&self) -> Option<f64> {
+        self.inner.measured_depth_calibration().map(|c| c.scale)
+    }
+
     #[getter]
     fn proxy_centre(&self) -> [f64; 3] {
         self.inner.proxy.centre

@@ -131,6 +131,25 @@ def test_a_batch_equals_single_queries_and_returns_maps(est, refs, demo_queries)
         assert not (other.ok and np.array_equal(other.R, s.R))
 
 
+def test_depth_calibration_divides_the_translation(est, refs, demo_queries):
+    """The option depth_calibration reaches the Rust estimator: the set's depth
+    scale appears with the first estimate, and the pose is the plain one with
+    its translation divided by it (Rust: tests/demo_weights.rs checks the scale)."""
+    cal = mfos.Estimator(WEIGHTS, depth_calibration=4)
+    crefs = cal.encode_references(REFSET)
+    assert crefs.depth_scale is None
+    image, v = demo_queries[0]
+    a = est.estimate(refs, image, v["K"], v["bbox_obj"], bgr=True)
+    b = cal.estimate(crefs, image, v["K"], v["bbox_obj"], bgr=True)
+    assert a.ok and b.ok
+    s = crefs.depth_scale
+    print(f"\ndepth scale of the demo references (4 calibration views): {s:.4f}")
+    assert s is not None and s != 1.0 and 0.5 < s < 2.0
+    assert np.array_equal(a.R, b.R)
+    assert np.abs(a.t / s - b.t).max() < 1e-12
+    assert refs.depth_scale == 1.0, "off by default"
+
+
 def test_the_gil_is_released_while_estimating(est, refs, demo_queries):
     image, v = demo_queries[0]
     done = threading.Event()

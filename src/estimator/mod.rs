@@ -65,6 +65,7 @@
 //! ```
 
 pub mod baseline;
+mod calibrate;
 mod clock;
 mod detect;
 mod error;
@@ -80,6 +81,7 @@ use std::path::Path;
 
 use image::RgbImage;
 
+pub use calibrate::{DepthCalibration, CALIBRATION_MAX_ROTATION_DEG, CALIBRATION_MIN_VIEWS};
 pub use detect::{
     box_iou, box_objectness, candidate_boxes, detection_score, objectness_map, Candidate, CandidateFeatures,
     DetectOptions, DetectReport, Detection, ObjectnessMap,
@@ -104,7 +106,7 @@ use crate::gpu::Gpu;
 use crate::model::{Checkpoint, Mfos};
 use clock::Clock;
 use query::{crop_motion, crop_query};
-use references::prepare_reference_views;
+use references::{prepare_calibration_views, prepare_reference_views};
 
 /// The network plus the options of the geometric stages.
 pub struct Estimator {
@@ -140,12 +142,13 @@ impl Estimator {
         self.model.config().img_size
     }
 
-    /// Indices of the views the builder encodes, chosen by farthest-point
+    /// Indices of the views the builder loads, chosen by farthest-point
     /// sampling of the viewing directions about the proxy centre (SPEC 7), in
-    /// selection order: `num_refs`, or the pool with `local_refs`
-    /// ([`EstimatorOptions::encoded_refs`]).
+    /// selection order: the encoded ones (`num_refs`, or the pool with
+    /// `local_refs`: [`EstimatorOptions::encoded_refs`]), then any more the
+    /// depth calibration crops ([`EstimatorOptions::loaded_refs`]).
     pub fn select_references(&self, poses: &[Pose], proxy: &ProxyBox) -> Result<Vec<usize>> {
-        select_reference_views(poses, proxy, self.options.encoded_refs(), self.options.seed)
+        select_reference_views(poses, proxy, self.options.loaded_refs(), self.options.seed)
     }
 
     /// Select, crop, render and encode in-memory reference views.
@@ -173,6 +176,7 @@ impl Estimator {
         let n = self.img_size();
         let count = self.options.encoded_refs();
         let prepared = prepare_reference_views(&self.options, count, candidates, &proxy, kind, n, &mut load)?;
+        let calibration_views = prepare_calibration_views(&self.options, candidates, &proxy, kind, n, &mut load)?;
         let (mut images, mut pointmaps) = (Vec::new(), Vec::new());
         for p in &prepared {
             images.extend(normalize_chw(&p.view.image));
@@ -209,7 +213,16 @@ impl Estimator {
             .wait_idle()
             .map_err(crate::model::ModelError::from)
             .context(|| "waiting for the reference encoder".to_string())?;
-        Ok(EncodedReferences { proxy, kind, views, encode_ms: clock.ms(), set, pool })
+        Ok(EncodedReferences {
+            proxy,
+            kind,
+            views,
+            encode_ms: clock.ms(),
+            set,
+            pool,
+            calibration_views,
+            depth: Default::default(),
+        })
     }
 
     /// References from a reference-set file (SPEC 9); only the selected images are read.
@@ -257,6 +270,7 @@ impl Estimator {
             // The box whose crop is the last pass's crop.
             let q = Query { bbox: crop.crop.square_box(self.options.crop_scale), ..*q };
             let mut e = self.estimate_crops_with(&refs.proxy, &set, &[q]).await?.remove(0);
+            self.depth_calibration(refs).await?.apply(&mut e);
             e.timings.network_ms += select_ms;
             e.timings.total_ms += select_ms;
             let spent = out[i].timings.add(&e.timings);
@@ -346,8 +360,13 @@ impl Estimator {
     }
 
     /// One pass: crop every query around its box, the network, PnP.
+    /// Poses come out divided by the references' depth scale
+    /// ([`EstimatorOptions::depth_calibration`]).
     async fn estimate_crops(&self, refs: &EncodedReferences, queries: &[Query<'_>]) -> Result<Vec<Estimate>> {
-        self.estimate_crops_with(&refs.proxy, refs.reference_set(), queries).await
+        let depth = self.depth_calibration(refs).await?;
+        let mut out = self.estimate_crops_with(&refs.proxy, refs.reference_set(), queries).await?;
+        out.iter_mut().for_each(|e| depth.apply(e));
+        Ok(out)
     }
 
     /// [`Estimator::estimate_crops`] with the memory `set` of references of `proxy`.

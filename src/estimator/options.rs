@@ -169,6 +169,26 @@ pub struct EstimatorOptions {
     /// the FPS order (its first `num_refs` are the first pass's references).
     /// Default 64.
     pub ref_pool: usize,
+    /// Depth self-calibration: estimate the first `depth_calibration`
+    /// reference views (of the pool with `local_refs`) as queries from the
+    /// others, once per reference set, and divide every pose's translation by
+    /// the median estimated / true depth of those views
+    /// ([`DepthCalibration`](super::DepthCalibration); SPEC 6.6d). The
+    /// network's depth error on an unseen object is partly one scale for all
+    /// its views; this measures and removes it, at one network pass per view
+    /// (two with `local_refs`), once. 0 = off. Default 0 (demo/MODEL.md: 16
+    /// gives 49.0 % ADD(S) on the synthetic test set against 46.2 %, and 55.8
+    /// against 53.1 % with `local_refs` 8; it does not help on the real
+    /// captures and loses on the real validation capture).
+    pub depth_calibration: usize,
+    /// The box a calibration view without a given box is cropped around, as
+    /// a fraction of its projected proxy box (both sides, about its centre).
+    /// Match it to the query boxes: the network's depth depends on how tight
+    /// the crop is. Default [`DEFAULT_SILHOUETTE_SCALE`] (0.88: boxes around
+    /// the object itself, as `bbox_obj` of the synthetic sets, a detection or a
+    /// re-crop); 1.0 for query boxes that are the projected proxy box (the
+    /// capture import's `bbox_obj`).
+    pub depth_calibration_box: f64,
 }
 
 impl Default for EstimatorOptions {
@@ -190,6 +210,8 @@ impl Default for EstimatorOptions {
             memory_dilation: None,
             local_refs: 0,
             ref_pool: 64,
+            depth_calibration: 0,
+            depth_calibration_box: DEFAULT_SILHOUETTE_SCALE,
         }
     }
 }
@@ -236,6 +258,16 @@ impl EstimatorOptions {
                 "cannot be combined with memory_dilation (a pruned memory has no whole references)".into(),
             );
         }
+        let b = self.depth_calibration_box;
+        if !(b.is_finite() && b > 0.0 && b <= 2.0) {
+            return bad("depth_calibration_box", format!("must be in (0, 2], got {b}"));
+        }
+        if self.depth_calibration > 0 && self.memory_dilation.is_some() {
+            return bad(
+                "depth_calibration",
+                "cannot be combined with memory_dilation (a pruned memory has no whole references)".into(),
+            );
+        }
         let px = self.ransac.threshold_px;
         if !(px.is_finite() && px > 0.0) {
             return bad("ransac threshold_px", format!("must be finite and > 0, got {px}"));
@@ -253,6 +285,16 @@ impl EstimatorOptions {
             self.ref_pool.max(self.num_refs)
         } else {
             self.num_refs
+        }
+    }
+
+    /// Reference views the builder loads: [`EstimatorOptions::encoded_refs`],
+    /// or the first `num_refs + depth_calibration` of the FPS order when that
+    /// is more (the calibration views follow the first pass's).
+    pub fn loaded_refs(&self) -> usize {
+        match self.depth_calibration {
+            0 => self.encoded_refs(),
+            m => self.encoded_refs().max(self.num_refs + m),
         }
     }
 
@@ -291,6 +333,17 @@ mod tests {
     }
 
     #[test]
+    fn views_the_builder_loads() {
+        let o = |j: &str| EstimatorOptions::from_json(j).unwrap();
+        assert_eq!(o("{}").loaded_refs(), 16);
+        // The calibration views follow the first pass's 16 in FPS order ...
+        assert_eq!(o(r#"{"depth_calibration": 16}"#).loaded_refs(), 32);
+        // ... inside the pool of 64 when there is one, beyond it when it is shorter.
+        assert_eq!(o(r#"{"local_refs": 8, "depth_calibration": 16}"#).loaded_refs(), 64);
+        assert_eq!(o(r#"{"local_refs": 8, "ref_pool": 20, "depth_calibration": 16}"#).loaded_refs(), 32);
+    }
+
+    #[test]
     fn json_errors_name_the_field() {
         let err = |s: &str| EstimatorOptions::from_json(s).unwrap_err().to_string();
         let e = err(r#"{"tau_mn": 1.5}"#);
@@ -313,6 +366,10 @@ mod tests {
         assert!(e.contains("ref_pool") && e.contains("at least num_refs"), "{e}");
         let e = err(r#"{"local_refs": 8, "memory_dilation": 1}"#);
         assert!(e.contains("local_refs") && e.contains("memory_dilation"), "{e}");
+        let e = err(r#"{"depth_calibration_box": 0}"#);
+        assert!(e.contains("depth_calibration_box") && e.contains("(0, 2]"), "{e}");
+        let e = err(r#"{"depth_calibration": 16, "memory_dilation": 1}"#);
+        assert!(e.contains("depth_calibration") && e.contains("memory_dilation"), "{e}");
         let o = EstimatorOptions::from_json(r#"{"recrop_box": "silhouette", "silhouette_scale": 0.8}"#).unwrap();
         assert_eq!((o.recrop_box, o.silhouette_scale), (RecropBox::Silhouette, 0.8));
         let e = err("[1, 2]");

@@ -1,11 +1,15 @@
 //! Reference views: selection (SPEC 7), crops (SPEC 3), proxy pointmaps (SPEC 4)
 //! and the encoded set reused for every query.
 
+use std::sync::OnceLock;
+
 use glam::DVec3;
 use image::RgbImage;
 
+use super::calibrate::DepthCalibration;
 use super::error::{input_error, Context, Result};
 use super::options::EstimatorOptions;
+use super::query::silhouette_box;
 use crate::geometry::{
     crop_image, proxy_pointmap, select_views, viewing_direction, CropBox, FpsStart, Intrinsics, Pose, ProxyBox,
     ProxyKind,
@@ -68,6 +72,13 @@ pub struct EncodedReferences {
     /// The pool a local pass picks from ([`EstimatorOptions::local_refs`]);
     /// `None` when it is off or the pool would hold no more than `views`.
     pub pool: Option<ReferencePool>,
+    /// The views [`EstimatorOptions::depth_calibration`] estimates: the next
+    /// ones of the FPS order after `views` (positions `num_refs..`), cropped
+    /// as queries; not in the first pass's memory. Empty when it is off.
+    pub calibration_views: Vec<EncodedView>,
+    /// The depth calibration, measured on first use
+    /// ([`Estimator::depth_calibration`](super::Estimator::depth_calibration)).
+    pub(crate) depth: OnceLock<DepthCalibration>,
 }
 
 /// Encoded reference views beyond the first pass's: what
@@ -100,11 +111,24 @@ impl ReferencePool {
     /// rest in FPS order, `count` in all. `None` when the pose's camera sits
     /// at the proxy centre.
     pub fn around(&self, pose: &Pose, proxy: &ProxyBox, near: usize, count: usize) -> Option<Vec<usize>> {
+        self.around_without(pose, proxy, near, count, None)
+    }
+
+    /// [`ReferencePool::around`] with the pool view `skip` left out (the
+    /// depth calibration's leave-one-out).
+    pub(crate) fn around_without(
+        &self,
+        pose: &Pose,
+        proxy: &ProxyBox,
+        near: usize,
+        count: usize,
+        skip: Option<usize>,
+    ) -> Option<Vec<usize>> {
         let d = viewing_direction(pose, DVec3::from_array(proxy.centre))?;
-        let mut order: Vec<usize> = (0..self.dirs.len()).collect();
+        let mut order: Vec<usize> = (0..self.dirs.len()).filter(|&i| Some(i) != skip).collect();
         order.sort_by(|&a, &b| self.dirs[b].dot(d).total_cmp(&self.dirs[a].dot(d)).then(a.cmp(&b)));
         let mut chosen: Vec<usize> = order.into_iter().take(near.min(count)).collect();
-        for i in 0..self.dirs.len() {
+        for i in (0..self.dirs.len()).filter(|&i| Some(i) != skip) {
             if chosen.len() >= count {
                 break;
             }
@@ -128,6 +152,12 @@ impl EncodedReferences {
         &self.set
     }
 
+    /// The depth calibration, once measured (the first estimate, detection or
+    /// [`Estimator::depth_calibration`](super::Estimator::depth_calibration) call on this set).
+    pub fn measured_depth_calibration(&self) -> Option<&DepthCalibration> {
+        self.depth.get()
+    }
+
     /// Reference tokens the decoder attends to (K x N, fewer with `memory_dilation`).
     pub fn memory_tokens(&self) -> usize {
         self.set.tokens()
@@ -142,6 +172,7 @@ impl std::fmt::Debug for EncodedReferences {
             .field("views", &self.views.len())
             .field("encode_ms", &self.encode_ms)
             .field("pool", &self.pool)
+            .field("depth", &self.depth.get())
             .finish()
     }
 }
@@ -193,6 +224,38 @@ pub(crate) fn prepare_reference_views(
     for i in chosen {
         let image = load(i)?;
         out.push(prepare_reference(i, &image, &candidates[i], proxy, kind, opts.crop_scale, n)?);
+    }
+    Ok(out)
+}
+
+/// The views of [`EstimatorOptions::depth_calibration`]: FPS positions
+/// `num_refs..num_refs + depth_calibration`, each cropped **as a query**
+/// (the crop rule around its given box, or else its projected proxy box
+/// scaled by `depth_calibration_box` about its centre), not as a reference:
+/// the network's depth depends on how tight the crop is, so the calibration
+/// views must be cropped as the queries will be.
+pub(crate) fn prepare_calibration_views(
+    opts: &EstimatorOptions,
+    candidates: &[ReferenceCandidate],
+    proxy: &ProxyBox,
+    kind: ProxyKind,
+    n: usize,
+    mut load: impl FnMut(usize) -> Result<RgbImage>,
+) -> Result<Vec<EncodedView>> {
+    if opts.depth_calibration == 0 || candidates.len() <= opts.num_refs {
+        return Ok(Vec::new());
+    }
+    let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
+    let order = select_reference_views(&poses, proxy, opts.num_refs + opts.depth_calibration, opts.seed)?;
+    let mut out = Vec::new();
+    for &i in order.iter().skip(opts.num_refs) {
+        let c = &candidates[i];
+        let Some(bbox) = c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, proxy, opts.depth_calibration_box)) else {
+            continue;
+        };
+        let image = load(i)?;
+        let as_query = ReferenceCandidate { bbox: Some(bbox), ..*c };
+        out.push(prepare_reference(i, &image, &as_query, proxy, kind, opts.crop_scale, n)?.view);
     }
     Ok(out)
 }

@@ -57,7 +57,7 @@ export interface EstimatorOptions {
   recropRounds?: number; recropTolerance?: number; recropBox?: RecropBox;
   silhouetteScale?: number;
   weightPrecision?: "auto" | "f32" | "f16"; memoryDilation?: number | null;
-  localRefs?: number; refPool?: number;
+  localRefs?: number; refPool?: number; depthCalibration?: number; depthCalibrationBox?: number;
 }
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
 /** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean
@@ -441,6 +441,14 @@ impl References {
         self.inner.encode_ms + self.prepare_ms + self.gpu_ms
     }
 
+    /// The depth scale of the option `depthCalibration` (estimated over true
+    /// depth on the calibration views; poses are divided by it), or
+    /// `undefined` before the first estimate with this set.
+    #[wasm_bindgen(getter, js_name = depthScale)]
+    pub fn depth_scale(&self) -> Option<f64> {
+        self.inner.measured_depth_calibration().map(|c| c.scale)
+    }
+
     /// Milliseconds `encodeReferences` waited for the GPU after submitting the encoder.
     #[wasm_bindgen(getter, js_name = gpuMs)]
     pub fn gpu_ms(&self) -> f64 {
@@ -548,7 +556,9 @@ impl Estimator {
         let inner = self
             .inner
             .build_references_with(&candidates, set.proxy, set.kind, |i| {
-                loaded[i].take().ok_or_else(|| est::EstimatorError::Input {
+                // A view can be loaded twice: as a pool reference and as a
+                // depth-calibration query.
+                loaded[i].clone().ok_or_else(|| est::EstimatorError::Input {
                     what: format!("reference view {i}"),
                     message: "image was not loaded (selection changed)".into(),
                 })

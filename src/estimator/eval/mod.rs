@@ -347,6 +347,17 @@ pub async fn evaluate_journaled(
                     r.encode_ms,
                     r.memory_tokens()
                 );
+                let c = e.depth_calibration(&r).await?;
+                if c.views > 0 {
+                    eprintln!(
+                        "object {}: depth scale {:.4} from {} of {} reference views in {:.0} ms",
+                        p.obj_id,
+                        c.scale,
+                        c.used(),
+                        c.views,
+                        c.ms
+                    );
+                }
                 // A resumed object is encoded again: the journal's time is replaced.
                 encode_ms.insert(p.obj_id, r.encode_ms);
                 if let Some(j) = journal.as_deref_mut() {
