@@ -38,7 +38,7 @@ pub struct DepthCalibration {
     pub views: usize,
     /// `ln(estimated / true depth)` of every usable view, in view order.
     pub log_ratios: Vec<f64>,
-    /// Wall time of the leave-one-out estimates, milliseconds.
+    /// Wall time of the calibration views' estimates, milliseconds.
     pub ms: f64,
 }
 
