@@ -106,7 +106,7 @@ use crate::gpu::Gpu;
 use crate::model::{Checkpoint, Mfos};
 use clock::Clock;
 use query::{crop_motion, crop_query};
-use references::{prepare_calibration_views, prepare_reference_views};
+use references::prepare_reference_views;
 
 /// The network plus the options of the geometric stages.
 pub struct Estimator {
@@ -174,9 +174,8 @@ impl Estimator {
     ) -> Result<EncodedReferences> {
         let clock = Clock::start();
         let n = self.img_size();
-        let count = self.options.encoded_refs();
-        let prepared = prepare_reference_views(&self.options, count, candidates, &proxy, kind, n, &mut load)?;
-        let calibration_views = prepare_calibration_views(&self.options, candidates, &proxy, kind, n, &mut load)?;
+        let (prepared, calibration_views) =
+            prepare_reference_views(&self.options, candidates, &proxy, kind, n, &mut load)?;
         let (mut images, mut pointmaps) = (Vec::new(), Vec::new());
         for p in &prepared {
             images.extend(normalize_chw(&p.view.image));

@@ -169,10 +169,11 @@ pub struct EstimatorOptions {
     /// the FPS order (its first `num_refs` are the first pass's references).
     /// Default 64.
     pub ref_pool: usize,
-    /// Depth self-calibration: estimate the first `depth_calibration`
-    /// reference views (of the pool with `local_refs`) as queries from the
-    /// others, once per reference set, and divide every pose's translation by
-    /// the median estimated / true depth of those views
+    /// Depth self-calibration: estimate the `depth_calibration` reference
+    /// views that follow the first pass's in FPS order as queries (cropped
+    /// around `depth_calibration_box`), once per reference set, and divide
+    /// every pose's translation by the median estimated / true depth of those
+    /// views
     /// ([`DepthCalibration`](super::DepthCalibration); SPEC 6.6d). The
     /// network's depth error on an unseen object is partly one scale for all
     /// its views; this measures and removes it, at one network pass per view

@@ -114,8 +114,8 @@ impl ReferencePool {
         self.around_without(pose, proxy, near, count, None)
     }
 
-    /// [`ReferencePool::around`] with the pool view `skip` left out (the
-    /// depth calibration's leave-one-out).
+    /// [`ReferencePool::around`] with the pool view `skip` left out (a depth
+    /// calibration view inside the pool: a query's own view is never a reference).
     pub(crate) fn around_without(
         &self,
         pose: &Pose,
@@ -202,62 +202,55 @@ pub fn prepare_references(
     n: usize,
     load: impl FnMut(usize) -> Result<RgbImage>,
 ) -> Result<Vec<PreparedReference>> {
-    prepare_reference_views(opts, opts.num_refs, candidates, proxy, kind, n, load)
+    // Only the first pass's views: no pool, no calibration views.
+    let first = EstimatorOptions { local_refs: 0, depth_calibration: 0, ..opts.clone() };
+    Ok(prepare_reference_views(&first, candidates, proxy, kind, n, load)?.0)
 }
 
-/// [`prepare_references`] for the first `count` views of the FPS order.
+/// [`prepare_references`] for the views the builder encodes (the first
+/// [`EstimatorOptions::encoded_refs`] of the FPS order), and the views of
+/// [`EstimatorOptions::depth_calibration`]: FPS positions
+/// `num_refs..num_refs + depth_calibration`, each cropped **as a
+/// query** (the crop rule around its given box, or else its projected proxy
+/// box scaled by `depth_calibration_box` about its centre), not as a
+/// reference: the network's depth depends on how tight the crop is, so the
+/// calibration views must be cropped as the queries will be. One FPS order,
+/// and every image loaded once (a pool view can be both).
 pub(crate) fn prepare_reference_views(
     opts: &EstimatorOptions,
-    count: usize,
     candidates: &[ReferenceCandidate],
     proxy: &ProxyBox,
     kind: ProxyKind,
     n: usize,
     mut load: impl FnMut(usize) -> Result<RgbImage>,
-) -> Result<Vec<PreparedReference>> {
+) -> Result<(Vec<PreparedReference>, Vec<EncodedView>)> {
     if candidates.is_empty() {
         return Err(input_error("references", "no reference views given"));
     }
     let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
-    let chosen = select_reference_views(&poses, proxy, count, opts.seed)?;
-    let mut out = Vec::with_capacity(chosen.len());
-    for i in chosen {
-        let image = load(i)?;
-        out.push(prepare_reference(i, &image, &candidates[i], proxy, kind, opts.crop_scale, n)?);
-    }
-    Ok(out)
-}
-
-/// The views of [`EstimatorOptions::depth_calibration`]: FPS positions
-/// `num_refs..num_refs + depth_calibration`, each cropped **as a query**
-/// (the crop rule around its given box, or else its projected proxy box
-/// scaled by `depth_calibration_box` about its centre), not as a reference:
-/// the network's depth depends on how tight the crop is, so the calibration
-/// views must be cropped as the queries will be.
-pub(crate) fn prepare_calibration_views(
-    opts: &EstimatorOptions,
-    candidates: &[ReferenceCandidate],
-    proxy: &ProxyBox,
-    kind: ProxyKind,
-    n: usize,
-    mut load: impl FnMut(usize) -> Result<RgbImage>,
-) -> Result<Vec<EncodedView>> {
-    if opts.depth_calibration == 0 || candidates.len() <= opts.num_refs {
-        return Ok(Vec::new());
-    }
-    let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
-    let order = select_reference_views(&poses, proxy, opts.num_refs + opts.depth_calibration, opts.seed)?;
-    let mut out = Vec::new();
-    for &i in order.iter().skip(opts.num_refs) {
+    let count = opts.encoded_refs();
+    let calib_positions = opts.num_refs..opts.num_refs + opts.depth_calibration;
+    let chosen = select_reference_views(&poses, proxy, opts.loaded_refs(), opts.seed)?;
+    let (mut out, mut calib) = (Vec::with_capacity(count.min(chosen.len())), Vec::new());
+    for (pos, &i) in chosen.iter().enumerate() {
         let c = &candidates[i];
-        let Some(bbox) = c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, proxy, opts.depth_calibration_box)) else {
+        let as_query = calib_positions
+            .contains(&pos)
+            .then(|| c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, proxy, opts.depth_calibration_box)))
+            .flatten()
+            .map(|bbox| ReferenceCandidate { bbox: Some(bbox), ..*c });
+        if pos >= count && as_query.is_none() {
             continue;
-        };
+        }
         let image = load(i)?;
-        let as_query = ReferenceCandidate { bbox: Some(bbox), ..*c };
-        out.push(prepare_reference(i, &image, &as_query, proxy, kind, opts.crop_scale, n)?.view);
+        if pos < count {
+            out.push(prepare_reference(i, &image, c, proxy, kind, opts.crop_scale, n)?);
+        }
+        if let Some(q) = as_query {
+            calib.push(prepare_reference(i, &image, &q, proxy, kind, opts.crop_scale, n)?.view);
+        }
     }
-    Ok(out)
+    Ok((out, calib))
 }
 
 /// Crop one reference view and render its proxy pointmap in the crop camera.

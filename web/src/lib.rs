@@ -556,9 +556,7 @@ impl Estimator {
         let inner = self
             .inner
             .build_references_with(&candidates, set.proxy, set.kind, |i| {
-                // A view can be loaded twice: as a pool reference and as a
-                // depth-calibration query.
-                loaded[i].clone().ok_or_else(|| est::EstimatorError::Input {
+                loaded[i].take().ok_or_else(|| est::EstimatorError::Input {
                     what: format!("reference view {i}"),
                     message: "image was not loaded (selection changed)".into(),
                 })

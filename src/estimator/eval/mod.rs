@@ -350,7 +350,7 @@ pub async fn evaluate_journaled(
                 let c = e.depth_calibration(&r).await?;
                 if c.views > 0 {
                     eprintln!(
-                        "object {}: depth scale {:.4} from {} of {} reference views in {:.0} ms",
+                        "object {}: depth scale {:.4} from {} of {} calibration views in {:.0} ms",
                         p.obj_id,
                         c.scale,
                         c.used(),
