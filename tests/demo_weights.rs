@@ -7,8 +7,9 @@ mod common;
 
 use std::path::Path;
 
+use image::RgbImage;
 use mfos::data::{load_rgb, BopDataset, RefSet};
-use mfos::estimator::eval::object_views;
+use mfos::estimator::eval::{object_views, BopView};
 use mfos::estimator::{Estimator, EstimatorOptions, Query};
 use mfos::geometry::{rotation_error_deg, translation_error};
 use mfos::model::{Checkpoint, Mfos};
@@ -34,6 +35,19 @@ const MAX_TRANS_CM: [f64; 2] = [2.5, 5.0];
 const REAL_CAPTURE_MIN_POSED: usize = 5;
 const REAL_CAPTURE_MAX_3RD_ROT_DEG: f64 = 12.5;
 
+/// The demo object's test views (`demo/test`, object 1) and their images.
+fn demo_test_views(root: &Path) -> (Vec<BopView>, Vec<RgbImage>) {
+    let ds = BopDataset::open(root).unwrap();
+    let views = object_views(&ds, "test", 1).unwrap();
+    let images = views.iter().map(|v| load_rgb(&v.rgb_path).unwrap()).collect();
+    (views, images)
+}
+
+/// One query per view, boxed by its ground-truth `bbox_obj`.
+fn gt_box_queries<'a>(views: &[BopView], images: &'a [RgbImage]) -> Vec<Query<'a>> {
+    views.iter().zip(images).map(|(v, img)| Query { image: img, k: v.k, bbox: v.bbox_obj.unwrap() }).collect()
+}
+
 #[test]
 fn shipped_weights_estimate_the_demo_queries() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo");
@@ -43,11 +57,8 @@ fn shipped_weights_estimate_the_demo_queries() {
     let est = Estimator::new(model, EstimatorOptions::default()).unwrap();
     let set = RefSet::load(root.join("refsets/obj_000001.json")).unwrap();
     let refs = est.references_from_refset(&set).unwrap();
-    let ds = BopDataset::open(&root).unwrap();
-    let views = object_views(&ds, "test", 1).unwrap();
-    let images: Vec<_> = views.iter().map(|v| load_rgb(&v.rgb_path).unwrap()).collect();
-    let queries: Vec<Query<'_>> =
-        views.iter().zip(&images).map(|(v, img)| Query { image: img, k: v.k, bbox: v.bbox_obj.unwrap() }).collect();
+    let (views, images) = demo_test_views(&root);
+    let queries = gt_box_queries(&views, &images);
     let out = pollster::block_on(est.estimate(&refs, &queries)).unwrap();
     let mut ok = true;
     for (i, (e, v)) in out.iter().zip(&views).enumerate() {
@@ -141,9 +152,7 @@ fn recropping_estimates_again_around_the_projected_box() {
     let recrop = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), opts(1)).unwrap();
     let set = RefSet::load(root.join("refsets/obj_000001.json")).unwrap();
     let refs = recrop.references_from_refset(&set).unwrap();
-    let ds = BopDataset::open(&root).unwrap();
-    let views = object_views(&ds, "test", 1).unwrap();
-    let images: Vec<_> = views.iter().map(|v| load_rgb(&v.rgb_path).unwrap()).collect();
+    let (views, images) = demo_test_views(&root);
     let loose = |b: [f64; 4]| {
         let [x, y, w, h] = b;
         let (cx, cy) = (x + 0.7 * w, y + 0.3 * h);
@@ -242,11 +251,8 @@ fn local_pass_uses_the_references_around_the_first_pose() {
     assert_eq!(src(&lrefs.views), src(&prefs.views), "the first pass's references are the FPS selection");
     assert_eq!(fps[..16], src(&prefs.views)[..], "the pool starts with them");
     assert!(plain.references_from_refset(&set).unwrap().pool.is_none(), "no pool without local_refs");
-    let ds = BopDataset::open(&root).unwrap();
-    let views = object_views(&ds, "test", 1).unwrap();
-    let images: Vec<_> = views.iter().map(|v| load_rgb(&v.rgb_path).unwrap()).collect();
-    let queries: Vec<Query<'_>> =
-        views.iter().zip(&images).map(|(v, img)| Query { image: img, k: v.k, bbox: v.bbox_obj.unwrap() }).collect();
+    let (views, images) = demo_test_views(&root);
+    let queries = gt_box_queries(&views, &images);
     let first = pollster::block_on(plain.estimate(&prefs, &queries)).unwrap();
     let second = pollster::block_on(local.estimate(&lrefs, &queries)).unwrap();
     let centre = glam::DVec3::from_array(set.proxy.centre);
@@ -543,11 +549,8 @@ fn depth_calibration_estimates_the_next_references_as_queries() {
     assert!(worst < 1e-3, "the calibration's views are not estimated as queries: {worst:.2e}");
     assert!(c.used() >= 3 && c.scale != 1.0, "the demo references calibrate: {c:?}");
     // Every pose of the calibrated estimator is the plain one with t / scale.
-    let ds = BopDataset::open(&root).unwrap();
-    let views = object_views(&ds, "test", 1).unwrap();
-    let images: Vec<_> = views.iter().map(|v| load_rgb(&v.rgb_path).unwrap()).collect();
-    let queries: Vec<Query<'_>> =
-        views.iter().zip(&images).map(|(v, img)| Query { image: img, k: v.k, bbox: v.bbox_obj.unwrap() }).collect();
+    let (views, images) = demo_test_views(&root);
+    let queries = gt_box_queries(&views, &images);
     let a = pollster::block_on(plain.estimate(&prefs, &queries)).unwrap();
     let b = pollster::block_on(cal.estimate(&crefs, &queries)).unwrap();
     for (i, ((a, b), v)) in a.iter().zip(&b).zip(&views).enumerate() {
