@@ -404,6 +404,9 @@ fn describe(e: &Estimate, q: &QuerySource, mode: &str) -> AnyResult<Value> {
             v["kept_pixels"] = json!(p.kept_pixels);
             v["sampled_points"] = json!(p.sampled_points);
             v["mean_confidence"] = json!(p.mean_confidence);
+            if let Some(kp) = &p.keypoints {
+                v["keypoints"] = json!({"inliers": kp.inliers, "pairs": kp.pairs, "views": kp.views});
+            }
             if let Some(gt) = &q.gt {
                 v["errors"] = errors(q, gt, &p.pose)?;
             }

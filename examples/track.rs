@@ -182,6 +182,9 @@ fn run(a: &Args) -> AnyResult<()> {
                 line["pose"] = json!({"R": p.pose.r_row_major(), "t": p.pose.t.to_array()});
                 line["inliers"] = json!(p.inliers);
                 line["mean_confidence"] = json!(p.mean_confidence);
+                if let Some(kp) = &p.keypoints {
+                    line["keypoint_inliers"] = json!(kp.inliers);
+                }
             }
             Err(why) => {
                 line["no_pose"] = json!(why.tag());

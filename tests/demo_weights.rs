@@ -90,28 +90,8 @@ fn shipped_weights_estimate_the_demo_queries() {
 /// (`scripts/eval_captures.sh`).
 #[test]
 fn shipped_weights_on_a_real_capture() {
-    use mfos::capture::{import, ImportOptions};
-    use mfos::estimator::eval::{evaluate, EvalConfig, SplitMode};
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let capture = repo.join("../shared/data/captures/ethiopian_head");
-    if !capture.is_dir() {
-        common::absent("../shared/data/captures/ethiopian_head is not there");
-        return;
-    }
-    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("demo_weights_capture");
-    let _ = std::fs::remove_dir_all(&out);
-    let opts = ImportOptions { every: Some(4), max_side: Some(512), bop: Some(out.join("bop")), ..Default::default() };
-    import(&capture, &out.join("refset.json"), &opts, &mut |_, _, _| {}).unwrap_or_else(|e| panic!("{e}"));
-    let weights = repo.join("demo/mfos_demo.safetensors");
-    let ckpt = Checkpoint::from_file(&weights).unwrap_or_else(|e| panic!("{}: {e}", weights.display()));
-    let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
-    let split = SplitMode::Splits { references: "train".into(), queries: "test".into() };
-    let method = weights.to_string_lossy().into_owned();
-    let cfg = EvalConfig { max_queries: Some(6), ..EvalConfig::for_estimator(out.join("bop"), split, method, &est) };
-    let r = pollster::block_on(evaluate(&cfg, Some(&est), None, |_, _| {})).unwrap_or_else(|e| panic!("{e}"));
-    let mut rot: Vec<f64> =
-        r.records.iter().map(|q| q.metrics.as_ref().map_or(f64::INFINITY, |m| m.rotation_error_deg)).collect();
-    rot.sort_by(f64::total_cmp);
+    let Some(out) = import_real_capture("demo_weights_capture") else { return };
+    let (r, rot) = evaluate_real_capture(&out, EstimatorOptions::default());
     let m = &r.summary.mean;
     eprintln!(
         "ethiopian_head, 6 held-out frames: ADD(S)-0.1d {:.1} %, no pose {}, rotation errors {:?} deg",
@@ -125,6 +105,72 @@ fn shipped_weights_on_a_real_capture() {
     assert!(posed >= REAL_CAPTURE_MIN_POSED, "{posed} of 6 queries got a pose");
     assert!(rot[2] <= REAL_CAPTURE_MAX_3RD_ROT_DEG, "3rd best rotation error {:.1} deg", rot[2]);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Keypoint localization (EstimatorOptions::keypoints, SPEC 6.6e) on the
+/// same 6 real held-out frames: SIFT keypoints of the capture's reference
+/// frames, triangulated between the retrieved views' known poses, replace
+/// the network's pose where PnP finds enough inliers. On this capture every
+/// held-out frame was localized within 0.5 deg (demo/MODEL.md, 16 frames),
+/// where the network alone has a median of 11 deg; the test asks for 5 of
+/// 6 localized and within 2 deg / 1 cm, and prints the inliers and errors.
+#[test]
+fn keypoint_localization_on_a_real_capture() {
+    use mfos::estimator::KeypointOptions;
+    let Some(out) = import_real_capture("demo_weights_keypoints") else { return };
+    let opts =
+        EstimatorOptions { keypoints: KeypointOptions { enabled: true, ..Default::default() }, ..Default::default() };
+    let (r, _) = evaluate_real_capture(&out, opts);
+    let mut localized = 0;
+    for q in &r.records {
+        let m = q.metrics.as_ref().expect("every frame gets a pose");
+        eprintln!(
+            "frame {}: keypoint inliers {:?}, rotation {:.2} deg, translation {:.2} cm",
+            q.im_id, q.keypoint_inliers, m.rotation_error_deg, m.translation_error_cm
+        );
+        if q.keypoint_inliers.is_some() {
+            assert!(m.rotation_error_deg < 2.0 && m.translation_error_cm < 1.0, "frame {}: {m:?}", q.im_id);
+            localized += 1;
+        }
+    }
+    assert!(localized >= 5, "{localized} of 6 frames localized by keypoints");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `ethiopian_head` imported with the project's capture import (every 4th
+/// frame held out, 512 px) into a fresh folder of the test's temp dir;
+/// `None` (reported absent) without the shared captures.
+fn import_real_capture(name: &str) -> Option<std::path::PathBuf> {
+    use mfos::capture::{import, ImportOptions};
+    let capture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/captures/ethiopian_head");
+    if !capture.is_dir() {
+        common::absent("../shared/data/captures/ethiopian_head is not there");
+        return None;
+    }
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&out);
+    let opts = ImportOptions { every: Some(4), max_side: Some(512), bop: Some(out.join("bop")), ..Default::default() };
+    import(&capture, &out.join("refset.json"), &opts, &mut |_, _, _| {}).unwrap_or_else(|e| panic!("{e}"));
+    Some(out)
+}
+
+/// The shipped weights with `opts` on the first 6 held-out frames of an
+/// [`import_real_capture`] (K = 16 FPS references, query box = the projected
+/// box clipped to the image): the report and the sorted rotation errors
+/// (infinite without a pose).
+fn evaluate_real_capture(out: &Path, opts: EstimatorOptions) -> (mfos::estimator::eval::EvalReport, Vec<f64>) {
+    use mfos::estimator::eval::{evaluate, EvalConfig, SplitMode};
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo/mfos_demo.safetensors");
+    let ckpt = Checkpoint::from_file(&weights).unwrap_or_else(|e| panic!("{}: {e}", weights.display()));
+    let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), opts).unwrap();
+    let split = SplitMode::Splits { references: "train".into(), queries: "test".into() };
+    let method = weights.to_string_lossy().into_owned();
+    let cfg = EvalConfig { max_queries: Some(6), ..EvalConfig::for_estimator(out.join("bop"), split, method, &est) };
+    let r = pollster::block_on(evaluate(&cfg, Some(&est), None, |_, _| {})).unwrap_or_else(|e| panic!("{e}"));
+    let mut rot: Vec<f64> =
+        r.records.iter().map(|q| q.metrics.as_ref().map_or(f64::INFINITY, |m| m.rotation_error_deg)).collect();
+    rot.sort_by(f64::total_cmp);
+    (r, rot)
 }
 
 /// Re-cropping (EstimatorOptions::recrop_rounds) does what it says: from a

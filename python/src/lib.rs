@@ -152,6 +152,9 @@ fn estimate_dict<'py>(py: Python<'py>, e: &Estimate, maps: bool) -> PyResult<Bou
             d.set_item("kept_pixels", p.kept_pixels)?;
             d.set_item("sampled_points", p.sampled_points)?;
             d.set_item("mean_confidence", p.mean_confidence)?;
+            if let Some(kp) = &p.keypoints {
+                d.set_item("keypoint_inliers", kp.inliers)?;
+            }
         }
         Err(why) => {
             d.set_item("no_pose", why.tag())?;

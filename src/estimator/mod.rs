@@ -70,6 +70,7 @@ mod clock;
 mod detect;
 mod error;
 pub mod eval;
+mod keypoints;
 mod options;
 mod oracle;
 mod pnp_stage;
@@ -87,6 +88,7 @@ pub use detect::{
     DetectOptions, DetectReport, Detection, ObjectnessMap,
 };
 pub use error::{Context, EstimatorError, NoPose, Result};
+pub use keypoints::{extract as extract_keypoints, localize, KeypointOptions, KeypointPose, KeypointView, Keypoints};
 pub use options::{EstimatorOptions, RecropBox, DEFAULT_SILHOUETTE_SCALE, DEFAULT_TAU_MIN};
 pub use oracle::{estimate_oracle, oracle_maps, ORACLE_CONFIDENCE};
 pub use pnp_stage::{estimate_from_maps, solve_from_maps, MAX_PROXY_COORD};
@@ -174,8 +176,8 @@ impl Estimator {
     ) -> Result<EncodedReferences> {
         let clock = Clock::start();
         let n = self.img_size();
-        let (prepared, calibration_views) =
-            prepare_reference_views(&self.options, candidates, &proxy, kind, n, &mut load)?;
+        let loaded = prepare_reference_views(&self.options, candidates, &proxy, kind, n, &mut load)?;
+        let (prepared, calibration_views) = (loaded.refs, loaded.calibration);
         let (mut images, mut pointmaps) = (Vec::new(), Vec::new());
         for p in &prepared {
             images.extend(normalize_chw(&p.view.image));
@@ -221,6 +223,8 @@ impl Estimator {
             pool,
             calibration_views,
             depth: Default::default(),
+            keypoints: loaded.keypoints,
+            keypoint_ms: loaded.keypoint_ms,
         })
     }
 
@@ -250,7 +254,30 @@ impl Estimator {
         let (rounds, kind) = (self.options.recrop_rounds, self.options.recrop_box);
         self.recrop(refs, queries, &mut out, rounds, kind).await?;
         self.local_pass(refs, queries, &mut out).await?;
+        self.keypoint_pass(refs, queries, &mut out);
         Ok(out)
+    }
+
+    /// Keypoint localization ([`EstimatorOptions::keypoints`]) of every
+    /// posed query in `out`, inside its last crop; its time goes to `pnp_ms`.
+    fn keypoint_pass(&self, refs: &EncodedReferences, queries: &[Query<'_>], out: &mut [Estimate]) {
+        let opts = &self.options.keypoints;
+        if !opts.enabled || refs.keypoints.len() < 2 {
+            return;
+        }
+        for (q, e) in queries.iter().zip(out.iter_mut()) {
+            let region = e.crop.map_or(q.bbox, |c| [c.crop.x0, c.crop.y0, c.crop.side, c.crop.side]);
+            let Ok(p) = e.result.as_mut() else { continue };
+            let clock = Clock::start();
+            let keypoints = keypoints::extract(q.image, region, opts);
+            if let Some(found) = localize(&keypoints, &q.k, &refs.keypoints, opts, self.options.seed) {
+                p.pose = found.pose;
+                p.keypoints = Some(found);
+            }
+            let ms = clock.ms();
+            e.timings.pnp_ms += ms;
+            e.timings.total_ms += ms;
+        }
     }
 
     /// The pass of [`EstimatorOptions::local_refs`] over `out` (the estimates

@@ -9,6 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::error::{input_error, Result};
+use super::keypoints::KeypointOptions;
 use crate::geometry::{RansacOptions, DEFAULT_CROP_SCALE};
 use crate::model::WeightPrecision;
 
@@ -190,6 +191,13 @@ pub struct EstimatorOptions {
     /// re-crop); 1.0 for query boxes that are the projected proxy box (the
     /// capture import's `bbox_obj`).
     pub depth_calibration_box: f64,
+    /// Keypoint localization (SPEC 6.6e): after the network's passes, locate
+    /// the query against the reference photos' SIFT keypoints (retrieval,
+    /// triangulation between the retrieved views' known poses, PnP); a pose
+    /// with enough inliers replaces the network's. For photographs with
+    /// texture and references a few degrees apart (a capture's frames); off
+    /// by default (demo/MODEL.md: the real captures' figures). Native only.
+    pub keypoints: KeypointOptions,
 }
 
 impl Default for EstimatorOptions {
@@ -213,6 +221,7 @@ impl Default for EstimatorOptions {
             ref_pool: 64,
             depth_calibration: 0,
             depth_calibration_box: DEFAULT_SILHOUETTE_SCALE,
+            keypoints: KeypointOptions::default(),
         }
     }
 }
@@ -269,6 +278,7 @@ impl EstimatorOptions {
                 "cannot be combined with memory_dilation (a pruned memory has no whole references)".into(),
             );
         }
+        self.keypoints.validate()?;
         let px = self.ransac.threshold_px;
         if !(px.is_finite() && px > 0.0) {
             return bad("ransac threshold_px", format!("must be finite and > 0, got {px}"));

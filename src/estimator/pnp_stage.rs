@@ -65,6 +65,7 @@ pub fn solve_from_maps(
         kept_pixels: kept.len(),
         sampled_points: sampled.len(),
         mean_confidence,
+        keypoints: None,
     })
 }
 

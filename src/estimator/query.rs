@@ -69,6 +69,10 @@ pub struct PoseEstimate {
     pub sampled_points: usize,
     /// Mean confidence of the kept pixels.
     pub mean_confidence: f64,
+    /// Set when keypoint localization ([`EstimatorOptions::keypoints`](super::EstimatorOptions::keypoints))
+    /// replaced the network's pose with its own; the other fields stay the
+    /// network's.
+    pub keypoints: Option<super::KeypointPose>,
 }
 
 /// Wall times of one query, milliseconds.

@@ -7,7 +7,9 @@ use glam::DVec3;
 use image::RgbImage;
 
 use super::calibrate::DepthCalibration;
+use super::clock::Clock;
 use super::error::{input_error, Context, Result};
+use super::keypoints::{extract as extract_keypoints, KeypointOptions, KeypointView};
 use super::options::EstimatorOptions;
 use super::query::silhouette_box;
 use crate::geometry::{
@@ -79,6 +81,12 @@ pub struct EncodedReferences {
     /// The depth calibration, measured on first use
     /// ([`Estimator::depth_calibration`](super::Estimator::depth_calibration)).
     pub(crate) depth: OnceLock<DepthCalibration>,
+    /// SIFT keypoints of the reference views for
+    /// [`EstimatorOptions::keypoints`] (empty when it is off).
+    pub keypoints: Vec<KeypointView>,
+    /// Wall time of loading the views and extracting their keypoints,
+    /// milliseconds (part of `encode_ms`; 0 when off).
+    pub keypoint_ms: f64,
 }
 
 /// Encoded reference views beyond the first pass's: what
@@ -203,8 +211,13 @@ pub fn prepare_references(
     load: impl FnMut(usize) -> Result<RgbImage>,
 ) -> Result<Vec<PreparedReference>> {
     // Only the first pass's views: no pool, no calibration views.
-    let first = EstimatorOptions { local_refs: 0, depth_calibration: 0, ..opts.clone() };
-    Ok(prepare_reference_views(&first, candidates, proxy, kind, n, load)?.0)
+    let first = EstimatorOptions {
+        local_refs: 0,
+        depth_calibration: 0,
+        keypoints: KeypointOptions { enabled: false, ..opts.keypoints.clone() },
+        ..opts.clone()
+    };
+    Ok(prepare_reference_views(&first, candidates, proxy, kind, n, load)?.refs)
 }
 
 /// [`prepare_references`] for the views the builder encodes (the first
@@ -223,15 +236,17 @@ pub(crate) fn prepare_reference_views(
     kind: ProxyKind,
     n: usize,
     mut load: impl FnMut(usize) -> Result<RgbImage>,
-) -> Result<(Vec<PreparedReference>, Vec<EncodedView>)> {
+) -> Result<LoadedViews> {
     if candidates.is_empty() {
         return Err(input_error("references", "no reference views given"));
     }
     let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
     let count = opts.encoded_refs();
     let calib_positions = opts.num_refs..opts.num_refs + opts.depth_calibration;
-    let chosen = select_reference_views(&poses, proxy, opts.loaded_refs(), opts.seed)?;
-    let (mut out, mut calib) = (Vec::with_capacity(count.min(chosen.len())), Vec::new());
+    let keypoint_views = if opts.keypoints.enabled { opts.keypoints.max_views } else { 0 };
+    let chosen = select_reference_views(&poses, proxy, opts.loaded_refs().max(keypoint_views), opts.seed)?;
+    let mut out = LoadedViews::default();
+    let clock = Clock::start();
     for (pos, &i) in chosen.iter().enumerate() {
         let c = &candidates[i];
         let as_query = calib_positions
@@ -239,18 +254,39 @@ pub(crate) fn prepare_reference_views(
             .then(|| c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, proxy, opts.depth_calibration_box)))
             .flatten()
             .map(|bbox| ReferenceCandidate { bbox: Some(bbox), ..*c });
-        if pos >= count && as_query.is_none() {
+        // Keypoints inside the view's box (else its projected proxy box).
+        let keypoint_box =
+            (pos < keypoint_views).then(|| c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, proxy, 1.0))).flatten();
+        if pos >= count && as_query.is_none() && keypoint_box.is_none() {
             continue;
         }
         let image = load(i)?;
         if pos < count {
-            out.push(prepare_reference(i, &image, c, proxy, kind, opts.crop_scale, n)?);
+            out.refs.push(prepare_reference(i, &image, c, proxy, kind, opts.crop_scale, n)?);
         }
         if let Some(q) = as_query {
-            calib.push(prepare_reference(i, &image, &q, proxy, kind, opts.crop_scale, n)?.view);
+            out.calibration.push(prepare_reference(i, &image, &q, proxy, kind, opts.crop_scale, n)?.view);
+        }
+        if let Some(b) = keypoint_box {
+            let keypoints = extract_keypoints(&image, b, &opts.keypoints);
+            out.keypoints.push(KeypointView { source_index: i, k: c.k, pose: c.pose, keypoints });
         }
     }
-    Ok((out, calib))
+    out.keypoint_ms = if keypoint_views > 0 { clock.ms() } else { 0.0 };
+    Ok(out)
+}
+
+/// What [`prepare_reference_views`] loads from one FPS order.
+#[derive(Default)]
+pub(crate) struct LoadedViews {
+    /// The views the builder encodes.
+    pub refs: Vec<PreparedReference>,
+    /// The depth calibration's views, cropped as queries.
+    pub calibration: Vec<EncodedView>,
+    /// The keypoint localization's views.
+    pub keypoints: Vec<KeypointView>,
+    /// Wall time of the loop when keypoints are extracted (they dominate it).
+    pub keypoint_ms: f64,
 }
 
 /// Crop one reference view and render its proxy pointmap in the crop camera.

@@ -63,7 +63,10 @@ impl TrackOptions {
 
     /// Whether `e` is a pose the track can go on from.
     pub fn is_good(&self, e: &Estimate) -> bool {
-        e.result.as_ref().is_ok_and(|p| p.inliers >= self.min_inliers && p.mean_confidence >= self.min_confidence)
+        // A keypoint-localized pose passed its own inlier test.
+        e.result.as_ref().is_ok_and(|p| {
+            p.keypoints.is_some() || (p.inliers >= self.min_inliers && p.mean_confidence >= self.min_confidence)
+        })
     }
 }
 

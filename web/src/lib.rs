@@ -58,6 +58,10 @@ export interface EstimatorOptions {
   silhouetteScale?: number;
   weightPrecision?: "auto" | "f32" | "f16"; memoryDilation?: number | null;
   localRefs?: number; refPool?: number; depthCalibration?: number; depthCalibrationBox?: number;
+  /** keypoint localization (SPEC 6.6e): native builds only, this build rejects `enabled: true` */
+  keypoints?: { enabled?: boolean; maxViews?: number; maxSide?: number; maxKeypoints?: number;
+    retrievalKeypoints?: number; retrieve?: number; ratio?: number; epipolarPx?: number;
+    thresholdPx?: number; minInliers?: number };
 }
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
 /** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean

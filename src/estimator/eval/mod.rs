@@ -188,6 +188,7 @@ fn nearest_ref_estimate(refs: &[Pose], proxy: &crate::geometry::ProxyBox, gt: &P
             kept_pixels: 0,
             sampled_points: 0,
             mean_confidence: 0.0,
+            keypoints: None,
         })
         .ok_or_else(|| super::NoPose::InvalidQuery("no reference views".into()));
     Estimate { crop: None, maps: None, result, timings: Default::default(), recrops: 0, local_refs: None }

@@ -127,6 +127,10 @@ pub struct QueryRecord {
     pub inliers: Option<usize>,
     pub iterations: Option<usize>,
     pub mean_confidence: Option<f64>,
+    /// PnP inliers of keypoint localization when its pose is the estimate
+    /// (`EstimatorOptions::keypoints`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keypoint_inliers: Option<usize>,
     /// Re-cropping rounds behind the estimate (`Estimate::recrops`).
     #[serde(default)]
     pub recrops: usize,
@@ -190,6 +194,7 @@ impl QueryRecord {
             inliers: None,
             iterations: None,
             mean_confidence: None,
+            keypoint_inliers: None,
             recrops: 0,
             crop: None,
             detect_iou: None,
@@ -228,6 +233,7 @@ pub fn record(
             r.inliers = Some(p.inliers);
             r.iterations = Some(p.iterations);
             r.mean_confidence = Some(p.mean_confidence);
+            r.keypoint_inliers = p.keypoints.as_ref().map(|k| k.inliers);
         }
         Err(why) => {
             r.failure = Some(why.tag().to_string());

@@ -1,0 +1,433 @@
+//! Keypoint localization (SPEC 6.6e, [`EstimatorOptions::keypoints`](super::EstimatorOptions::keypoints)):
+//! the query localized against its posed reference photos with SIFT
+//! keypoints, where the photos have the texture for it.
+//!
+//! Once per reference set, SIFT keypoints (the `sift-features` crate, OpenCV's
+//! SIFT) are extracted inside each reference view's box. Per query: the
+//! keypoints inside its crop are matched (nearest neighbour, Lowe's ratio
+//! test) against every reference view; the `retrieve` views with the most
+//! matches are matched with each other, those matches kept where they meet
+//! the epipolar line of the two known poses and triangulated; the query's
+//! matches to triangulated keypoints give 2D-3D pairs for the project's PnP
+//! RANSAC (SQPnP). A pose with at least `min_inliers` inliers replaces the
+//! network's. The network's pose is not needed (the views are retrieved by
+//! their matches), so the step also mends a wrong network pose; where the
+//! images lack texture (the 128 px synthetic sets) it finds too few
+//! inliers and the network's pose stays.
+//!
+//! Matching is brute force (descriptor distances from one matrix product per
+//! pair of images; the retrieval with the query's `retrieval_keypoints`
+//! strongest keypoints only); extraction is about 0.5 s per 512 px view. Native builds only: the wasm build reports the
+//! option as unavailable.
+
+use glam::{DMat3, DVec2, DVec3};
+use image::RgbImage;
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use super::error::{input_error, Result};
+use crate::geometry::{solve_pnp_ransac, Intrinsics, Pose, RansacOptions};
+
+/// Settings of keypoint localization. Serde: missing fields default, unknown
+/// ones are an error.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KeypointOptions {
+    /// Run it. Default false.
+    pub enabled: bool,
+    /// Reference views whose keypoints are extracted: the first `max_views`
+    /// of the FPS order (every view of a capture up to this). Localization
+    /// needs neighbours a few degrees from the query, so it uses the whole
+    /// capture rather than the network's `num_refs`. Default 128.
+    pub max_views: usize,
+    /// A box larger than this (pixels, longer side) is downscaled to it
+    /// before extraction. Default 512.
+    pub max_side: u32,
+    /// Strongest keypoints kept per image. Default 2000.
+    pub max_keypoints: usize,
+    /// The query's strongest keypoints used to rank the reference views.
+    /// Default 300.
+    pub retrieval_keypoints: usize,
+    /// Reference views (most matches first) triangulated against each other
+    /// and matched in full. Default 4.
+    pub retrieve: usize,
+    /// Lowe's ratio test: nearest / second-nearest descriptor distance below
+    /// this. Default 0.8.
+    pub ratio: f64,
+    /// Reference matches farther than this from the epipolar line of the two
+    /// known poses are dropped (pixels). Default 2.
+    pub epipolar_px: f64,
+    /// PnP RANSAC inlier threshold, image pixels. Default 3.
+    pub threshold_px: f64,
+    /// A pose with fewer inliers keeps the network's. Default 15.
+    pub min_inliers: usize,
+}
+
+impl Default for KeypointOptions {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            max_views: 128,
+            max_side: 512,
+            max_keypoints: 2000,
+            retrieval_keypoints: 300,
+            retrieve: 4,
+            ratio: 0.8,
+            epipolar_px: 2.0,
+            threshold_px: 3.0,
+            min_inliers: 15,
+        }
+    }
+}
+
+impl KeypointOptions {
+    pub(crate) fn validate(&self) -> Result<()> {
+        let bad = |name: &str, msg: String| Err(input_error(format!("estimator option keypoints.{name}"), msg));
+        if !self.enabled {
+            return Ok(());
+        }
+        if cfg!(target_arch = "wasm32") {
+            return bad("enabled", "keypoint localization is not in the wasm build (native only)".into());
+        }
+        if self.max_views < 2 {
+            return bad("max_views", format!("triangulation needs at least 2 views, got {}", self.max_views));
+        }
+        if self.retrieve < 2 {
+            return bad("retrieve", format!("triangulation needs at least 2 views, got {}", self.retrieve));
+        }
+        if self.max_side < 16 {
+            return bad("max_side", format!("at least 16 pixels, got {}", self.max_side));
+        }
+        if self.max_keypoints == 0 || self.retrieval_keypoints == 0 {
+            return bad("max_keypoints", "max_keypoints and retrieval_keypoints must be at least 1".into());
+        }
+        if !(self.ratio > 0.0 && self.ratio <= 1.0) {
+            return bad("ratio", format!("must be in (0, 1], got {}", self.ratio));
+        }
+        for (name, v) in [("epipolar_px", self.epipolar_px), ("threshold_px", self.threshold_px)] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(name, format!("must be finite and > 0, got {v}"));
+            }
+        }
+        if self.min_inliers < 4 {
+            return bad("min_inliers", format!("PnP needs at least 4, got {}", self.min_inliers));
+        }
+        Ok(())
+    }
+}
+
+/// SIFT keypoints of one image region, strongest first.
+#[derive(Clone, Debug)]
+pub struct Keypoints {
+    /// Full-image pixel coordinates (pixel centres at integers, as `K`).
+    pub points: Vec<DVec2>,
+    /// Descriptors as columns (`128 x n`), for the GEMM of [`ratio_matches`].
+    descriptors: DMatrix<f32>,
+    /// Squared norm of each descriptor.
+    norms: Vec<f32>,
+}
+
+impl Default for Keypoints {
+    fn default() -> Self {
+        Keypoints::new(Vec::new(), &[])
+    }
+}
+
+impl Keypoints {
+    fn new(points: Vec<DVec2>, descriptors: &[[u8; 128]]) -> Self {
+        let data: Vec<f32> = descriptors.iter().flatten().map(|&v| v as f32).collect();
+        let descriptors = DMatrix::from_column_slice(128, points.len(), &data);
+        let norms = descriptors.column_iter().map(|c| c.norm_squared()).collect();
+        Keypoints { points, descriptors, norms }
+    }
+
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+}
+
+/// A posed reference view's keypoints.
+#[derive(Clone, Debug)]
+pub struct KeypointView {
+    /// Index of the view in the list given to the builder.
+    pub source_index: usize,
+    /// Full-image intrinsics and pose of the view.
+    pub k: Intrinsics,
+    pub pose: Pose,
+    pub keypoints: Keypoints,
+}
+
+/// SIFT keypoints inside `region` (x, y, w, h, clipped to the image) of `image`.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn extract(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Keypoints {
+    let (w, h) = (image.width() as f64, image.height() as f64);
+    let x0 = region[0].max(0.0).floor();
+    let y0 = region[1].max(0.0).floor();
+    let x1 = (region[0] + region[2]).min(w).ceil();
+    let y1 = (region[1] + region[3]).min(h).ceil();
+    if !(x1 - x0 >= 16.0 && y1 - y0 >= 16.0) {
+        return Keypoints::default();
+    }
+    let sub = image::imageops::crop_imm(image, x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32).to_image();
+    let gray = image::imageops::grayscale(&sub);
+    let s = (opts.max_side as f64 / (x1 - x0).max(y1 - y0)).min(1.0);
+    let gray = if s < 1.0 {
+        let (nw, nh) = (((x1 - x0) * s).round().max(1.0) as u32, ((y1 - y0) * s).round().max(1.0) as u32);
+        image::imageops::resize(&gray, nw, nh, image::imageops::FilterType::Triangle)
+    } else {
+        gray
+    };
+    let r = sift_features::sift(&gray, Some(opts.max_keypoints));
+    let mut order: Vec<usize> = (0..r.keypoints.len()).collect();
+    order.sort_by(|&a, &b| r.keypoints[b].response.total_cmp(&r.keypoints[a].response));
+    let (mut points, mut descriptors) = (Vec::with_capacity(order.len()), Vec::with_capacity(order.len()));
+    for i in order.into_iter().take(opts.max_keypoints) {
+        let kp = &r.keypoints[i];
+        // Resized pixel centres back to full-image pixel centres.
+        let p = DVec2::new((kp.x as f64 + 0.5) / s - 0.5 + x0, (kp.y as f64 + 0.5) / s - 0.5 + y0);
+        let mut d = [0u8; 128];
+        for (j, v) in d.iter_mut().enumerate() {
+            *v = r.descriptors[[i, j]];
+        }
+        points.push(p);
+        descriptors.push(d);
+    }
+    Keypoints::new(points, &descriptors)
+}
+
+#[cfg(target_arch = "wasm32")]
+pub fn extract(_image: &RgbImage, _region: [f64; 4], _opts: &KeypointOptions) -> Keypoints {
+    Keypoints::default()
+}
+
+/// `(i, j)` for each of the first `n` descriptors of `a` whose nearest
+/// neighbour `j` in `b` passes the ratio test (L2 distances, as OpenCV's).
+/// Distances from one matrix product: `|a|^2 + |b|^2 - 2 a.b`.
+fn ratio_matches(a: &Keypoints, n: usize, b: &Keypoints, ratio: f64) -> Vec<(usize, usize)> {
+    let n = n.min(a.len());
+    if n == 0 || b.len() < 2 {
+        return Vec::new();
+    }
+    let left = a.descriptors.columns(0, n).transpose();
+    let dots = left * &b.descriptors;
+    let r2 = (ratio * ratio) as f32;
+    let mut out = Vec::new();
+    for i in 0..n {
+        let (mut best, mut second, mut arg) = (f32::INFINITY, f32::INFINITY, 0);
+        for (j, &nb) in b.norms.iter().enumerate() {
+            let d = nb - 2.0 * dots[(i, j)];
+            if d < best {
+                (second, best, arg) = (best, d, j);
+            } else if d < second {
+                second = d;
+            }
+        }
+        let (best, second) = ((best + a.norms[i]).max(0.0), (second + a.norms[i]).max(0.0));
+        if best < r2 * second {
+            out.push((i, arg));
+        }
+    }
+    out
+}
+
+fn skew(v: DVec3) -> DMat3 {
+    DMat3::from_cols(DVec3::new(0.0, v.z, -v.y), DVec3::new(-v.z, 0.0, v.x), DVec3::new(v.y, -v.x, 0.0))
+}
+
+fn k_matrix(k: &Intrinsics) -> DMat3 {
+    DMat3::from_cols(DVec3::new(k.fx, 0.0, 0.0), DVec3::new(0.0, k.fy, 0.0), DVec3::new(k.cx, k.cy, 1.0))
+}
+
+/// The object point seen at `pa` in view `a` and `pb` in view `b` (linear
+/// triangulation), when it lies in front of both cameras and reprojects
+/// within `tol` pixels in both.
+fn triangulate(a: &KeypointView, pa: DVec2, b: &KeypointView, pb: DVec2, tol: f64) -> Option<DVec3> {
+    let mut m = nalgebra::Matrix4::<f64>::zeros();
+    for (row, (v, p)) in [(a, pa), (b, pb)].into_iter().enumerate() {
+        // P = K [R | t], rows P1..P3; equations x P3 - P1, y P3 - P2.
+        let kr = k_matrix(&v.k) * v.pose.r;
+        let kt = k_matrix(&v.k) * v.pose.t;
+        for (e, c) in [(0usize, p.x), (1usize, p.y)] {
+            for col in 0..3 {
+                m[(2 * row + e, col)] = c * kr.col(col)[2] - kr.col(col)[e];
+            }
+            m[(2 * row + e, 3)] = c * kt[2] - kt[e];
+        }
+    }
+    let svd = m.svd(false, true);
+    let v_t = svd.v_t?;
+    let (i, _) = svd.singular_values.iter().enumerate().min_by(|x, y| x.1.total_cmp(y.1))?;
+    let hgen = v_t.row(i);
+    if hgen[3].abs() < 1e-12 {
+        return None;
+    }
+    let x = DVec3::new(hgen[0] / hgen[3], hgen[1] / hgen[3], hgen[2] / hgen[3]);
+    for (v, p) in [(a, pa), (b, pb)] {
+        let c = v.pose.apply(x);
+        if c.z <= 0.0 {
+            return None;
+        }
+        let (u, w) = v.k.project(c)?;
+        if DVec2::new(u, w).distance(p) > tol {
+            return None;
+        }
+    }
+    Some(x)
+}
+
+/// Distance of `pb` (view `b`) from the epipolar line of `pa` (view `a`).
+fn epipolar_distance(f: &DMat3, pa: DVec2, pb: DVec2) -> f64 {
+    let l = *f * pa.extend(1.0);
+    (l.dot(pb.extend(1.0))).abs() / (l.x * l.x + l.y * l.y).sqrt().max(1e-12)
+}
+
+/// The fundamental matrix taking view `a`'s pixels to epipolar lines in `b`.
+fn fundamental(a: &KeypointView, b: &KeypointView) -> DMat3 {
+    let r_ab = b.pose.r * a.pose.r.transpose();
+    let t_ab = b.pose.t - r_ab * a.pose.t;
+    k_matrix(&b.k).inverse().transpose() * skew(t_ab) * r_ab * k_matrix(&a.k).inverse()
+}
+
+/// What [`localize`] found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KeypointPose {
+    pub pose: Pose,
+    /// PnP inliers among `pairs` 2D-3D pairs.
+    pub inliers: usize,
+    pub pairs: usize,
+    /// The retrieved reference views (indices into the builder's list).
+    pub views: Vec<usize>,
+}
+
+/// The query pose from its keypoints `q` (`k`: the query's intrinsics)
+/// against `refs`; `None` without enough inliers.
+pub fn localize(
+    q: &Keypoints,
+    k: &Intrinsics,
+    refs: &[KeypointView],
+    opts: &KeypointOptions,
+    seed: u64,
+) -> Option<KeypointPose> {
+    if q.len() < 4 || refs.len() < 2 {
+        return None;
+    }
+    // Rank the views by the ratio-test matches of the query's strongest keypoints.
+    let mut score: Vec<(usize, usize)> = refs
+        .iter()
+        .enumerate()
+        .map(|(i, r)| (ratio_matches(q, opts.retrieval_keypoints, &r.keypoints, opts.ratio).len(), i))
+        .collect();
+    score.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+    let top: Vec<usize> = score.iter().take(opts.retrieve).filter(|s| s.0 > 0).map(|s| s.1).collect();
+    if top.len() < 2 {
+        return None;
+    }
+    // Object points of the top views' keypoints, triangulated pairwise.
+    let mut points: Vec<Vec<Option<DVec3>>> = top.iter().map(|&i| vec![None; refs[i].keypoints.len()]).collect();
+    for a in 0..top.len() {
+        for b in a + 1..top.len() {
+            let (va, vb) = (&refs[top[a]], &refs[top[b]]);
+            let f = fundamental(va, vb);
+            for (i, j) in ratio_matches(&va.keypoints, usize::MAX, &vb.keypoints, opts.ratio) {
+                let (pa, pb) = (va.keypoints.points[i], vb.keypoints.points[j]);
+                if epipolar_distance(&f, pa, pb) > opts.epipolar_px {
+                    continue;
+                }
+                if let Some(x) = triangulate(va, pa, vb, pb, 2.0 * opts.epipolar_px) {
+                    points[a][i].get_or_insert(x);
+                    points[b][j].get_or_insert(x);
+                }
+            }
+        }
+    }
+    let (mut object, mut image) = (Vec::new(), Vec::new());
+    for (a, &v) in top.iter().enumerate() {
+        for (i, j) in ratio_matches(q, usize::MAX, &refs[v].keypoints, opts.ratio) {
+            if let Some(x) = points[a][j] {
+                object.push(x);
+                image.push(q.points[i]);
+            }
+        }
+    }
+    if object.len() < opts.min_inliers.max(4) {
+        return None;
+    }
+    let ransac = RansacOptions { threshold_px: opts.threshold_px, seed, ..RansacOptions::default() };
+    let fit = solve_pnp_ransac(&object, &image, k, None, &ransac).ok()?;
+    (fit.inliers.len() >= opts.min_inliers).then(|| KeypointPose {
+        pose: fit.pose,
+        inliers: fit.inliers.len(),
+        pairs: object.len(),
+        views: top.iter().map(|&i| refs[i].source_index).collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Views of random object points with unique random descriptors: the
+    /// pipeline (retrieval, epipolar filter, triangulation, PnP) recovers the
+    /// query pose exactly; a query seen from elsewhere is not matched.
+    #[test]
+    fn localizes_a_query_from_posed_views_with_shared_keypoints() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let pts: Vec<DVec3> = (0..300)
+            .map(|_| {
+                DVec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05))
+            })
+            .collect();
+        let desc: Vec<[u8; 128]> =
+            (0..pts.len()).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
+        let k = Intrinsics::new(500.0, 500.0, 256.0, 256.0);
+        let pose_at =
+            |yaw: f64| Pose::new(DMat3::from_rotation_y(yaw) * DMat3::from_rotation_x(0.3), DVec3::new(0.0, 0.0, 0.4));
+        let view = |pose: Pose, noise: f64, rng: &mut rand_chacha::ChaCha8Rng| {
+            let points = pts
+                .iter()
+                .map(|p| {
+                    let (u, v) = k.project(pose.apply(*p)).unwrap();
+                    DVec2::new(u + rng.random_range(-noise..=noise), v + rng.random_range(-noise..=noise))
+                })
+                .collect();
+            Keypoints::new(points, &desc)
+        };
+        let refs: Vec<KeypointView> = (0..6)
+            .map(|i| {
+                let pose = pose_at(0.15 * i as f64);
+                KeypointView { source_index: i, k, pose, keypoints: view(pose, 0.0, &mut rng) }
+            })
+            .collect();
+        let truth = pose_at(0.37);
+        let q = view(truth, 0.3, &mut rng);
+        let opts = KeypointOptions { enabled: true, ..KeypointOptions::default() };
+        let got = localize(&q, &k, &refs, &opts, 0).expect("a pose");
+        let rot = (got.pose.r.transpose() * truth.r).to_cols_array();
+        let angle = ((rot[0] + rot[4] + rot[8] - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+        let dt = (got.pose.t - truth.t).length();
+        assert!(angle < 0.2 && dt < 1e-3, "rotation {angle} deg, translation {dt} m");
+        assert!(got.inliers >= 250 && got.views.len() == 4, "{got:?}");
+        // Other descriptors: nothing matches, no pose.
+        let random: Vec<[u8; 128]> =
+            (0..q.len()).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
+        let other = Keypoints::new(q.points.clone(), &random);
+        assert!(localize(&other, &k, &refs, &opts, 0).is_none());
+    }
+
+    #[test]
+    fn options_validate() {
+        let on = KeypointOptions { enabled: true, ..KeypointOptions::default() };
+        assert!(on.validate().is_ok());
+        let e = KeypointOptions { retrieve: 1, ..on.clone() }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.retrieve"), "{e}");
+        let e = KeypointOptions { ratio: 1.5, ..on }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.ratio"), "{e}");
+        // Off: nothing is checked.
+        assert!(KeypointOptions { retrieve: 0, ..KeypointOptions::default() }.validate().is_ok());
+    }
+}
