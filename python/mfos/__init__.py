@@ -93,6 +93,9 @@ class EstimateResult:
     #: with the option ``local_refs``: the reference views (indices into the reference set's
     #: views) of the second pass that gave the result; None: the first pass's references
     local_refs: Optional[List[int]] = None
+    #: with the option ``keypoints`` (``{"enabled": True}``): the PnP inliers of keypoint
+    #: localization when its pose replaced the network's; None: the network's pose
+    keypoint_inliers: Optional[int] = None
     #: with ``Estimator.track``: the box behind the frame's estimate, whether it was lost and
     #: whether it came from a detection in the whole frame; with ``Estimator.detect`` (or
     #: ``estimate`` without a box): the detected box, its score and whether it came from the

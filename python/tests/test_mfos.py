@@ -150,6 +150,18 @@ def test_depth_calibration_divides_the_translation(est, refs, demo_queries):
     assert refs.depth_scale == 1.0, "off by default"
 
 
+def test_keypoint_options_reach_the_rust_estimator():
+    """The nested option keypoints goes through as JSON: the estimator holds it,
+    and a bad field is refused by its Rust name (the localization itself is
+    tested on a real capture in tests/demo_weights.rs)."""
+    on = mfos.Estimator(WEIGHTS, keypoints={"enabled": True, "min_inliers": 20})
+    assert on.options["keypoints"]["enabled"] is True
+    assert on.options["keypoints"]["min_inliers"] == 20
+    assert mfos.DEFAULTS["keypoints"]["enabled"] is False
+    with pytest.raises(ValueError, match="keypoints.ratio"):
+        mfos.Estimator(WEIGHTS, keypoints={"enabled": True, "ratio": 2.0})
+
+
 def test_the_gil_is_released_while_estimating(est, refs, demo_queries):
     image, v = demo_queries[0]
     done = threading.Event()
