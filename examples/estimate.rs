@@ -333,8 +333,15 @@ fn network_estimate(
     eprintln!("loading {}...", weights.display());
     let est = Estimator::from_checkpoint(&gpu, weights, opts.clone())?;
     eprintln!("encoding up to {} of {} reference views...", opts.num_refs, refs.candidates.len());
+    if opts.keypoints.enabled {
+        let n = opts.keypoints.max_views.min(refs.candidates.len());
+        eprintln!("  and extracting the SIFT keypoints of {n} views (about 0.5 s each at 512 px)...");
+    }
     let encoded = est.build_references_with(&refs.candidates, refs.proxy, refs.kind, |i| refs.load(i))?;
     eprintln!("  {} views in {:.0} ms", encoded.views.len(), encoded.encode_ms);
+    if let Some(k) = encoded.keypoint_summary() {
+        eprintln!("  {k}");
+    }
     let e = if let Some(d) = detect {
         let n = mfos::estimator::candidate_boxes(query.image.width(), query.image.height(), d, opts.crop_scale).len();
         eprintln!("detecting in {} ({n} candidate crops, {} refined)...", query.label, d.refine);

@@ -125,6 +125,9 @@ fn run(a: &Args) -> AnyResult<()> {
     let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
     eprintln!("device: {}", gpu.describe());
     let est = Estimator::from_checkpoint(&gpu, &a.weights, opts)?;
+    if est.options().keypoints.enabled {
+        eprintln!("extracting the references' SIFT keypoints (about 0.5 s per view at 512 px)...");
+    }
     let (refs, frames, model) = match (&a.bop, &a.refs, &a.frames) {
         (Some(root), _, _) => {
             let ds = BopDataset::open(root)?;
@@ -161,6 +164,9 @@ fn run(a: &Args) -> AnyResult<()> {
     };
     if let Some(d) = &a.out_dir {
         std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
+    }
+    if let Some(k) = refs.keypoint_summary() {
+        eprintln!("{k}");
     }
     match first_box {
         Some(b) => eprintln!("tracking {} frames from box {b:?}", frames.len()),

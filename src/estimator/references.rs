@@ -100,6 +100,22 @@ pub struct ReferencePool {
     pub(crate) set: ReferenceSet,
 }
 
+impl EncodedReferences {
+    /// "SIFT keypoints of N views (M keypoints) in T ms" when
+    /// [`EstimatorOptions::keypoints`] extracted them, for progress output.
+    pub fn keypoint_summary(&self) -> Option<String> {
+        if self.keypoints.is_empty() {
+            return None;
+        }
+        let total: usize = self.keypoints.iter().map(|v| v.keypoints.len()).sum();
+        Some(format!(
+            "SIFT keypoints of {} views ({total} keypoints) in {:.0} ms",
+            self.keypoints.len(),
+            self.keypoint_ms
+        ))
+    }
+}
+
 impl ReferencePool {
     pub(crate) fn new(views: Vec<EncodedView>, proxy: &ProxyBox, set: ReferenceSet) -> Result<Self> {
         let centre = DVec3::from_array(proxy.centre);

@@ -341,8 +341,9 @@ pub async fn evaluate_journaled(
                     load_rgb(&p.references[i].rgb_path).context(|| format!("object {} reference {i}", p.obj_id))
                 })?;
                 let pool = r.pool.as_ref().map_or(String::new(), |p| format!(" (a pool of {})", p.views.len()));
+                let kp = r.keypoint_summary().map_or(String::new(), |k| format!("; {k}"));
                 eprintln!(
-                    "object {}: {} references{pool} encoded in {:.0} ms, {} memory tokens",
+                    "object {}: {} references{pool} encoded in {:.0} ms, {} memory tokens{kp}",
                     p.obj_id,
                     r.views.len(),
                     r.encode_ms,
