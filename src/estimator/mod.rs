@@ -148,7 +148,8 @@ impl Estimator {
     /// sampling of the viewing directions about the proxy centre (SPEC 7), in
     /// selection order: the encoded ones (`num_refs`, or the pool with
     /// `local_refs`: [`EstimatorOptions::encoded_refs`]), then any more the
-    /// depth calibration crops ([`EstimatorOptions::loaded_refs`]).
+    /// depth calibration crops or keypoint localization reads
+    /// ([`EstimatorOptions::loaded_refs`]).
     pub fn select_references(&self, poses: &[Pose], proxy: &ProxyBox) -> Result<Vec<usize>> {
         select_reference_views(poses, proxy, self.options.loaded_refs(), self.options.seed)
     }

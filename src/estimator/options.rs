@@ -301,11 +301,16 @@ impl EstimatorOptions {
 
     /// Reference views the builder loads: [`EstimatorOptions::encoded_refs`],
     /// or the first `num_refs + depth_calibration` of the FPS order when that
-    /// is more (the calibration views follow the first pass's).
+    /// is more (the calibration views follow the first pass's), or the first
+    /// `keypoints.max_views` with keypoint localization on, when that is more.
     pub fn loaded_refs(&self) -> usize {
-        match self.depth_calibration {
+        let calibrated = match self.depth_calibration {
             0 => self.encoded_refs(),
             m => self.encoded_refs().max(self.num_refs + m),
+        };
+        match self.keypoints.enabled {
+            true => calibrated.max(self.keypoints.max_views),
+            false => calibrated,
         }
     }
 
@@ -352,6 +357,9 @@ mod tests {
         // ... inside the pool of 64 when there is one, beyond it when it is shorter.
         assert_eq!(o(r#"{"local_refs": 8, "depth_calibration": 16}"#).loaded_refs(), 64);
         assert_eq!(o(r#"{"local_refs": 8, "ref_pool": 20, "depth_calibration": 16}"#).loaded_refs(), 32);
+        assert_eq!(o(r#"{"keypoints": {"enabled": true}}"#).loaded_refs(), 128);
+        assert_eq!(o(r#"{"keypoints": {"enabled": true, "max_views": 8}, "local_refs": 4}"#).loaded_refs(), 64);
+        assert_eq!(o(r#"{"keypoints": {"max_views": 8}}"#).loaded_refs(), 16);
     }
 
     #[test]

@@ -260,7 +260,7 @@ pub(crate) fn prepare_reference_views(
     let count = opts.encoded_refs();
     let calib_positions = opts.num_refs..opts.num_refs + opts.depth_calibration;
     let keypoint_views = if opts.keypoints.enabled { opts.keypoints.max_views } else { 0 };
-    let chosen = select_reference_views(&poses, proxy, opts.loaded_refs().max(keypoint_views), opts.seed)?;
+    let chosen = select_reference_views(&poses, proxy, opts.loaded_refs(), opts.seed)?;
     let mut out = LoadedViews::default();
     let clock = Clock::start();
     for (pos, &i) in chosen.iter().enumerate() {
