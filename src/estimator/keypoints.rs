@@ -187,8 +187,11 @@ pub fn extract(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Ke
     let (mut points, mut descriptors) = (Vec::with_capacity(order.len()), Vec::with_capacity(order.len()));
     for i in order.into_iter().take(opts.max_keypoints) {
         let kp = &r.keypoints[i];
-        // Resized pixel centres back to full-image pixel centres.
-        let p = DVec2::new((kp.x as f64 + 0.5) / s - 0.5 + x0, (kp.y as f64 + 0.5) / s - 0.5 + y0);
+        // The crate's coordinates are off the pixel centres by an amount that
+        // depends on the octave, which a downscale would magnify; remove it,
+        // then map the resized pixel centres back to full-image ones.
+        let b = octave_bias(kp.size as f64);
+        let p = DVec2::new((kp.x as f64 - b + 0.5) / s - 0.5 + x0, (kp.y as f64 - b + 0.5) / s - 0.5 + y0);
         let mut d = [0u8; 128];
         for (j, v) in d.iter_mut().enumerate() {
             *v = r.descriptors[[i, j]];
@@ -197,6 +200,23 @@ pub fn extract(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Ke
         descriptors.push(d);
     }
     Keypoints::new(points, &descriptors)
+}
+
+/// Where `sift-features` 0.1 puts a keypoint of size `size` relative to the
+/// pixel centre it stands for (pixels of the image it was given). Its seed
+/// image is the input upsampled 2x (pixel `u` of the seed is at `u / 2 -
+/// 0.25`), each next octave samples every 2nd pixel starting at the 2nd
+/// (`image`'s nearest-neighbour resize), and coordinates are reported as
+/// `u * 2^o / 2` in both, so a keypoint of octave `o` (0 = the seed's) lies
+/// `0.25 - (2^o - 1) / 2` from where it is reported. Its size is `0.8 *
+/// 2^((s + ds) / 3) * 2^o` with the scale index `s` in 1..=3 and `|ds| <
+/// 0.5`, which gives `o`. Checked by the test
+/// `downscaled_keypoints_land_on_the_full_size_ones` (before: a 0.75 px gap
+/// between half-size and full-size extraction, 2 px at a quarter).
+#[cfg(not(target_arch = "wasm32"))]
+fn octave_bias(size: f64) -> f64 {
+    let octave = ((size / 0.8).log2() - 1.0 / 6.0).floor().max(0.0);
+    0.25 - (2f64.powf(octave) - 1.0) / 2.0
 }
 
 #[cfg(target_arch = "wasm32")]
@@ -417,6 +437,43 @@ mod tests {
             (0..q.len()).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
         let other = Keypoints::new(q.points.clone(), &random);
         assert!(localize(&other, &k, &refs, &opts, 0).is_none());
+    }
+
+    /// Downscaled extraction maps keypoints back to full-image pixel centres:
+    /// on a real photo (1000 px) extracted at full size and at half and
+    /// quarter size, the matched keypoints' positions agree without a bias.
+    #[test]
+    #[cfg(not(target_arch = "wasm32"))]
+    fn downscaled_keypoints_land_on_the_full_size_ones() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/data/captures/ethiopian_head/images/DSC_0007.JPG");
+        if !path.is_file() {
+            assert!(std::env::var_os("CI").is_none(), "{} missing (CI is set: nothing may be skipped)", path.display());
+            return;
+        }
+        let image = crate::data::load_rgb(&path).unwrap();
+        let region = [0.0, 0.0, image.width() as f64, image.height() as f64];
+        let opts = |max_side| KeypointOptions { max_side, ..KeypointOptions::default() };
+        let full = extract(&image, region, &opts(1000));
+        for side in [500, 250] {
+            let small = extract(&image, region, &opts(side));
+            let matches = ratio_matches(&small, usize::MAX, &full, 0.6);
+            // Only matches of the same feature (within 3 px), then the median offset per axis.
+            let close: Vec<DVec2> =
+                matches.iter().map(|&(i, j)| small.points[i] - full.points[j]).filter(|v| v.length() < 3.0).collect();
+            let median = |mut v: Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            let (mx, my) = (median(close.iter().map(|v| v.x).collect()), median(close.iter().map(|v| v.y).collect()));
+            eprintln!(
+                "{side} px: {} of {} matches within 3 px; median offset ({mx:.3}, {my:.3}) px",
+                close.len(),
+                matches.len()
+            );
+            assert!(close.len() >= 50, "{side} px: {} close matches", close.len());
+            assert!(mx.abs() < 0.2 && my.abs() < 0.2, "{side} px: median offset ({mx}, {my}) px");
+        }
     }
 
     #[test]
