@@ -344,10 +344,15 @@ fn network_estimate(
     }
     let e = if let Some(d) = detect {
         let n = mfos::estimator::candidate_boxes(query.image.width(), query.image.height(), d, opts.crop_scale).len();
-        eprintln!("detecting in {} ({n} candidate crops, {} refined)...", query.label, d.refine);
+        let first = match opts.keypoints.enabled && opts.keypoints.detect {
+            true => "the whole image's keypoints, else ",
+            false => "",
+        };
+        eprintln!("detecting in {} ({first}{n} candidate crops, {} refined)...", query.label, d.refine);
         let best = pollster::block_on(est.detect(&encoded, &query.image, query.k, d))?.into_iter().next();
         let best = best.ok_or("detection: no candidate crop of the image gave a pose (is the object in it?)")?;
-        eprintln!("  box {:.0?}, score {:.3}", best.bbox, best.score);
+        let by = if best.estimate.result.as_ref().is_ok_and(|p| p.keypoints.is_some()) { " (keypoints)" } else { "" };
+        eprintln!("  box {:.0?}, score {:.3}{by}", best.bbox, best.score);
         query.bbox = best.bbox;
         best.estimate
     } else {

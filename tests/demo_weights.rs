@@ -9,7 +9,7 @@ use std::path::Path;
 
 use image::RgbImage;
 use mfos::data::{load_rgb, BopDataset, RefSet};
-use mfos::estimator::eval::{object_views, BopView};
+use mfos::estimator::eval::{object_views, BopView, BoxSource};
 use mfos::estimator::{Estimator, EstimatorOptions, Query};
 use mfos::geometry::{rotation_error_deg, translation_error};
 use mfos::model::{Checkpoint, Mfos};
@@ -91,7 +91,7 @@ fn shipped_weights_estimate_the_demo_queries() {
 #[test]
 fn shipped_weights_on_a_real_capture() {
     let Some(out) = import_real_capture("demo_weights_capture") else { return };
-    let (r, rot) = evaluate_real_capture(&out, EstimatorOptions::default());
+    let (r, rot) = evaluate_real_capture(&out, EstimatorOptions::default(), BoxSource::Obj);
     let m = &r.summary.mean;
     eprintln!(
         "ethiopian_head, 6 held-out frames: ADD(S)-0.1d {:.1} %, no pose {}, rotation errors {:?} deg",
@@ -107,33 +107,49 @@ fn shipped_weights_on_a_real_capture() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// Keypoint localization (EstimatorOptions::keypoints, SPEC 6.6e) on the
-/// same 6 real held-out frames: SIFT keypoints of the capture's reference
-/// frames, triangulated between the retrieved views' known poses, replace
-/// the network's pose where PnP finds enough inliers. On this capture every
-/// held-out frame was localized within 0.5 deg (demo/MODEL.md, 16 frames),
-/// where the network alone has a median of 11 deg; the test asks for 5 of
-/// 6 localized and within 2 deg / 1 cm, and prints the inliers and errors.
+/// Keypoint localization (EstimatorOptions::keypoints) on a real capture:
+/// the held-out frames of ethiopian_head against its reference photos'
+/// keypoints replace the network's pose where PnP finds enough inliers, from
+/// the ground-truth box and with no box at all (detection localizes the
+/// whole image first, `keypoints.detect`). On this capture every held-out
+/// frame was localized within 0.5 deg (demo/MODEL.md, 16 frames) both ways,
+/// where the network alone has a median of 11 deg from the ground-truth box
+/// (and its candidate grid detects 1 of 30 photos of the validation capture,
+/// demo/MODEL.md); the test asks for
+/// 5 of 6 localized and within 2 deg / 1 cm each way, and for those
+/// detections an IoU of at least 0.8 with `bbox_obj`. It prints the inliers
+/// and errors.
 #[test]
 fn keypoint_localization_on_a_real_capture() {
-    use mfos::estimator::KeypointOptions;
+    use mfos::estimator::{DetectOptions, KeypointOptions};
     let Some(out) = import_real_capture("demo_weights_keypoints") else { return };
     let opts =
         EstimatorOptions { keypoints: KeypointOptions { enabled: true, ..Default::default() }, ..Default::default() };
-    let (r, _) = evaluate_real_capture(&out, opts);
-    let mut localized = 0;
-    for q in &r.records {
-        let m = q.metrics.as_ref().expect("every frame gets a pose");
-        eprintln!(
-            "frame {}: keypoint inliers {:?}, rotation {:.2} deg, translation {:.2} cm",
-            q.im_id, q.keypoint_inliers, m.rotation_error_deg, m.translation_error_cm
-        );
-        if q.keypoint_inliers.is_some() {
-            assert!(m.rotation_error_deg < 2.0 && m.translation_error_cm < 1.0, "frame {}: {m:?}", q.im_id);
-            localized += 1;
+    for boxes in [BoxSource::Obj, BoxSource::Detect(DetectOptions::default())] {
+        let detect = matches!(boxes, BoxSource::Detect(_));
+        let (r, _) = evaluate_real_capture(&out, opts.clone(), boxes);
+        let mut localized = 0;
+        for q in &r.records {
+            let m = q.metrics.as_ref().expect("every frame gets a pose");
+            eprintln!(
+                "{} frame {}: keypoint inliers {:?}, IoU {:?}, rotation {:.2} deg, translation {:.2} cm",
+                if detect { "detection" } else { "gt box" },
+                q.im_id,
+                q.keypoint_inliers,
+                q.detect_iou,
+                m.rotation_error_deg,
+                m.translation_error_cm
+            );
+            if q.keypoint_inliers.is_some() {
+                assert!(m.rotation_error_deg < 2.0 && m.translation_error_cm < 1.0, "frame {}: {m:?}", q.im_id);
+                if detect {
+                    assert!(q.detect_iou.is_some_and(|iou| iou >= 0.8), "frame {}: IoU {:?}", q.im_id, q.detect_iou);
+                }
+                localized += 1;
+            }
         }
+        assert!(localized >= 5, "{localized} of 6 frames localized by keypoints (detection: {detect})");
     }
-    assert!(localized >= 5, "{localized} of 6 frames localized by keypoints");
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -155,17 +171,22 @@ fn import_real_capture(name: &str) -> Option<std::path::PathBuf> {
 }
 
 /// The shipped weights with `opts` on the first 6 held-out frames of an
-/// [`import_real_capture`] (K = 16 FPS references, query box = the projected
-/// box clipped to the image): the report and the sorted rotation errors
-/// (infinite without a pose).
-fn evaluate_real_capture(out: &Path, opts: EstimatorOptions) -> (mfos::estimator::eval::EvalReport, Vec<f64>) {
+/// [`import_real_capture`] (K = 16 FPS references, query boxes from `boxes`;
+/// `bbox_obj` is the projected box clipped to the image): the report and the
+/// sorted rotation errors (infinite without a pose).
+fn evaluate_real_capture(
+    out: &Path,
+    opts: EstimatorOptions,
+    boxes: BoxSource,
+) -> (mfos::estimator::eval::EvalReport, Vec<f64>) {
     use mfos::estimator::eval::{evaluate, EvalConfig, SplitMode};
     let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo/mfos_demo.safetensors");
     let ckpt = Checkpoint::from_file(&weights).unwrap_or_else(|e| panic!("{}: {e}", weights.display()));
     let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), opts).unwrap();
     let split = SplitMode::Splits { references: "train".into(), queries: "test".into() };
     let method = weights.to_string_lossy().into_owned();
-    let cfg = EvalConfig { max_queries: Some(6), ..EvalConfig::for_estimator(out.join("bop"), split, method, &est) };
+    let cfg =
+        EvalConfig { max_queries: Some(6), boxes, ..EvalConfig::for_estimator(out.join("bop"), split, method, &est) };
     let r = pollster::block_on(evaluate(&cfg, Some(&est), None, |_, _| {})).unwrap_or_else(|e| panic!("{e}"));
     let mut rot: Vec<f64> =
         r.records.iter().map(|q| q.metrics.as_ref().map_or(f64::INFINITY, |m| m.rotation_error_deg)).collect();

@@ -1,6 +1,9 @@
 //! Detection from the references: a pose when no box is given.
 //!
-//! The network itself is the detector. Square candidate crops on a coarse
+//! With keypoint localization on ([`KeypointOptions::detect`], SPEC 6.6e)
+//! the whole image is first localized against the reference photos'
+//! keypoints (then windows of it); a pose there is the detection, and the
+//! grid below does not run. Otherwise the network itself is the detector. Square candidate crops on a coarse
 //! multi-scale grid over the image go through the packed decoder like
 //! queries; a crop that holds the object at about the training scale gets
 //! many confident pixels whose coordinates agree on one pose, a crop of
@@ -29,9 +32,12 @@
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
+use super::clock::Clock;
 use super::error::input_error;
+use super::keypoints::{extract as extract_keypoints, localize_levels, window_levels, KeypointOptions};
 use super::options::{json_options, RecropBox};
-use super::{EncodedReferences, Estimate, Estimator, Query, Result};
+use super::track::clip_box;
+use super::{projected_proxy_box, EncodedReferences, Estimate, Estimator, PoseEstimate, Query, Result};
 use crate::geometry::{rect_iou, Intrinsics};
 
 /// Candidate grid and refinement.
@@ -122,7 +128,8 @@ pub struct Detection {
     /// [`silhouette_box`](super::silhouette_box)), or the candidate's box when
     /// that cannot be formed.
     pub bbox: [f64; 4],
-    /// Confident share of the crop x inlier share (0..1).
+    /// Confident share of the crop x inlier share (0..1); for a detection by
+    /// keypoints ([`KeypointOptions::detect`]), the inlier share of its PnP.
     pub score: f64,
     /// The estimate of that crop (its pose, maps and timings; `recrops`
     /// counts the refinement rounds).
@@ -244,24 +251,29 @@ fn percentile_range(v: &mut [f32]) -> f64 {
 /// stepped by `stride` of the side, spread evenly to cover the image edge to
 /// edge.
 pub fn candidate_boxes(width: u32, height: u32, opts: &DetectOptions, crop_scale: f64) -> Vec<[f64; 4]> {
-    let (w, h) = (width as f64, height as f64);
     let mut out = Vec::new();
     for &s in &opts.scales {
-        let side = s * w.min(h);
-        let starts = |extent: f64| -> Vec<f64> {
-            let room = (extent - side).max(0.0);
-            let n = (room / (opts.stride * side)).ceil() as usize + 1;
-            (0..n).map(|i| if n == 1 { 0.5 * room } else { room * i as f64 / (n - 1) as f64 }).collect()
-        };
+        let side = s * width.min(height) as f64;
         let b = side / crop_scale;
-        for y in starts(h) {
-            for x in starts(w) {
-                let (cx, cy) = (x + 0.5 * side, y + 0.5 * side);
-                out.push([cx - 0.5 * b, cy - 0.5 * b, b, b]);
-            }
+        for c in square_grid([0.0, 0.0, width as f64, height as f64], side, opts.stride) {
+            let (cx, cy) = (c[0] + 0.5 * side, c[1] + 0.5 * side);
+            out.push([cx - 0.5 * b, cy - 0.5 * b, b, b]);
         }
     }
     out
+}
+
+/// Squares of `side` over `region` (x, y, w, h), row by row, stepped by at
+/// most `stride x side` and spread evenly from edge to edge (one centred
+/// square along an extent that `side` covers).
+pub(crate) fn square_grid(region: [f64; 4], side: f64, stride: f64) -> Vec<[f64; 4]> {
+    let starts = |origin: f64, extent: f64| -> Vec<f64> {
+        let room = (extent - side).max(0.0);
+        let n = (room / (stride * side)).ceil() as usize + 1;
+        (0..n).map(|i| origin + if n == 1 { 0.5 * room } else { room * i as f64 / (n - 1) as f64 }).collect()
+    };
+    let (xs, ys) = (starts(region[0], region[2]), starts(region[1], region[3]));
+    ys.iter().flat_map(|&y| xs.iter().map(move |&x| [x, y, side, side])).collect()
 }
 
 /// Intersection over union of two x, y, w, h boxes ([`rect_iou`] of their corners).
@@ -459,7 +471,8 @@ impl Estimator {
 
     /// Find the object of `refs` in `image` without a box: the ranked
     /// detections (at most `opts.refine`, best first; empty when no candidate
-    /// gives a pose). The best one's estimate is the pose.
+    /// gives a pose). The best one's estimate is the pose. A detection by
+    /// keypoints (module doc) is the only one returned.
     pub async fn detect(
         &self,
         refs: &EncodedReferences,
@@ -516,6 +529,10 @@ impl Estimator {
         if image.width() == 0 || image.height() == 0 {
             return Err(input_error("detect image", "the image is empty"));
         }
+        if let Some(found) = self.keypoint_detection(refs, image, k).await? {
+            let refined = vec![found];
+            return Ok(Search { boxes: Vec::new(), first: Vec::new(), scores: Vec::new(), refined });
+        }
         let crop_scale = self.options().crop_scale;
         let boxes = candidate_boxes(image.width(), image.height(), opts, crop_scale);
         let queries: Vec<Query<'_>> = boxes.iter().map(|&bbox| Query { image, k, bbox }).collect();
@@ -562,6 +579,68 @@ impl Estimator {
             .collect();
         refined.sort_by(|a, b| b.0.score.total_cmp(&a.0.score));
         Ok(Search { boxes, first, scores, refined })
+    }
+}
+
+impl Estimator {
+    /// Detection by keypoint localization ([`KeypointOptions::detect`]): the
+    /// whole image, then its windows ([`KeypointOptions::window_scales`]),
+    /// localized against the references' keypoints; with a pose, its
+    /// projected proxy box (clipped to the image) is estimated as a given box
+    /// would be (`estimate`: the network, then the keypoint pass in its
+    /// crop), and when that crop's own localization fails the whole image's
+    /// pose is kept. `None` when it is off or finds no pose.
+    async fn keypoint_detection(
+        &self,
+        refs: &EncodedReferences,
+        image: &RgbImage,
+        k: Intrinsics,
+    ) -> Result<Option<(Detection, Option<[f64; 4]>)>> {
+        let opts = &self.options().keypoints;
+        if !opts.enabled || !opts.detect || refs.keypoints.len() < 2 {
+            return Ok(None);
+        }
+        let clock = Clock::start();
+        let (w, h) = (image.width() as f64, image.height() as f64);
+        let whole =
+            KeypointOptions { max_side: opts.detect_side, max_keypoints: opts.detect_keypoints, ..opts.clone() };
+        let points = extract_keypoints(image, [0.0, 0.0, w, h], &whole);
+        let levels = window_levels([0.0, 0.0, w, h], &opts.window_scales);
+        let seed = self.options().seed;
+        let Some(found) = localize_levels(&points, &k, &refs.keypoints, &refs.keypoint_pairs, &levels, opts, seed)
+        else {
+            return Ok(None);
+        };
+        let Some(bbox) = projected_proxy_box(&k, &found.pose, &refs.proxy).and_then(|b| clip_box(b, w, h)) else {
+            return Ok(None);
+        };
+        let ms = clock.ms();
+        let mut estimate = self.estimate(refs, &[Query { image, k, bbox }]).await?.remove(0);
+        estimate.timings.pnp_ms += ms;
+        estimate.timings.total_ms += ms;
+        let score = found.inliers as f64 / found.pairs.max(1) as f64;
+        match &mut estimate.result {
+            Ok(p) if p.keypoints.is_some() => {}
+            Ok(p) => {
+                p.pose = found.pose;
+                p.keypoints = Some(found);
+            }
+            Err(_) => {
+                estimate.result = Ok(PoseEstimate {
+                    pose: found.pose,
+                    inliers: 0,
+                    iterations: 0,
+                    kept_pixels: 0,
+                    sampled_points: 0,
+                    mean_confidence: 0.0,
+                    keypoints: Some(found),
+                })
+            }
+        }
+        let target =
+            estimate.pose().and_then(|p| projected_proxy_box(&k, p, &refs.proxy)).and_then(|b| clip_box(b, w, h));
+        let detection = Detection { bbox: target.unwrap_or(bbox), score, estimate, proposal: false };
+        Ok(Some((detection, target)))
     }
 }
 

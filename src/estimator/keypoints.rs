@@ -20,6 +20,10 @@
 //! strongest keypoints only); extraction is about 0.5 s per 512 px view. Native builds only: the wasm build reports the
 //! option as unavailable.
 
+use std::collections::HashMap;
+use std::ops::Range;
+use std::sync::{Arc, Mutex};
+
 use glam::{DMat3, DVec2, DVec3};
 use image::RgbImage;
 use nalgebra::DMatrix;
@@ -61,6 +65,22 @@ pub struct KeypointOptions {
     pub threshold_px: f64,
     /// A pose with fewer inliers keeps the network's. Default 15.
     pub min_inliers: usize,
+    /// Detection ([`Estimator::detect`](super::Estimator::detect)) first
+    /// localizes the whole image; with a pose, its projected proxy box is the
+    /// detection and the network's candidate grid is not run. Default true.
+    pub detect: bool,
+    /// The whole image is downscaled to at most this (longer side, pixels)
+    /// for that. Default 1024.
+    pub detect_side: u32,
+    /// Strongest keypoints kept from the whole image. Default 4000.
+    pub detect_keypoints: usize,
+    /// Where a region (a query's crop, or the whole image in detection)
+    /// gives no pose (its strongest keypoints can all be background), square
+    /// windows of these sides (fractions of the region's shorter side,
+    /// stepped by half a side) are localized with the keypoints inside them,
+    /// coarse to fine; the first scale with a pose gives the one with the
+    /// most inliers. Default `[0.6, 0.35]`; empty: the region only.
+    pub window_scales: Vec<f64>,
 }
 
 impl Default for KeypointOptions {
@@ -76,6 +96,10 @@ impl Default for KeypointOptions {
             epipolar_px: 2.0,
             threshold_px: 3.0,
             min_inliers: 15,
+            detect: true,
+            detect_side: 1024,
+            detect_keypoints: 4000,
+            window_scales: vec![0.6, 0.35],
         }
     }
 }
@@ -95,11 +119,19 @@ impl KeypointOptions {
         if self.retrieve < 2 {
             return bad("retrieve", format!("triangulation needs at least 2 views, got {}", self.retrieve));
         }
-        if self.max_side < 16 {
-            return bad("max_side", format!("at least 16 pixels, got {}", self.max_side));
+        for (name, v) in [("max_side", self.max_side), ("detect_side", self.detect_side)] {
+            if v < 16 {
+                return bad(name, format!("at least 16 pixels, got {v}"));
+            }
         }
-        if self.max_keypoints == 0 || self.retrieval_keypoints == 0 {
-            return bad("max_keypoints", "max_keypoints and retrieval_keypoints must be at least 1".into());
+        for (name, v) in [
+            ("max_keypoints", self.max_keypoints),
+            ("retrieval_keypoints", self.retrieval_keypoints),
+            ("detect_keypoints", self.detect_keypoints),
+        ] {
+            if v == 0 {
+                return bad(name, "must be at least 1".into());
+            }
         }
         if !(self.ratio > 0.0 && self.ratio <= 1.0) {
             return bad("ratio", format!("must be in (0, 1], got {}", self.ratio));
@@ -108,6 +140,9 @@ impl KeypointOptions {
             if !(v.is_finite() && v > 0.0) {
                 return bad(name, format!("must be finite and > 0, got {v}"));
             }
+        }
+        if let Some(&s) = self.window_scales.iter().find(|&&s| !(s > 0.0 && s <= 1.0)) {
+            return bad("window_scales", format!("each must be in (0, 1], got {s}"));
         }
         if self.min_inliers < 4 {
             return bad("min_inliers", format!("PnP needs at least 4, got {}", self.min_inliers));
@@ -143,6 +178,21 @@ impl Keypoints {
 
     pub fn len(&self) -> usize {
         self.points.len()
+    }
+
+    /// The keypoints inside `region` (x, y, w, h), in the same order.
+    pub fn inside(&self, region: [f64; 4]) -> Keypoints {
+        let keep = self.indices_inside(region);
+        Keypoints {
+            points: keep.iter().map(|&i| self.points[i]).collect(),
+            descriptors: DMatrix::from_fn(128, keep.len(), |r, c| self.descriptors[(r, keep[c])]),
+            norms: keep.iter().map(|&i| self.norms[i]).collect(),
+        }
+    }
+
+    fn indices_inside(&self, r: [f64; 4]) -> Vec<usize> {
+        let inside = |p: &DVec2| p.x >= r[0] && p.x < r[0] + r[2] && p.y >= r[1] && p.y < r[1] + r[3];
+        (0..self.len()).filter(|&i| inside(&self.points[i])).collect()
     }
 
     pub fn is_empty(&self) -> bool {
@@ -185,7 +235,7 @@ pub fn extract(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Ke
     let mut order: Vec<usize> = (0..r.keypoints.len()).collect();
     order.sort_by(|&a, &b| r.keypoints[b].response.total_cmp(&r.keypoints[a].response));
     let (mut points, mut descriptors) = (Vec::with_capacity(order.len()), Vec::with_capacity(order.len()));
-    for i in order.into_iter().take(opts.max_keypoints) {
+    for i in order {
         let kp = &r.keypoints[i];
         // The crate's coordinates are off the pixel centres by an amount that
         // depends on the octave, which a downscale would magnify; remove it,
@@ -224,22 +274,22 @@ pub fn extract(_image: &RgbImage, _region: [f64; 4], _opts: &KeypointOptions) ->
     Keypoints::default()
 }
 
-/// `(i, j)` for each of the first `n` descriptors of `a` whose nearest
+/// `(i, j)` for each descriptor `i` in `rows` of `a` whose nearest
 /// neighbour `j` in `b` passes the ratio test (L2 distances, as OpenCV's).
 /// Distances from one matrix product: `|a|^2 + |b|^2 - 2 a.b`.
-fn ratio_matches(a: &Keypoints, n: usize, b: &Keypoints, ratio: f64) -> Vec<(usize, usize)> {
-    let n = n.min(a.len());
-    if n == 0 || b.len() < 2 {
+fn ratio_matches(a: &Keypoints, rows: Range<usize>, b: &Keypoints, ratio: f64) -> Vec<(usize, usize)> {
+    let (start, end) = (rows.start, rows.end.min(a.len()));
+    if start >= end || b.len() < 2 {
         return Vec::new();
     }
-    let left = a.descriptors.columns(0, n).transpose();
+    let left = a.descriptors.columns(start, end - start).transpose();
     let dots = left * &b.descriptors;
     let r2 = (ratio * ratio) as f32;
     let mut out = Vec::new();
-    for i in 0..n {
+    for i in start..end {
         let (mut best, mut second, mut arg) = (f32::INFINITY, f32::INFINITY, 0);
         for (j, &nb) in b.norms.iter().enumerate() {
-            let d = nb - 2.0 * dots[(i, j)];
+            let d = nb - 2.0 * dots[(i - start, j)];
             if d < best {
                 (second, best, arg) = (best, d, j);
             } else if d < second {
@@ -323,6 +373,58 @@ pub struct KeypointPose {
     pub views: Vec<usize>,
 }
 
+/// The object points triangulated from ordered pairs of reference views,
+/// computed on first use: consecutive queries (a sequence, an evaluation)
+/// retrieve the same views, and a pair's points do not depend on the query.
+/// Keyed by the two views' positions in the reference list and the two
+/// options the points depend on.
+#[derive(Debug, Default)]
+pub struct PairCache(Mutex<HashMap<PairKey, Arc<PairPoints>>>);
+
+/// (view a, view b, `ratio` bits, `epipolar_px` bits).
+type PairKey = (usize, usize, u64, u64);
+/// (keypoint in a, keypoint in b, object point).
+type PairPoints = Vec<(usize, usize, DVec3)>;
+
+impl PairCache {
+    /// Pairs computed so far.
+    pub fn len(&self) -> usize {
+        self.0.lock().map_or(0, |m| m.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn get(&self, refs: &[KeypointView], a: usize, b: usize, opts: &KeypointOptions) -> Arc<PairPoints> {
+        let key = (a, b, opts.ratio.to_bits(), opts.epipolar_px.to_bits());
+        if let Some(p) = self.0.lock().ok().and_then(|m| m.get(&key).cloned()) {
+            return p;
+        }
+        let points = Arc::new(pair_points(&refs[a], &refs[b], opts));
+        if let Ok(mut m) = self.0.lock() {
+            m.insert(key, points.clone());
+        }
+        points
+    }
+}
+
+/// Matches of view `a`'s keypoints in view `b` within `epipolar_px` of their
+/// epipolar lines, triangulated.
+fn pair_points(va: &KeypointView, vb: &KeypointView, opts: &KeypointOptions) -> PairPoints {
+    let f = fundamental(va, vb);
+    ratio_matches(&va.keypoints, 0..va.keypoints.len(), &vb.keypoints, opts.ratio)
+        .into_iter()
+        .filter_map(|(i, j)| {
+            let (pa, pb) = (va.keypoints.points[i], vb.keypoints.points[j]);
+            if epipolar_distance(&f, pa, pb) > opts.epipolar_px {
+                return None;
+            }
+            triangulate(va, pa, vb, pb, 2.0 * opts.epipolar_px).map(|x| (i, j, x))
+        })
+        .collect()
+}
+
 /// The query pose from its keypoints `q` (`k`: the query's intrinsics)
 /// against `refs`; `None` without enough inliers.
 pub fn localize(
@@ -332,44 +434,68 @@ pub fn localize(
     opts: &KeypointOptions,
     seed: u64,
 ) -> Option<KeypointPose> {
-    if q.len() < 4 || refs.len() < 2 {
+    localize_cached(q, k, refs, &PairCache::default(), opts, seed)
+}
+
+/// [`localize`] with the pairs' object points from `cache` (which must have
+/// been filled from the same `refs`).
+pub fn localize_cached(
+    q: &Keypoints,
+    k: &Intrinsics,
+    refs: &[KeypointView],
+    cache: &PairCache,
+    opts: &KeypointOptions,
+    seed: u64,
+) -> Option<KeypointPose> {
+    let matches = |v: usize, rows: Range<usize>| ratio_matches(q, rows, &refs[v].keypoints, opts.ratio);
+    localize_with(&q.points, matches, k, refs, cache, opts, seed)
+}
+
+/// The steps of [`localize`] for query keypoints at `points` (strongest
+/// first), `matches(view, rows)` giving the ratio-test matches `(i, j)` of
+/// the keypoints `rows` in reference view `view`.
+fn localize_with(
+    points: &[DVec2],
+    matches: impl Fn(usize, Range<usize>) -> Vec<(usize, usize)> + Sync,
+    k: &Intrinsics,
+    refs: &[KeypointView],
+    cache: &PairCache,
+    opts: &KeypointOptions,
+    seed: u64,
+) -> Option<KeypointPose> {
+    let len = points.len();
+    if len < 4 || refs.len() < 2 {
         return None;
     }
     // Rank the views by the ratio-test matches of the query's strongest keypoints.
-    let mut score: Vec<(usize, usize)> = refs
-        .iter()
-        .enumerate()
-        .map(|(i, r)| (ratio_matches(q, opts.retrieval_keypoints, &r.keypoints, opts.ratio).len(), i))
-        .collect();
-    score.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
-    let top: Vec<usize> = score.iter().take(opts.retrieve).filter(|s| s.0 > 0).map(|s| s.1).collect();
-    if top.len() < 2 {
+    let n = opts.retrieval_keypoints.min(len);
+    let mut score: Vec<(Vec<(usize, usize)>, usize)> =
+        per_view(refs.len(), |v| matches(v, 0..n)).into_iter().zip(0..).collect();
+    score.sort_by(|a, b| b.0.len().cmp(&a.0.len()).then(a.1.cmp(&b.1)));
+    score.truncate(opts.retrieve);
+    score.retain(|s| !s.0.is_empty());
+    if score.len() < 2 {
         return None;
     }
-    // Object points of the top views' keypoints, triangulated pairwise.
-    let mut points: Vec<Vec<Option<DVec3>>> = top.iter().map(|&i| vec![None; refs[i].keypoints.len()]).collect();
+    let top: Vec<usize> = score.iter().map(|s| s.1).collect();
+    // Object points of the top views' keypoints, triangulated pairwise; a
+    // keypoint's first triangulation is its point.
+    let mut object_points: Vec<Vec<Option<DVec3>>> = top.iter().map(|&i| vec![None; refs[i].keypoints.len()]).collect();
     for a in 0..top.len() {
         for b in a + 1..top.len() {
-            let (va, vb) = (&refs[top[a]], &refs[top[b]]);
-            let f = fundamental(va, vb);
-            for (i, j) in ratio_matches(&va.keypoints, usize::MAX, &vb.keypoints, opts.ratio) {
-                let (pa, pb) = (va.keypoints.points[i], vb.keypoints.points[j]);
-                if epipolar_distance(&f, pa, pb) > opts.epipolar_px {
-                    continue;
-                }
-                if let Some(x) = triangulate(va, pa, vb, pb, 2.0 * opts.epipolar_px) {
-                    points[a][i].get_or_insert(x);
-                    points[b][j].get_or_insert(x);
-                }
+            for &(i, j, x) in cache.get(refs, top[a], top[b], opts).iter() {
+                object_points[a][i].get_or_insert(x);
+                object_points[b][j].get_or_insert(x);
             }
         }
     }
+    // The query's matches to them: the retrieval's rows, then the rest.
     let (mut object, mut image) = (Vec::new(), Vec::new());
-    for (a, &v) in top.iter().enumerate() {
-        for (i, j) in ratio_matches(q, usize::MAX, &refs[v].keypoints, opts.ratio) {
-            if let Some(x) = points[a][j] {
+    for (a, (first, v)) in score.into_iter().enumerate() {
+        for (i, j) in first.into_iter().chain(matches(v, n..len)) {
+            if let Some(x) = object_points[a][j] {
                 object.push(x);
-                image.push(q.points[i]);
+                image.push(points[i]);
             }
         }
     }
@@ -384,6 +510,79 @@ pub fn localize(
         pairs: object.len(),
         views: top.iter().map(|&i| refs[i].source_index).collect(),
     })
+}
+
+/// The regions [`localize_levels`] tries for `region` (x, y, w, h): the
+/// region, then for each of `scales` the squares of that share of its
+/// shorter side stepped by half a side (`window_scales`).
+pub fn window_levels(region: [f64; 4], scales: &[f64]) -> Vec<Vec<[f64; 4]>> {
+    let mut levels = vec![vec![region]];
+    for &s in scales {
+        levels.push(super::detect::square_grid(region, s * region[2].min(region[3]), 0.5));
+    }
+    levels
+}
+
+/// `f(v)` for every view `v < n`, in parallel natively.
+fn per_view<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        (0..n).into_par_iter().map(&f).collect()
+    }
+    #[cfg(target_arch = "wasm32")]
+    (0..n).map(f).collect()
+}
+
+/// Localization of a whole image from its keypoints `q`: each level of
+/// `levels` (regions, coarse to fine) localizes the keypoints inside each of
+/// its regions as [`localize_cached`] would; the first level that gives a
+/// pose gives the one with the most inliers. The first level is matched as
+/// it comes (a single region, usually the whole image, needs only its
+/// strongest keypoints for the retrieval); before a level with more regions,
+/// every keypoint of `q` is matched against every view once, and each region
+/// reads its matches from that table.
+pub fn localize_levels(
+    q: &Keypoints,
+    k: &Intrinsics,
+    refs: &[KeypointView],
+    cache: &PairCache,
+    levels: &[Vec<[f64; 4]>],
+    opts: &KeypointOptions,
+    seed: u64,
+) -> Option<KeypointPose> {
+    // table[v][i]: the match of query keypoint i in view v.
+    let mut table: Option<Vec<Vec<Option<usize>>>> = None;
+    for level in levels {
+        if level.len() > 1 && table.is_none() {
+            table = Some(per_view(refs.len(), |v| {
+                let mut row = vec![None; q.len()];
+                for (i, j) in ratio_matches(q, 0..q.len(), &refs[v].keypoints, opts.ratio) {
+                    row[i] = Some(j);
+                }
+                row
+            }));
+        }
+        let best = level
+            .iter()
+            .filter_map(|&r| match &table {
+                None => localize_cached(&q.inside(r), k, refs, cache, opts, seed),
+                Some(t) => {
+                    let idx = q.indices_inside(r);
+                    let points: Vec<DVec2> = idx.iter().map(|&i| q.points[i]).collect();
+                    let matches = |v: usize, rows: Range<usize>| -> Vec<(usize, usize)> {
+                        let end = rows.end.min(idx.len());
+                        (rows.start.min(end)..end).filter_map(|i| t[v][idx[i]].map(|j| (i, j))).collect()
+                    };
+                    localize_with(&points, matches, k, refs, cache, opts, seed)
+                }
+            })
+            .max_by(|a, b| a.inliers.cmp(&b.inliers).then(b.pairs.cmp(&a.pairs)));
+        if best.is_some() {
+            return best;
+        }
+    }
+    None
 }
 
 #[cfg(test)]
@@ -432,6 +631,24 @@ mod tests {
         let dt = (got.pose.t - truth.t).length();
         assert!(angle < 0.2 && dt < 1e-3, "rotation {angle} deg, translation {dt} m");
         assert!(got.inliers >= 250 && got.views.len() == 4, "{got:?}");
+        // The pairs' points from a cache: the same pose, 6 pairs computed once.
+        let cache = PairCache::default();
+        for _ in 0..2 {
+            assert_eq!(localize_cached(&q, &k, &refs, &cache, &opts, 0).as_ref(), Some(&got));
+            assert_eq!(cache.len(), 6);
+        }
+        // The query beside 500 keypoints of background (x >= 600): by levels,
+        // a background-only window gives nothing, and the next level (read
+        // from the match table) finds the same pose as the query's own keypoints.
+        let bg_points: Vec<DVec2> =
+            (0..500).map(|_| DVec2::new(rng.random_range(600.0..1000.0), rng.random_range(0.0..512.0))).collect();
+        let bg_desc: Vec<[u8; 128]> = (0..500).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
+        let both = Keypoints::new([q.points.clone(), bg_points].concat(), &[desc.clone(), bg_desc].concat());
+        let (object, background) = ([0.0, 0.0, 512.0, 512.0], [600.0, 0.0, 400.0, 512.0]);
+        assert_eq!(both.inside(object).points, q.points);
+        let levels = |l: Vec<Vec<[f64; 4]>>| localize_levels(&both, &k, &refs, &cache, &l, &opts, 0);
+        assert_eq!(levels(vec![vec![background]]), None);
+        assert_eq!(levels(vec![vec![background], vec![background, object]]).as_ref(), Some(&got));
         // Other descriptors: nothing matches, no pose.
         let random: Vec<[u8; 128]> =
             (0..q.len()).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
@@ -457,7 +674,7 @@ mod tests {
         let full = extract(&image, region, &opts(1000));
         for side in [500, 250] {
             let small = extract(&image, region, &opts(side));
-            let matches = ratio_matches(&small, usize::MAX, &full, 0.6);
+            let matches = ratio_matches(&small, 0..small.len(), &full, 0.6);
             // Only matches of the same feature (within 3 px), then the median offset per axis.
             let close: Vec<DVec2> =
                 matches.iter().map(|&(i, j)| small.points[i] - full.points[j]).filter(|v| v.length() < 3.0).collect();
@@ -477,13 +694,32 @@ mod tests {
     }
 
     #[test]
+    fn window_levels_cover_the_region() {
+        let region = [10.0, 20.0, 100.0, 50.0];
+        let levels = window_levels(region, &[0.6]);
+        assert_eq!(levels[0], vec![region]);
+        // Squares of 30 px stepped by at most 15: 6 along x (10..110), 3 along y (20..70).
+        let w = &levels[1];
+        assert_eq!(w.len(), 18);
+        assert!(w.iter().all(|r| r[2] == 30.0 && r[3] == 30.0));
+        assert_eq!((w[0][0], w[0][1]), (10.0, 20.0));
+        assert_eq!((w[17][0] + 30.0, w[17][1] + 30.0), (110.0, 70.0));
+    }
+
+    #[test]
     fn options_validate() {
         let on = KeypointOptions { enabled: true, ..KeypointOptions::default() };
         assert!(on.validate().is_ok());
         let e = KeypointOptions { retrieve: 1, ..on.clone() }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.retrieve"), "{e}");
-        let e = KeypointOptions { ratio: 1.5, ..on }.validate().unwrap_err().to_string();
+        let e = KeypointOptions { ratio: 1.5, ..on.clone() }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.ratio"), "{e}");
+        let e = KeypointOptions { detect_side: 8, ..on.clone() }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.detect_side"), "{e}");
+        let e = KeypointOptions { window_scales: vec![0.5, 1.5], ..on.clone() }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.window_scales"), "{e}");
+        let e = KeypointOptions { detect_keypoints: 0, ..on }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.detect_keypoints"), "{e}");
         // Off: nothing is checked.
         assert!(KeypointOptions { retrieve: 0, ..KeypointOptions::default() }.validate().is_ok());
     }

@@ -88,7 +88,10 @@ pub use detect::{
     DetectOptions, DetectReport, Detection, ObjectnessMap,
 };
 pub use error::{Context, EstimatorError, NoPose, Result};
-pub use keypoints::{extract as extract_keypoints, localize, KeypointOptions, KeypointPose, KeypointView, Keypoints};
+pub use keypoints::{
+    extract as extract_keypoints, localize, localize_cached, localize_levels, window_levels, KeypointOptions,
+    KeypointPose, KeypointView, Keypoints, PairCache,
+};
 pub use options::{EstimatorOptions, RecropBox, DEFAULT_SILHOUETTE_SCALE, DEFAULT_TAU_MIN};
 pub use oracle::{estimate_oracle, oracle_maps, ORACLE_CONFIDENCE};
 pub use pnp_stage::{estimate_from_maps, solve_from_maps, MAX_PROXY_COORD};
@@ -226,6 +229,7 @@ impl Estimator {
             depth: Default::default(),
             keypoints: loaded.keypoints,
             keypoint_ms: loaded.keypoint_ms,
+            keypoint_pairs: PairCache::default(),
         })
     }
 
@@ -271,7 +275,12 @@ impl Estimator {
             let Ok(p) = e.result.as_mut() else { continue };
             let clock = Clock::start();
             let keypoints = keypoints::extract(q.image, region, opts);
-            if let Some(found) = localize(&keypoints, &q.k, &refs.keypoints, opts, self.options.seed) {
+            // The crop square clipped to the image, then windows inside it.
+            let (w, h) = (q.image.width() as f64, q.image.height() as f64);
+            let levels = track::clip_box(region, w, h).map(|r| window_levels(r, &opts.window_scales));
+            let (pairs, seed) = (&refs.keypoint_pairs, self.options.seed);
+            let found = levels.and_then(|l| localize_levels(&keypoints, &q.k, &refs.keypoints, pairs, &l, opts, seed));
+            if let Some(found) = found {
                 p.pose = found.pose;
                 p.keypoints = Some(found);
             }

@@ -9,7 +9,7 @@ use image::RgbImage;
 use super::calibrate::DepthCalibration;
 use super::clock::Clock;
 use super::error::{input_error, Context, Result};
-use super::keypoints::{extract as extract_keypoints, KeypointOptions, KeypointView};
+use super::keypoints::{extract as extract_keypoints, KeypointOptions, KeypointView, PairCache};
 use super::options::EstimatorOptions;
 use super::query::silhouette_box;
 use crate::geometry::{
@@ -87,6 +87,8 @@ pub struct EncodedReferences {
     /// Wall time of loading the views and extracting their keypoints,
     /// milliseconds (part of `encode_ms`; 0 when off).
     pub keypoint_ms: f64,
+    /// The object points of pairs of `keypoints`, triangulated on first use.
+    pub keypoint_pairs: PairCache,
 }
 
 /// Encoded reference views beyond the first pass's: what

@@ -99,7 +99,7 @@ pub struct Tracker<'a> {
 }
 
 /// `b` clipped to a `w x h` image; `None` when nothing is left.
-fn clip_box(b: [f64; 4], w: f64, h: f64) -> Option<[f64; 4]> {
+pub(crate) fn clip_box(b: [f64; 4], w: f64, h: f64) -> Option<[f64; 4]> {
     let (x0, y0) = (b[0].max(0.0), b[1].max(0.0));
     let (x1, y1) = ((b[0] + b[2]).min(w), (b[1] + b[3]).min(h));
     (x1 > x0 && y1 > y0).then_some([x0, y0, x1 - x0, y1 - y0])

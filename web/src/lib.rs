@@ -61,7 +61,8 @@ export interface EstimatorOptions {
   /** keypoint localization (SPEC 6.6e): native builds only, this build rejects `enabled: true` */
   keypoints?: { enabled?: boolean; maxViews?: number; maxSide?: number; maxKeypoints?: number;
     retrievalKeypoints?: number; retrieve?: number; ratio?: number; epipolarPx?: number;
-    thresholdPx?: number; minInliers?: number };
+    thresholdPx?: number; minInliers?: number; detect?: boolean; detectSide?: number; detectKeypoints?: number;
+    windowScales?: number[] };
 }
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
 /** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean

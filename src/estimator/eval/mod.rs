@@ -70,7 +70,8 @@ pub enum BoxSource {
     /// so shards and reruns see the same boxes.
     Jittered { scale_min: f64, scale_max: f64, shift: f64, seed: u64 },
     /// No box: [`Estimator::detect`](crate::estimator::Estimator::detect) on
-    /// the whole query image (network only); the record keeps the detected
+    /// the whole query image (keypoints first where they are enabled, SPEC
+    /// 6.6e, else the network's candidate grid); the record keeps the detected
     /// box and its IoU with `bbox_obj` (`detect_iou`).
     Detect(crate::estimator::DetectOptions),
 }
