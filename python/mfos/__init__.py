@@ -274,7 +274,11 @@ class Estimator:
         square candidate crops on a multi-scale grid go through the network, the best
         (confident share x inlier share x objectness, when the weights have that head)
         are re-cropped around the object's box estimated from their maps and pose, and
-        the peak of the objectness map is one more candidate. Returns the detections
+        the peak of the objectness map is one more candidate. With keypoint
+        localization on (``keypoints={"enabled": True}``), the whole image and then
+        windows of it are first localized against the reference photos' keypoints, and a
+        pose there is the only detection (its ``score``: the keypoint PnP's inlier share;
+        SPEC 6.6e). Returns the detections
         best first (empty if no crop gave a pose), each with ``box``, ``score`` and
         ``proposal``. ``options``: the Rust ``DetectOptions`` (``scales``, ``stride``,
         ``refine``, ``refine_rounds``, ``refine_box``, ``nms_iou``, ``proposals``,
