@@ -22,7 +22,7 @@ use mfos::error_chain;
 use mfos::estimator::eval::{candidates, query_metrics, scene_views, ObjectModel, PoseJson};
 use mfos::estimator::{
     estimate_oracle, prepare_references, Context, DetectOptions, EncodedView, Estimate, Estimator, EstimatorError,
-    EstimatorOptions, Query, ReferenceCandidate,
+    EstimatorOptions, KeypointSwitch, Query, ReferenceCandidate,
 };
 use mfos::geometry::{Intrinsics, Pose, ProxyBox, ProxyKind};
 use mfos::viz::{self, EstimateParts, MapView, RefThumb};
@@ -333,9 +333,16 @@ fn network_estimate(
     eprintln!("loading {}...", weights.display());
     let est = Estimator::from_checkpoint(&gpu, weights, opts.clone())?;
     eprintln!("encoding up to {} of {} reference views...", opts.num_refs, refs.candidates.len());
-    if opts.keypoints.enabled {
+    if opts.keypoints.enabled.may_run() {
         let n = opts.keypoints.max_views.min(refs.candidates.len());
-        eprintln!("  and extracting the SIFT keypoints of {n} views (about 0.5 s each at 512 px)...");
+        let auto = match opts.keypoints.enabled {
+            KeypointSwitch::Auto => format!(
+                " if their boxes' median side is {} px or more (keypoints.enabled auto)",
+                opts.keypoints.auto_min_side
+            ),
+            _ => String::new(),
+        };
+        eprintln!("  and extracting the SIFT keypoints of {n} views{auto} (about 0.5 s each at 512 px)...");
     }
     let encoded = est.build_references_with(&refs.candidates, refs.proxy, refs.kind, |i| refs.load(i))?;
     eprintln!("  {} views in {:.0} ms", encoded.views.len(), encoded.encode_ms);
@@ -344,7 +351,7 @@ fn network_estimate(
     }
     let e = if let Some(d) = detect {
         let n = mfos::estimator::candidate_boxes(query.image.width(), query.image.height(), d, opts.crop_scale).len();
-        let first = match opts.keypoints.enabled && opts.keypoints.detect {
+        let first = match !encoded.keypoints.is_empty() && opts.keypoints.detect {
             true => "the whole image's keypoints, else ",
             false => "",
         };

@@ -125,8 +125,10 @@ fn run(a: &Args) -> AnyResult<()> {
     let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
     eprintln!("device: {}", gpu.describe());
     let est = Estimator::from_checkpoint(&gpu, &a.weights, opts)?;
-    if est.options().keypoints.enabled {
-        eprintln!("extracting the references' SIFT keypoints (about 0.5 s per view at 512 px)...");
+    if est.options().keypoints.enabled.may_run() {
+        eprintln!(
+            "extracting the references' SIFT keypoints where they are photos (about 0.5 s per view at 512 px)..."
+        );
     }
     let (refs, frames, model) = match (&a.bop, &a.refs, &a.frames) {
         (Some(root), _, _) => {

@@ -8,12 +8,14 @@
 # Writes OUT/<capture>/{held_out,copy}/{network,baseline,oracle}.json and
 # OUT/captures.md (per capture and mean; weights_convert/capture_table.py).
 # Usage: bash scripts/eval_captures.sh [OUT] [WEIGHTS] [OPTIONS_JSON]
-#   (default out/captures, demo/mfos_demo.safetensors, {}: EstimatorOptions for the network runs)
+#   (default out/captures, demo/mfos_demo.safetensors, and EstimatorOptions for the network
+#   runs with keypoints off, the network alone: '{"keypoints": {"enabled": false}}'; give '{}'
+#   for the library's defaults, which localize these photos by keypoints)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-out/captures}
 WEIGHTS=${2:-demo/mfos_demo.safetensors}
-NO_OPTIONS="{}"
+NO_OPTIONS='{"keypoints": {"enabled": false}}'
 OPTIONS=${3:-$NO_OPTIONS}
 DATA=${MFOS_CAPTURES:-../shared/data/captures}
 PY=${MFOS_PYTHON:-$HOME/.cache/mfos/venv/bin/python}

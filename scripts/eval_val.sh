@@ -31,7 +31,8 @@ set_args() {
         loose) args=("$D/val" --jitter-box 0.7,1.5,0.25 --options '{"recrop_rounds": 2}') ;;
         jit) args=("$D/val" --jitter-box 0.9,1.1,0.08) ;;
         photo) args=("$D/val_photo") ;;
-        cape) args=("$D/real_val/mold_gold_cape/bop") ;;
+        # The network's own figure: keypoints (on by default for photos) would hide it.
+        cape) args=("$D/real_val/mold_gold_cape/bop" --options '{"keypoints": {"enabled": false}}') ;;
         *) echo "eval_val.sh: unknown set $1 (gt loose jit photo cape)" >&2; exit 2 ;;
     esac
 }

@@ -91,7 +91,13 @@ fn shipped_weights_estimate_the_demo_queries() {
 #[test]
 fn shipped_weights_on_a_real_capture() {
     let Some(out) = import_real_capture("demo_weights_capture") else { return };
-    let (r, rot) = evaluate_real_capture(&out, EstimatorOptions::default(), BoxSource::Obj);
+    // The network alone: keypoints off (`auto` would turn them on for these photos).
+    use mfos::estimator::{KeypointOptions, KeypointSwitch};
+    let opts = EstimatorOptions {
+        keypoints: KeypointOptions { enabled: KeypointSwitch::Off, ..Default::default() },
+        ..Default::default()
+    };
+    let (r, rot) = evaluate_real_capture(&out, opts, BoxSource::Obj);
     let m = &r.summary.mean;
     eprintln!(
         "ethiopian_head, 6 held-out frames: ADD(S)-0.1d {:.1} %, no pose {}, rotation errors {:?} deg",
@@ -121,10 +127,11 @@ fn shipped_weights_on_a_real_capture() {
 /// and errors.
 #[test]
 fn keypoint_localization_on_a_real_capture() {
-    use mfos::estimator::{DetectOptions, KeypointOptions};
+    use mfos::estimator::DetectOptions;
     let Some(out) = import_real_capture("demo_weights_keypoints") else { return };
-    let opts =
-        EstimatorOptions { keypoints: KeypointOptions { enabled: true, ..Default::default() }, ..Default::default() };
+    // The default options: `keypoints.enabled` auto turns them on for these
+    // 512 px photos (the localized counts below fail if it does not).
+    let opts = EstimatorOptions::default();
     for boxes in [BoxSource::Obj, BoxSource::Detect(DetectOptions::default())] {
         let detect = matches!(boxes, BoxSource::Detect(_));
         let (r, _) = evaluate_real_capture(&out, opts.clone(), boxes);

@@ -93,7 +93,7 @@ class EstimateResult:
     #: with the option ``local_refs``: the reference views (indices into the reference set's
     #: views) of the second pass that gave the result; None: the first pass's references
     local_refs: Optional[List[int]] = None
-    #: with the option ``keypoints`` (``{"enabled": True}``): the PnP inliers of keypoint
+    #: with the option ``keypoints`` (on by default for photographs): the PnP inliers of keypoint
     #: localization when its pose replaced the network's; None: the network's pose
     keypoint_inliers: Optional[int] = None
     #: with ``Estimator.track``: the box behind the frame's estimate, whether it was lost and
@@ -275,8 +275,8 @@ class Estimator:
         (confident share x inlier share x objectness, when the weights have that head)
         are re-cropped around the object's box estimated from their maps and pose, and
         the peak of the objectness map is one more candidate. With keypoint
-        localization on (``keypoints={"enabled": True}``), the whole image and then
-        windows of it are first localized against the reference photos' keypoints, and a
+        localization on (for photographs by default: ``keypoints={"enabled": "auto"}``),
+        the whole image and then windows of it are first localized against the reference photos' keypoints, and a
         pose there is the only detection (its ``score``: the keypoint PnP's inlier share;
         SPEC 6.6e). Returns the detections
         best first (empty if no crop gave a pose), each with ``box``, ``score`` and

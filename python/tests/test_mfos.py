@@ -157,7 +157,7 @@ def test_keypoint_options_reach_the_rust_estimator():
     on = mfos.Estimator(WEIGHTS, keypoints={"enabled": True, "min_inliers": 20})
     assert on.options["keypoints"]["enabled"] is True
     assert on.options["keypoints"]["min_inliers"] == 20
-    assert mfos.DEFAULTS["keypoints"]["enabled"] is False
+    assert mfos.DEFAULTS["keypoints"]["enabled"] == "auto"  # on for photos, off for small renders
     with pytest.raises(ValueError, match="keypoints.ratio"):
         mfos.Estimator(WEIGHTS, keypoints={"enabled": True, "ratio": 2.0})
 

@@ -597,7 +597,7 @@ impl Estimator {
         k: Intrinsics,
     ) -> Result<Option<(Detection, Option<[f64; 4]>)>> {
         let opts = &self.options().keypoints;
-        if !opts.enabled || !opts.detect || refs.keypoints.len() < 2 {
+        if !opts.enabled.may_run() || !opts.detect || refs.keypoints.len() < 2 {
             return Ok(None);
         }
         let clock = Clock::start();

@@ -32,13 +32,72 @@ use serde::{Deserialize, Serialize};
 use super::error::{input_error, Result};
 use crate::geometry::{solve_pnp_ransac, Intrinsics, Pose, RansacOptions};
 
+/// Whether keypoint localization runs: JSON `true`, `false` or `"auto"`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum KeypointSwitch {
+    Off,
+    On,
+    /// On where the reference views show the object large enough for SIFT:
+    /// the median longer side of their boxes (the given box, else the
+    /// projected proxy box) at least [`KeypointOptions::auto_min_side`]; off
+    /// in the wasm build, which has no keypoints.
+    #[default]
+    Auto,
+}
+
+impl KeypointSwitch {
+    /// Whether it can be on for some reference set in this build.
+    pub fn may_run(self) -> bool {
+        match self {
+            KeypointSwitch::Off => false,
+            KeypointSwitch::On => true,
+            KeypointSwitch::Auto => cfg!(not(target_arch = "wasm32")),
+        }
+    }
+}
+
+impl From<bool> for KeypointSwitch {
+    fn from(on: bool) -> Self {
+        if on {
+            KeypointSwitch::On
+        } else {
+            KeypointSwitch::Off
+        }
+    }
+}
+
+impl Serialize for KeypointSwitch {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        match self {
+            KeypointSwitch::Off => s.serialize_bool(false),
+            KeypointSwitch::On => s.serialize_bool(true),
+            KeypointSwitch::Auto => s.serialize_str("auto"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for KeypointSwitch {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        match serde_json::Value::deserialize(d)? {
+            serde_json::Value::Bool(on) => Ok(on.into()),
+            serde_json::Value::String(s) if s == "auto" => Ok(KeypointSwitch::Auto),
+            v => Err(serde::de::Error::custom(format!("expected true, false or \"auto\", got {v}"))),
+        }
+    }
+}
+
 /// Settings of keypoint localization. Serde: missing fields default, unknown
 /// ones are an error.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct KeypointOptions {
-    /// Run it. Default false.
-    pub enabled: bool,
+    /// Run it: `On`, `Off`, or `Auto` (default): on when the reference
+    /// views' boxes have a median longer side of at least `auto_min_side`
+    /// (photographs: a capture imported at 512 px), off for small renders
+    /// where SIFT finds too few keypoints (the synthetic sets: 71-115 px).
+    pub enabled: KeypointSwitch,
+    /// `Auto`'s threshold, pixels of the reference images. Default 128.
+    pub auto_min_side: f64,
     /// Reference views whose keypoints are extracted: the first `max_views`
     /// of the FPS order (every view of a capture up to this). Localization
     /// needs neighbours a few degrees from the query, so it uses the whole
@@ -86,7 +145,8 @@ pub struct KeypointOptions {
 impl Default for KeypointOptions {
     fn default() -> Self {
         Self {
-            enabled: false,
+            enabled: KeypointSwitch::Auto,
+            auto_min_side: 128.0,
             max_views: 128,
             max_side: 512,
             max_keypoints: 2000,
@@ -105,12 +165,24 @@ impl Default for KeypointOptions {
 }
 
 impl KeypointOptions {
+    /// Whether localization runs for reference views whose boxes have the
+    /// median longer side `box_side` (pixels; `None`: no box known).
+    pub fn runs_for(&self, box_side: Option<f64>) -> bool {
+        match self.enabled {
+            KeypointSwitch::Auto => self.enabled.may_run() && box_side.is_some_and(|s| s >= self.auto_min_side),
+            e => e.may_run(),
+        }
+    }
+
     pub(crate) fn validate(&self) -> Result<()> {
         let bad = |name: &str, msg: String| Err(input_error(format!("estimator option keypoints.{name}"), msg));
-        if !self.enabled {
+        if !(self.auto_min_side.is_finite() && self.auto_min_side >= 0.0) {
+            return bad("auto_min_side", format!("must be finite and >= 0, got {}", self.auto_min_side));
+        }
+        if self.enabled == KeypointSwitch::Off {
             return Ok(());
         }
-        if cfg!(target_arch = "wasm32") {
+        if cfg!(target_arch = "wasm32") && self.enabled == KeypointSwitch::On {
             return bad("enabled", "keypoint localization is not in the wasm build (native only)".into());
         }
         if self.max_views < 2 {
@@ -624,7 +696,7 @@ mod tests {
             .collect();
         let truth = pose_at(0.37);
         let q = view(truth, 0.3, &mut rng);
-        let opts = KeypointOptions { enabled: true, ..KeypointOptions::default() };
+        let opts = KeypointOptions { enabled: KeypointSwitch::On, ..KeypointOptions::default() };
         let got = localize(&q, &k, &refs, &opts, 0).expect("a pose");
         let rot = (got.pose.r.transpose() * truth.r).to_cols_array();
         let angle = ((rot[0] + rot[4] + rot[8] - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
@@ -708,7 +780,7 @@ mod tests {
 
     #[test]
     fn options_validate() {
-        let on = KeypointOptions { enabled: true, ..KeypointOptions::default() };
+        let on = KeypointOptions { enabled: KeypointSwitch::On, ..KeypointOptions::default() };
         assert!(on.validate().is_ok());
         let e = KeypointOptions { retrieve: 1, ..on.clone() }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.retrieve"), "{e}");
@@ -720,7 +792,12 @@ mod tests {
         assert!(e.contains("keypoints.window_scales"), "{e}");
         let e = KeypointOptions { detect_keypoints: 0, ..on }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.detect_keypoints"), "{e}");
-        // Off: nothing is checked.
-        assert!(KeypointOptions { retrieve: 0, ..KeypointOptions::default() }.validate().is_ok());
+        // Off: nothing else is checked; auto (the default) checks them all.
+        let off = KeypointOptions { enabled: KeypointSwitch::Off, ..KeypointOptions::default() };
+        assert!(KeypointOptions { retrieve: 0, ..off.clone() }.validate().is_ok());
+        let e = KeypointOptions { retrieve: 0, ..KeypointOptions::default() }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.retrieve"), "{e}");
+        let e = KeypointOptions { auto_min_side: -1.0, ..off }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.auto_min_side"), "{e}");
     }
 }

@@ -90,7 +90,7 @@ pub use detect::{
 pub use error::{Context, EstimatorError, NoPose, Result};
 pub use keypoints::{
     extract as extract_keypoints, localize, localize_cached, localize_levels, window_levels, KeypointOptions,
-    KeypointPose, KeypointView, Keypoints, PairCache,
+    KeypointPose, KeypointSwitch, KeypointView, Keypoints, PairCache,
 };
 pub use options::{EstimatorOptions, RecropBox, DEFAULT_SILHOUETTE_SCALE, DEFAULT_TAU_MIN};
 pub use oracle::{estimate_oracle, oracle_maps, ORACLE_CONFIDENCE};
@@ -229,6 +229,7 @@ impl Estimator {
             depth: Default::default(),
             keypoints: loaded.keypoints,
             keypoint_ms: loaded.keypoint_ms,
+            keypoint_box_side: loaded.keypoint_box_side,
             keypoint_pairs: PairCache::default(),
         })
     }
@@ -267,7 +268,7 @@ impl Estimator {
     /// posed query in `out`, inside its last crop; its time goes to `pnp_ms`.
     fn keypoint_pass(&self, refs: &EncodedReferences, queries: &[Query<'_>], out: &mut [Estimate]) {
         let opts = &self.options.keypoints;
-        if !opts.enabled || refs.keypoints.len() < 2 {
+        if !opts.enabled.may_run() || refs.keypoints.len() < 2 {
             return;
         }
         for (q, e) in queries.iter().zip(out.iter_mut()) {

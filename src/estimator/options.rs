@@ -195,8 +195,10 @@ pub struct EstimatorOptions {
     /// the query against the reference photos' SIFT keypoints (retrieval,
     /// triangulation between the retrieved views' known poses, PnP); a pose
     /// with enough inliers replaces the network's. For photographs with
-    /// texture and references a few degrees apart (a capture's frames); off
-    /// by default (demo/MODEL.md: the real captures' figures). Native only.
+    /// texture and references a few degrees apart (a capture's frames). By
+    /// default `auto`: on where the reference boxes' median side is at least
+    /// `auto_min_side` (128 px; demo/MODEL.md: the real captures' figures),
+    /// off for small renders. Native only.
     pub keypoints: KeypointOptions,
 }
 
@@ -299,16 +301,18 @@ impl EstimatorOptions {
         }
     }
 
-    /// Reference views the builder loads: [`EstimatorOptions::encoded_refs`],
-    /// or the first `num_refs + depth_calibration` of the FPS order when that
-    /// is more (the calibration views follow the first pass's), or the first
-    /// `keypoints.max_views` with keypoint localization on, when that is more.
+    /// Reference views the builder selects (FPS order; it reads the images
+    /// of those it uses): [`EstimatorOptions::encoded_refs`], or the first
+    /// `num_refs + depth_calibration` when that is more (the calibration
+    /// views follow the first pass's), or the first `keypoints.max_views`
+    /// when keypoint localization can run (`On`, or `Auto` natively, which
+    /// decides from these views' boxes) and that is more.
     pub fn loaded_refs(&self) -> usize {
         let calibrated = match self.depth_calibration {
             0 => self.encoded_refs(),
             m => self.encoded_refs().max(self.num_refs + m),
         };
-        match self.keypoints.enabled {
+        match self.keypoints.enabled.may_run() {
             true => calibrated.max(self.keypoints.max_views),
             false => calibrated,
         }
@@ -351,15 +355,42 @@ mod tests {
     #[test]
     fn views_the_builder_loads() {
         let o = |j: &str| EstimatorOptions::from_json(j).unwrap();
-        assert_eq!(o("{}").loaded_refs(), 16);
+        // Keypoints off: the network's views only.
+        let off = |j: &str| {
+            let mut v: serde_json::Value = serde_json::from_str(j).unwrap();
+            v["keypoints"]["enabled"] = false.into();
+            EstimatorOptions::from_json_value(v).unwrap().loaded_refs()
+        };
+        assert_eq!(off("{}"), 16);
         // The calibration views follow the first pass's 16 in FPS order ...
-        assert_eq!(o(r#"{"depth_calibration": 16}"#).loaded_refs(), 32);
+        assert_eq!(off(r#"{"depth_calibration": 16}"#), 32);
         // ... inside the pool of 64 when there is one, beyond it when it is shorter.
-        assert_eq!(o(r#"{"local_refs": 8, "depth_calibration": 16}"#).loaded_refs(), 64);
-        assert_eq!(o(r#"{"local_refs": 8, "ref_pool": 20, "depth_calibration": 16}"#).loaded_refs(), 32);
+        assert_eq!(off(r#"{"local_refs": 8, "depth_calibration": 16}"#), 64);
+        assert_eq!(off(r#"{"local_refs": 8, "ref_pool": 20, "depth_calibration": 16}"#), 32);
         assert_eq!(o(r#"{"keypoints": {"enabled": true}}"#).loaded_refs(), 128);
         assert_eq!(o(r#"{"keypoints": {"enabled": true, "max_views": 8}, "local_refs": 4}"#).loaded_refs(), 64);
-        assert_eq!(o(r#"{"keypoints": {"max_views": 8}}"#).loaded_refs(), 16);
+        assert_eq!(o(r#"{"keypoints": {"enabled": true, "max_views": 8}}"#).loaded_refs(), 16);
+        // `auto` (the default) selects the keypoint views natively and
+        // decides from their boxes which images it reads.
+        assert_eq!(o("{}").loaded_refs(), 128);
+    }
+
+    #[test]
+    fn keypoint_switch_json() {
+        use crate::estimator::KeypointSwitch;
+        let o = |j: &str| EstimatorOptions::from_json(j).map(|o| o.keypoints.enabled);
+        assert_eq!(o("{}").unwrap(), KeypointSwitch::Auto);
+        assert_eq!(o(r#"{"keypoints": {"enabled": true}}"#).unwrap(), KeypointSwitch::On);
+        assert_eq!(o(r#"{"keypoints": {"enabled": false}}"#).unwrap(), KeypointSwitch::Off);
+        assert_eq!(o(r#"{"keypoints": {"enabled": "auto"}}"#).unwrap(), KeypointSwitch::Auto);
+        let e = o(r#"{"keypoints": {"enabled": "yes"}}"#).unwrap_err().to_string();
+        assert!(e.contains("keypoints.enabled") && e.contains("\"auto\""), "{e}");
+        assert_eq!(EstimatorOptions::default().to_json()["keypoints"]["enabled"], "auto");
+        // Auto runs from auto_min_side up, and only where a box is known.
+        let k = crate::estimator::KeypointOptions::default();
+        assert!(k.runs_for(Some(128.0)) && !k.runs_for(Some(127.0)) && !k.runs_for(None));
+        let on = crate::estimator::KeypointOptions { enabled: KeypointSwitch::On, ..k };
+        assert!(on.runs_for(Some(10.0)) && on.runs_for(None));
     }
 
     #[test]

@@ -9,7 +9,7 @@ use image::RgbImage;
 use super::calibrate::DepthCalibration;
 use super::clock::Clock;
 use super::error::{input_error, Context, Result};
-use super::keypoints::{extract as extract_keypoints, KeypointOptions, KeypointView, PairCache};
+use super::keypoints::{extract as extract_keypoints, KeypointOptions, KeypointSwitch, KeypointView, PairCache};
 use super::options::EstimatorOptions;
 use super::query::silhouette_box;
 use crate::geometry::{
@@ -89,6 +89,10 @@ pub struct EncodedReferences {
     pub keypoint_ms: f64,
     /// The object points of pairs of `keypoints`, triangulated on first use.
     pub keypoint_pairs: PairCache,
+    /// The median longer side (pixels) of the boxes of the views keypoint
+    /// localization would read, which `keypoints.enabled` `Auto` compares with
+    /// `auto_min_side`; `None` when it is off.
+    pub keypoint_box_side: Option<f64>,
 }
 
 /// Encoded reference views beyond the first pass's: what
@@ -104,14 +108,19 @@ pub struct ReferencePool {
 
 impl EncodedReferences {
     /// "SIFT keypoints of N views (M keypoints) in T ms" when
-    /// [`EstimatorOptions::keypoints`] extracted them, for progress output.
+    /// [`EstimatorOptions::keypoints`] extracted them, or why `Auto` left
+    /// them off, for progress output; `None` when they are off by option.
     pub fn keypoint_summary(&self) -> Option<String> {
+        let side = self.keypoint_box_side?;
         if self.keypoints.is_empty() {
-            return None;
+            return Some(format!(
+                "SIFT keypoints: off (keypoints.enabled auto: the reference boxes' median side is {side:.0} px, \
+                 under keypoints.auto_min_side; set enabled to true to force them)"
+            ));
         }
         let total: usize = self.keypoints.iter().map(|v| v.keypoints.len()).sum();
         Some(format!(
-            "SIFT keypoints of {} views ({total} keypoints) in {:.0} ms",
+            "SIFT keypoints of {} views ({total} keypoints, boxes' median side {side:.0} px) in {:.0} ms",
             self.keypoints.len(),
             self.keypoint_ms
         ))
@@ -232,7 +241,7 @@ pub fn prepare_references(
     let first = EstimatorOptions {
         local_refs: 0,
         depth_calibration: 0,
-        keypoints: KeypointOptions { enabled: false, ..opts.keypoints.clone() },
+        keypoints: KeypointOptions { enabled: KeypointSwitch::Off, ..opts.keypoints.clone() },
         ..opts.clone()
     };
     Ok(prepare_reference_views(&first, candidates, proxy, kind, n, load)?.refs)
@@ -261,8 +270,17 @@ pub(crate) fn prepare_reference_views(
     let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
     let count = opts.encoded_refs();
     let calib_positions = opts.num_refs..opts.num_refs + opts.depth_calibration;
-    let keypoint_views = if opts.keypoints.enabled { opts.keypoints.max_views } else { 0 };
     let chosen = select_reference_views(&poses, proxy, opts.loaded_refs(), opts.seed)?;
+    // Keypoints inside a view's box (else its projected proxy box).
+    let keypoint_box = |c: &ReferenceCandidate| c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, proxy, 1.0));
+    let max_views = opts.keypoints.max_views;
+    let box_side = (opts.keypoints.enabled != KeypointSwitch::Off)
+        .then(|| {
+            let sides = chosen.iter().take(max_views).filter_map(|&i| keypoint_box(&candidates[i]));
+            median(sides.map(|b| b[2].max(b[3])).collect())
+        })
+        .flatten();
+    let keypoint_views = if opts.keypoints.runs_for(box_side) { max_views } else { 0 };
     let mut out = LoadedViews::default();
     let clock = Clock::start();
     for (pos, &i) in chosen.iter().enumerate() {
@@ -272,9 +290,7 @@ pub(crate) fn prepare_reference_views(
             .then(|| c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, proxy, opts.depth_calibration_box)))
             .flatten()
             .map(|bbox| ReferenceCandidate { bbox: Some(bbox), ..*c });
-        // Keypoints inside the view's box (else its projected proxy box).
-        let keypoint_box =
-            (pos < keypoint_views).then(|| c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, proxy, 1.0))).flatten();
+        let keypoint_box = (pos < keypoint_views).then(|| keypoint_box(c)).flatten();
         if pos >= count && as_query.is_none() && keypoint_box.is_none() {
             continue;
         }
@@ -291,7 +307,19 @@ pub(crate) fn prepare_reference_views(
         }
     }
     out.keypoint_ms = if keypoint_views > 0 { clock.ms() } else { 0.0 };
+    out.keypoint_box_side = box_side;
     Ok(out)
+}
+
+/// The median of `v` (the mean of the middle two for an even count); `None` when empty.
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
+    }
 }
 
 /// What [`prepare_reference_views`] loads from one FPS order.
@@ -305,6 +333,8 @@ pub(crate) struct LoadedViews {
     pub keypoints: Vec<KeypointView>,
     /// Wall time of the loop when keypoints are extracted (they dominate it).
     pub keypoint_ms: f64,
+    /// [`EncodedReferences::keypoint_box_side`].
+    pub keypoint_box_side: Option<f64>,
 }
 
 /// Crop one reference view and render its proxy pointmap in the crop camera.

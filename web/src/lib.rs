@@ -58,8 +58,9 @@ export interface EstimatorOptions {
   silhouetteScale?: number;
   weightPrecision?: "auto" | "f32" | "f16"; memoryDilation?: number | null;
   localRefs?: number; refPool?: number; depthCalibration?: number; depthCalibrationBox?: number;
-  /** keypoint localization (SPEC 6.6e): native builds only, this build rejects `enabled: true` */
-  keypoints?: { enabled?: boolean; maxViews?: number; maxSide?: number; maxKeypoints?: number;
+  /** keypoint localization (SPEC 6.6e): native builds only, this build rejects `enabled: true`
+   *  (`"auto"`, the default, is off here) */
+  keypoints?: { enabled?: boolean | "auto"; autoMinSide?: number; maxViews?: number; maxSide?: number; maxKeypoints?: number;
     retrievalKeypoints?: number; retrieve?: number; ratio?: number; epipolarPx?: number;
     thresholdPx?: number; minInliers?: number; detect?: boolean; detectSide?: number; detectKeypoints?: number;
     windowScales?: number[] };
