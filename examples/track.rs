@@ -192,6 +192,7 @@ fn run(a: &Args) -> AnyResult<()> {
                 line["mean_confidence"] = json!(p.mean_confidence);
                 if let Some(kp) = &p.keypoints {
                     line["keypoint_inliers"] = json!(kp.inliers);
+                    line["keypoint_keyframes"] = json!(kp.keyframes);
                 }
             }
             Err(why) => {
@@ -231,9 +232,10 @@ fn run(a: &Args) -> AnyResult<()> {
         let mut sorted = rot.clone();
         sorted.sort_by(f64::total_cmp);
         eprintln!(
-            "{n} frames: {within} ({:.1} %) within 10 deg / 10 cm, median rotation error {:.2} deg, {lost} lost, {redetected} re-detected",
+            "{n} frames: {within} ({:.1} %) within 10 deg / 10 cm, median rotation error {:.2} deg, {lost} lost, {redetected} re-detected, {} keyframes held",
             100.0 * within as f64 / n as f64,
-            sorted[n / 2]
+            sorted[n / 2],
+            tracker.keyframes()
         );
         if let Some(d) = &a.out_dir {
             let path = d.join("rotation_error.png");

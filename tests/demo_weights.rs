@@ -163,6 +163,88 @@ fn keypoint_localization_on_a_real_capture() {
 /// `ethiopian_head` imported with the project's capture import (every 4th
 /// frame held out, 512 px) into a fresh folder of the test's temp dir;
 /// `None` (reported absent) without the shared captures.
+/// Tracking a real sequence with keyframes (TrackOptions::keyframes): the
+/// first 16 frames of ethiopian_head in capture order (imported with
+/// `--every 4 --invert`: 16 references, the other frames the sequence),
+/// tracked from the first frame's box with the default options, then with
+/// keyframes off. Frames localized with at least 30 inliers join the
+/// reference keypoints, so later frames are matched against their
+/// neighbours: in the 50-frame run (demo/MODEL.md) every frame from the
+/// 5th retrieved a keyframe and frames 4-43 were within 0.5 deg. The test asks
+/// for keyframes to be kept and retrieved, for each frame that retrieved
+/// one to be within 1 deg / 2 cm, and for the median keypoint inliers of
+/// frames 4-15 to be at least 1.15 times those without keyframes (measured:
+/// 364 against 278).
+#[test]
+fn tracking_a_real_sequence_with_keyframes() {
+    use mfos::capture::{import, ImportOptions};
+    use mfos::estimator::eval::candidates;
+    use mfos::estimator::{Context, TrackOptions, Tracker};
+    let capture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/captures/ethiopian_head");
+    if !capture.is_dir() {
+        common::absent("../shared/data/captures/ethiopian_head is not there");
+        return;
+    }
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("demo_weights_sequence");
+    let _ = std::fs::remove_dir_all(&out);
+    let opts = ImportOptions {
+        every: Some(4),
+        invert: true,
+        max_side: Some(512),
+        bop: Some(out.join("bop")),
+        ..Default::default()
+    };
+    import(&capture, &out.join("refset.json"), &opts, &mut |_, _, _| {}).unwrap_or_else(|e| panic!("{e}"));
+    let ds = BopDataset::open(out.join("bop")).unwrap();
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo/mfos_demo.safetensors");
+    let ckpt = Checkpoint::from_file(&weights).unwrap_or_else(|e| panic!("{e}"));
+    let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
+    let refs_v = object_views(&ds, "train", 1).unwrap();
+    let proxy = ds.model_info(1).unwrap().proxy_box();
+    let refs = est
+        .build_references_with(&candidates(&refs_v), proxy, mfos::geometry::ProxyKind::Cuboid, |i| {
+            load_rgb(&refs_v[i].rgb_path).context(|| format!("reference {i}"))
+        })
+        .unwrap();
+    assert!(refs.keypoints.len() >= 2, "keypoints auto should be on: {:?}", refs.keypoint_summary());
+    let frames: Vec<BopView> = object_views(&ds, "test", 1).unwrap().into_iter().take(16).collect();
+    let images: Vec<RgbImage> = frames.iter().map(|f| load_rgb(&f.rgb_path).unwrap()).collect();
+    let mut inliers = Vec::new();
+    for keyframes in [16, 0] {
+        let topts = TrackOptions { keyframes, ..TrackOptions::default() };
+        let mut tracker = Tracker::new(&est, &refs, frames[0].bbox_obj, topts);
+        let mut run = Vec::new();
+        for (f, img) in frames.iter().zip(&images) {
+            let t = pollster::block_on(tracker.next(img, f.k)).unwrap();
+            let p = t.estimate.result.as_ref().expect("a pose");
+            let (deg, cm) = (rotation_error_deg(&f.pose, &p.pose), 100.0 * translation_error(&f.pose, &p.pose));
+            let kp = p.keypoints.as_ref();
+            eprintln!(
+                "keyframes {keyframes}: frame {}: keypoint inliers {:?}, keyframes retrieved {:?}, {deg:.2} deg, {cm:.2} cm",
+                t.index,
+                kp.map(|k| k.inliers),
+                kp.map(|k| &k.keyframes)
+            );
+            if kp.is_some_and(|k| !k.keyframes.is_empty()) {
+                assert!(keyframes > 0);
+                assert!(deg < 1.0 && cm < 2.0, "frame {} matched against keyframes: {deg:.2} deg, {cm:.2} cm", t.index);
+            }
+            run.push((kp.map_or(0, |k| k.inliers), kp.is_some_and(|k| !k.keyframes.is_empty())));
+        }
+        if keyframes > 0 {
+            assert!(tracker.keyframes() > 0, "no keyframe kept");
+            let used = run.iter().filter(|r| r.1).count();
+            assert!(used >= 8, "{used} of 16 frames retrieved a keyframe");
+        }
+        let mut mid: Vec<usize> = run[4..].iter().map(|r| r.0).collect();
+        mid.sort();
+        inliers.push(mid[mid.len() / 2]);
+    }
+    eprintln!("median keypoint inliers of frames 4-15: {} with keyframes, {} without", inliers[0], inliers[1]);
+    assert!(20 * inliers[0] >= 23 * inliers[1], "keyframes: {inliers:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 fn import_real_capture(name: &str) -> Option<std::path::PathBuf> {
     use mfos::capture::{import, ImportOptions};
     let capture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/captures/ethiopian_head");

@@ -324,7 +324,8 @@ class Estimator:
         estimate), ``lost`` (weak or no pose even after re-detection: the next frame keeps the
         last good box) and ``redetected``. ``options``: the Rust ``TrackOptions``
         (``min_inliers``, ``min_confidence``, ``redetect``, ``detect``: a dict of
-        ``DetectOptions``)."""
+        ``DetectOptions``; ``keyframes``, ``keyframe_inliers``, ``keyframe_spacing_deg``:
+        frames localized by keypoints join the reference keypoints for later frames)."""
         if not isinstance(refs, References):
             raise ValueError(f"refs: expected the References from encode_references, got {type(refs).__name__}")
         frames = list(frames)

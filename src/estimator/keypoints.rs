@@ -275,12 +275,16 @@ impl Keypoints {
 /// A posed reference view's keypoints.
 #[derive(Clone, Debug)]
 pub struct KeypointView {
-    /// Index of the view in the list given to the builder.
+    /// Index of the view in the list given to the builder, or, for a
+    /// tracker's keyframe, its frame index.
     pub source_index: usize,
+    /// A tracker's keyframe, not a reference view.
+    pub keyframe: bool,
     /// Full-image intrinsics and pose of the view.
     pub k: Intrinsics,
     pub pose: Pose,
-    pub keypoints: Keypoints,
+    /// Shared: a tracker lists the reference views with its keyframes.
+    pub keypoints: Arc<Keypoints>,
 }
 
 /// SIFT keypoints inside `region` (x, y, w, h, clipped to the image) of `image`.
@@ -443,6 +447,8 @@ pub struct KeypointPose {
     pub pairs: usize,
     /// The retrieved reference views (indices into the builder's list).
     pub views: Vec<usize>,
+    /// The retrieved keyframes of a tracker (frame indices).
+    pub keyframes: Vec<usize>,
 }
 
 /// The object points triangulated from ordered pairs of reference views,
@@ -459,6 +465,19 @@ type PairKey = (usize, usize, u64, u64);
 type PairPoints = Vec<(usize, usize, DVec3)>;
 
 impl PairCache {
+    /// A cache holding `base`'s pairs, for a list of views that starts with
+    /// `base`'s (a tracker's: the references, then its keyframes).
+    pub fn seeded_from(base: &PairCache) -> PairCache {
+        PairCache(Mutex::new(base.0.lock().map(|m| m.clone()).unwrap_or_default()))
+    }
+
+    /// Drop every pair with the view at `position` (it was replaced).
+    pub fn forget(&self, position: usize) {
+        if let Ok(mut m) = self.0.lock() {
+            m.retain(|k, _| k.0 != position && k.1 != position);
+        }
+    }
+
     /// Pairs computed so far.
     pub fn len(&self) -> usize {
         self.0.lock().map_or(0, |m| m.len())
@@ -580,7 +599,8 @@ fn localize_with(
         pose: fit.pose,
         inliers: fit.inliers.len(),
         pairs: object.len(),
-        views: top.iter().map(|&i| refs[i].source_index).collect(),
+        views: top.iter().filter(|&&i| !refs[i].keyframe).map(|&i| refs[i].source_index).collect(),
+        keyframes: top.iter().filter(|&&i| refs[i].keyframe).map(|&i| refs[i].source_index).collect(),
     })
 }
 
@@ -691,7 +711,13 @@ mod tests {
         let refs: Vec<KeypointView> = (0..6)
             .map(|i| {
                 let pose = pose_at(0.15 * i as f64);
-                KeypointView { source_index: i, k, pose, keypoints: view(pose, 0.0, &mut rng) }
+                KeypointView {
+                    source_index: i,
+                    keyframe: false,
+                    k,
+                    pose,
+                    keypoints: Arc::new(view(pose, 0.0, &mut rng)),
+                }
             })
             .collect();
         let truth = pose_at(0.37);

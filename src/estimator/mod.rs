@@ -256,19 +256,33 @@ impl Estimator {
     /// then estimated once more from its last crop with the references
     /// around that pose (one query per pass: each has its own references).
     pub async fn estimate(&self, refs: &EncodedReferences, queries: &[Query<'_>]) -> Result<Vec<Estimate>> {
+        self.estimate_with_views(refs, queries, &refs.keypoints, &refs.keypoint_pairs).await
+    }
+
+    /// [`Estimator::estimate`] with the keypoint pass against `views` (their
+    /// pairs' points in `pairs`) in place of `refs`' own: a tracker's
+    /// references and keyframes.
+    pub(crate) async fn estimate_with_views(
+        &self,
+        refs: &EncodedReferences,
+        queries: &[Query<'_>],
+        views: &[KeypointView],
+        pairs: &PairCache,
+    ) -> Result<Vec<Estimate>> {
         let mut out = self.estimate_crops(refs, queries).await?;
         let (rounds, kind) = (self.options.recrop_rounds, self.options.recrop_box);
         self.recrop(refs, queries, &mut out, rounds, kind).await?;
         self.local_pass(refs, queries, &mut out).await?;
-        self.keypoint_pass(refs, queries, &mut out);
+        self.keypoint_pass(views, pairs, queries, &mut out);
         Ok(out)
     }
 
     /// Keypoint localization ([`EstimatorOptions::keypoints`]) of every
-    /// posed query in `out`, inside its last crop; its time goes to `pnp_ms`.
-    fn keypoint_pass(&self, refs: &EncodedReferences, queries: &[Query<'_>], out: &mut [Estimate]) {
+    /// posed query in `out` against `views`, inside its last crop; its time
+    /// goes to `pnp_ms`.
+    fn keypoint_pass(&self, views: &[KeypointView], pairs: &PairCache, queries: &[Query<'_>], out: &mut [Estimate]) {
         let opts = &self.options.keypoints;
-        if !opts.enabled.may_run() || refs.keypoints.len() < 2 {
+        if !opts.enabled.may_run() || views.len() < 2 {
             return;
         }
         for (q, e) in queries.iter().zip(out.iter_mut()) {
@@ -279,8 +293,8 @@ impl Estimator {
             // The crop square clipped to the image, then windows inside it.
             let (w, h) = (q.image.width() as f64, q.image.height() as f64);
             let levels = track::clip_box(region, w, h).map(|r| window_levels(r, &opts.window_scales));
-            let (pairs, seed) = (&refs.keypoint_pairs, self.options.seed);
-            let found = levels.and_then(|l| localize_levels(&keypoints, &q.k, &refs.keypoints, pairs, &l, opts, seed));
+            let seed = self.options.seed;
+            let found = levels.and_then(|l| localize_levels(&keypoints, &q.k, views, pairs, &l, opts, seed));
             if let Some(found) = found {
                 p.pose = found.pose;
                 p.keypoints = Some(found);

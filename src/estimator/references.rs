@@ -303,7 +303,13 @@ pub(crate) fn prepare_reference_views(
         }
         if let Some(b) = keypoint_box {
             let keypoints = extract_keypoints(&image, b, &opts.keypoints);
-            out.keypoints.push(KeypointView { source_index: i, k: c.k, pose: c.pose, keypoints });
+            out.keypoints.push(KeypointView {
+                source_index: i,
+                keyframe: false,
+                k: c.k,
+                pose: c.pose,
+                keypoints: keypoints.into(),
+            });
         }
     }
     out.keypoint_ms = if keypoint_views > 0 { clock.ms() } else { 0.0 };

@@ -15,14 +15,17 @@
 //! away from the object. A detection costs the detector's grid (about 80
 //! decoder passes), so it runs only on lost frames.
 
+use glam::DVec3;
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
 use super::detect::DetectOptions;
-use super::error::NoPose;
+use super::error::{input_error, NoPose};
+use super::keypoints::{extract as extract_keypoints, KeypointView, PairCache};
 use super::options::{json_options, RecropBox};
+use super::query::projected_proxy_box;
 use super::{EncodedReferences, Estimate, Estimator, Query, Result};
-use crate::geometry::Intrinsics;
+use crate::geometry::{viewing_direction, Intrinsics};
 
 /// When a frame counts as lost, and what then.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -45,11 +48,32 @@ pub struct TrackOptions {
     /// The detector's grid and refinement (for re-detection and for a
     /// tracker started without a box).
     pub detect: DetectOptions,
+    /// Keyframes: a frame localized by keypoints with at least
+    /// `keyframe_inliers` inliers, seen from a direction at least
+    /// `keyframe_spacing_deg` from every reference view and keyframe, joins
+    /// the reference keypoints for the frames after it (its keypoints with
+    /// its localized pose), so a sequence is matched against its own recent
+    /// frames where the references are far apart. At most this many are
+    /// kept (the oldest goes); 0 = none. Default 16.
+    pub keyframes: usize,
+    /// Default 30 (twice the localization's `min_inliers`: a keyframe's
+    /// pose error is carried into the frames matched against it).
+    pub keyframe_inliers: usize,
+    /// Default 5.
+    pub keyframe_spacing_deg: f64,
 }
 
 impl Default for TrackOptions {
     fn default() -> Self {
-        Self { min_inliers: 16, min_confidence: 2.0, redetect: true, detect: DetectOptions::default() }
+        Self {
+            min_inliers: 16,
+            min_confidence: 2.0,
+            redetect: true,
+            detect: DetectOptions::default(),
+            keyframes: 16,
+            keyframe_inliers: 30,
+            keyframe_spacing_deg: 5.0,
+        }
     }
 }
 
@@ -58,6 +82,10 @@ json_options!(TrackOptions, "track");
 impl TrackOptions {
     /// Reject options that would make tracking fail (the re-detection's).
     pub fn validate(&self) -> Result<()> {
+        let s = self.keyframe_spacing_deg;
+        if !(s.is_finite() && s >= 0.0) {
+            return Err(input_error("track option keyframe_spacing_deg", format!("must be finite and >= 0, got {s}")));
+        }
         self.detect.validate()
     }
 
@@ -96,6 +124,16 @@ pub struct Tracker<'a> {
     /// `None` until a first box is given or detected.
     bbox: Option<[f64; 4]>,
     next: usize,
+    /// The references' keypoint views, then the keyframes (slot `i` of the
+    /// ring at position `refs.keypoints.len() + i`).
+    views: Vec<KeypointView>,
+    /// Viewing directions of `views` about the proxy centre.
+    dirs: Vec<DVec3>,
+    /// Pairs of `views`: the references' own, seeded from `refs`, and the
+    /// keyframes' (forgotten when a slot is reused).
+    pairs: PairCache,
+    /// The ring slot the next keyframe takes.
+    slot: usize,
 }
 
 /// `b` clipped to a `w x h` image; `None` when nothing is left.
@@ -114,7 +152,53 @@ impl<'a> Tracker<'a> {
         first_box: Option<[f64; 4]>,
         opts: TrackOptions,
     ) -> Self {
-        Tracker { est, refs, opts, bbox: first_box, next: 0 }
+        let centre = DVec3::from_array(refs.proxy.centre);
+        let dirs = refs.keypoints.iter().map(|v| viewing_direction(&v.pose, centre).unwrap_or(DVec3::Z)).collect();
+        let pairs = PairCache::seeded_from(&refs.keypoint_pairs);
+        Tracker { est, refs, opts, bbox: first_box, next: 0, views: refs.keypoints.clone(), dirs, pairs, slot: 0 }
+    }
+
+    /// Keyframes held now.
+    pub fn keyframes(&self) -> usize {
+        self.views.len() - self.refs.keypoints.len()
+    }
+
+    /// Make frame `index` (`image`, `k`, its estimate `e`) a keyframe if
+    /// [`TrackOptions::keyframes`] says so.
+    fn add_keyframe(&mut self, index: usize, image: &RgbImage, k: &Intrinsics, e: &Estimate) {
+        let o = &self.opts;
+        let Some(p) =
+            e.result.as_ref().ok().filter(|p| p.keypoints.as_ref().is_some_and(|kp| kp.inliers >= o.keyframe_inliers))
+        else {
+            return;
+        };
+        if o.keyframes == 0 || self.refs.keypoints.len() < 2 {
+            return;
+        }
+        let centre = DVec3::from_array(self.refs.proxy.centre);
+        let Some(dir) = viewing_direction(&p.pose, centre) else { return };
+        let cos = o.keyframe_spacing_deg.to_radians().cos();
+        if self.dirs.iter().any(|d| d.dot(dir) > cos) {
+            return;
+        }
+        // Its keypoints inside its projected proxy box, as a reference view's.
+        let (w, h) = (image.width() as f64, image.height() as f64);
+        let Some(region) = projected_proxy_box(k, &p.pose, &self.refs.proxy).and_then(|b| clip_box(b, w, h)) else {
+            return;
+        };
+        let keypoints = extract_keypoints(image, region, &self.est.options().keypoints);
+        let base = self.refs.keypoints.len();
+        let view =
+            KeypointView { source_index: index, keyframe: true, k: *k, pose: p.pose, keypoints: keypoints.into() };
+        if self.views.len() - base < o.keyframes {
+            self.views.push(view);
+            self.dirs.push(dir);
+        } else {
+            let at = base + self.slot;
+            self.pairs.forget(at);
+            (self.views[at], self.dirs[at]) = (view, dir);
+        }
+        self.slot = (self.slot + 1) % o.keyframes;
     }
 
     /// The box the next frame will be cropped around (`None`: it will be detected).
@@ -127,16 +211,18 @@ impl<'a> Tracker<'a> {
         let (w, h) = (image.width() as f64, image.height() as f64);
         let mut tracked = match self.bbox {
             Some(bbox) => {
-                let e = self.est.estimate(self.refs, &[Query { image, k, bbox }]).await?;
+                let q = [Query { image, k, bbox }];
+                let e = self.est.estimate_with_views(self.refs, &q, &self.views, &self.pairs).await?;
                 Some((bbox, e.into_iter().next().expect("one estimate per query")))
             }
             None => None,
         };
         let mut redetected = false;
-        let weak = tracked.as_ref().is_none_or(|(_, e)| !self.opts.is_good(e));
+        let good = |e: &Estimate| self.opts.is_good(e);
+        let weak = tracked.as_ref().is_none_or(|(_, e)| !good(e));
         if weak && (tracked.is_none() || self.opts.redetect) {
             let best = self.est.detect(self.refs, image, k, &self.opts.detect).await?.into_iter().next();
-            if let Some(d) = best.filter(|d| tracked.is_none() || self.opts.is_good(&d.estimate)) {
+            if let Some(d) = best.filter(|d| tracked.is_none() || good(&d.estimate)) {
                 tracked = Some((d.bbox, d.estimate));
                 redetected = true;
             }
@@ -149,7 +235,7 @@ impl<'a> Tracker<'a> {
         // own box (`silhouette_scale`, the box the crop rule expects), clipped
         // to the image (as the evaluation's query boxes are).
         let moved = Some(&estimate)
-            .filter(|e| self.opts.is_good(e))
+            .filter(|e| good(e))
             .and_then(|e| self.est.next_box(self.refs, &k, e, RecropBox::Silhouette))
             .and_then(|b| clip_box(b, w, h));
         if moved.is_some() {
@@ -157,6 +243,7 @@ impl<'a> Tracker<'a> {
         }
         let index = self.next;
         self.next += 1;
+        self.add_keyframe(index, image, &k, &estimate);
         Ok(TrackedFrame { index, bbox: used, estimate, redetected, lost: moved.is_none() })
     }
 }

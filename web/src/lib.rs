@@ -69,7 +69,9 @@ export interface EstimateOptions { /** also return the coordinate and confidence
 /** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean
  *  confidence is `lost`; with `redetect` (default true) the whole frame is searched again
  *  (`detect`: the detector's grid), otherwise the next frame keeps the last good box. */
-export interface TrackOptions { minInliers?: number; minConfidence?: number; redetect?: boolean; detect?: DetectOptions }
+export interface TrackOptions { minInliers?: number; minConfidence?: number; redetect?: boolean; detect?: DetectOptions;
+  /** keyframes of keypoint localization (native only: none in this build) */
+  keyframes?: number; keyframeInliers?: number; keyframeSpacingDeg?: number }
 export interface Timings { cropMs: number; networkMs: number; pnpMs: number; totalMs: number; decodeMs: number }
 export interface EstimateResult {
   ok: boolean;
