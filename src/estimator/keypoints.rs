@@ -735,6 +735,20 @@ mod tests {
             assert_eq!(localize_cached(&q, &k, &refs, &cache, &opts, 0).as_ref(), Some(&got));
             assert_eq!(cache.len(), 6);
         }
+        // A tracker's cache starts with these pairs; a keyframe in place of a
+        // retrieved view (here the query itself, at its true pose) forgets
+        // that view's 3 pairs, and is retrieved in its place.
+        let seeded = PairCache::seeded_from(&cache);
+        assert_eq!(seeded.len(), 6);
+        let gone = got.views[0];
+        seeded.forget(gone);
+        assert_eq!(seeded.len(), 3);
+        let mut with_keyframe = refs.clone();
+        with_keyframe[gone] =
+            KeypointView { source_index: 7, keyframe: true, k, pose: truth, keypoints: Arc::new(q.clone()) };
+        let kf = localize_cached(&q, &k, &with_keyframe, &seeded, &opts, 0).expect("a pose");
+        assert!(kf.keyframes == [7] && kf.views.len() == 3 && !kf.views.contains(&gone), "{kf:?}");
+        assert!((kf.pose.t - truth.t).length() < 1e-3, "{kf:?}");
         // The query beside 500 keypoints of background (x >= 600): by levels,
         // a background-only window gives nothing, and the next level (read
         // from the match table) finds the same pose as the query's own keypoints.

@@ -14,6 +14,11 @@
 //! frame keeps the last good box, so one bad frame does not send the crop
 //! away from the object. A detection costs the detector's grid (about 80
 //! decoder passes), so it runs only on lost frames.
+//!
+//! With keypoint localization, frames it localizes firmly become keyframes
+//! (SPEC 6.6c): the later frames are matched against them as well as the
+//! references, which matters where the references are far apart and
+//! consecutive frames are close.
 
 use glam::DVec3;
 use image::RgbImage;
