@@ -178,8 +178,7 @@ fn keypoint_localization_on_a_real_capture() {
 #[test]
 fn tracking_a_real_sequence_with_keyframes() {
     use mfos::capture::{import, ImportOptions};
-    use mfos::estimator::eval::candidates;
-    use mfos::estimator::{Context, TrackOptions, Tracker};
+    use mfos::estimator::{TrackOptions, Tracker};
     let capture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/captures/ethiopian_head");
     if !capture.is_dir() {
         common::absent("../shared/data/captures/ethiopian_head is not there");
@@ -196,16 +195,8 @@ fn tracking_a_real_sequence_with_keyframes() {
     };
     import(&capture, &out.join("refset.json"), &opts, &mut |_, _, _| {}).unwrap_or_else(|e| panic!("{e}"));
     let ds = BopDataset::open(out.join("bop")).unwrap();
-    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo/mfos_demo.safetensors");
-    let ckpt = Checkpoint::from_file(&weights).unwrap_or_else(|e| panic!("{e}"));
-    let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
-    let refs_v = object_views(&ds, "train", 1).unwrap();
-    let proxy = ds.model_info(1).unwrap().proxy_box();
-    let refs = est
-        .build_references_with(&candidates(&refs_v), proxy, mfos::geometry::ProxyKind::Cuboid, |i| {
-            load_rgb(&refs_v[i].rgb_path).context(|| format!("reference {i}"))
-        })
-        .unwrap();
+    let est = common::demo_estimator(EstimatorOptions::default());
+    let refs = common::bop_references(&est, &ds, "train", 1);
     assert!(refs.keypoints.len() >= 2, "keypoints auto should be on: {:?}", refs.keypoint_summary());
     let frames: Vec<BopView> = object_views(&ds, "test", 1).unwrap().into_iter().take(16).collect();
     let images: Vec<RgbImage> = frames.iter().map(|f| load_rgb(&f.rgb_path).unwrap()).collect();

@@ -13,10 +13,9 @@ use std::path::Path;
 
 use mfos::data::synth::{generate, SynthConfig, SynthStyle};
 use mfos::data::{load_rgb, BopDataset};
-use mfos::estimator::eval::{candidates, object_views};
-use mfos::estimator::{Context, Estimator, EstimatorOptions, Query, TrackOptions, Tracker};
-use mfos::geometry::{rotation_error_deg, translation_error, ProxyKind};
-use mfos::model::{Checkpoint, Mfos};
+use mfos::estimator::eval::object_views;
+use mfos::estimator::{EstimatorOptions, Query, TrackOptions, Tracker};
+use mfos::geometry::{rotation_error_deg, translation_error};
 
 /// Frames of the 60 within 10 deg / 10 cm, the most frames lost, and how
 /// many fewer than from the frames' own ground-truth boxes tracking may get.
@@ -48,16 +47,8 @@ fn tracking_a_synthetic_sequence_from_the_first_box() {
     };
     generate(&root, &cfg, |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
     let ds = BopDataset::open(&root).unwrap();
-    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo/mfos_demo.safetensors");
-    let ckpt = Checkpoint::from_file(&weights).unwrap_or_else(|e| panic!("{e}"));
-    let est = Estimator::new(Mfos::load(common::gpu(), &ckpt).unwrap(), EstimatorOptions::default()).unwrap();
-    let refs_v = object_views(&ds, "train", 1).unwrap();
-    let proxy = ds.model_info(1).unwrap().proxy_box();
-    let refs = est
-        .build_references_with(&candidates(&refs_v), proxy, ProxyKind::Cuboid, |i| {
-            load_rgb(&refs_v[i].rgb_path).context(|| format!("reference {i}"))
-        })
-        .unwrap();
+    let est = common::demo_estimator(EstimatorOptions::default());
+    let refs = common::bop_references(&est, &ds, "train", 1);
     let frames = object_views(&ds, "test", 1).unwrap();
     assert_eq!(frames.len(), 60);
     // The path is smooth: consecutive frames differ by a few degrees.

@@ -136,3 +136,27 @@ pub fn absent(msg: &str) {
     assert!(std::env::var_os("CI").is_none(), "{msg} (CI is set: nothing may be skipped)");
     eprintln!("note: {msg}; skipped");
 }
+
+/// The shipped demo weights (`demo/mfos_demo.safetensors`) on the test GPU.
+pub fn demo_estimator(opts: mfos::estimator::EstimatorOptions) -> mfos::estimator::Estimator {
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("demo/mfos_demo.safetensors");
+    let ckpt = mfos::model::Checkpoint::from_file(&weights).unwrap_or_else(|e| panic!("{}: {e}", weights.display()));
+    mfos::estimator::Estimator::new(mfos::model::Mfos::load(gpu(), &ckpt).unwrap(), opts).unwrap()
+}
+
+/// Object `obj`'s references from the `split` views of a BOP dataset (cuboid proxy), encoded by `est`.
+pub fn bop_references(
+    est: &mfos::estimator::Estimator,
+    ds: &mfos::data::BopDataset,
+    split: &str,
+    obj: u32,
+) -> mfos::estimator::EncodedReferences {
+    use mfos::estimator::Context;
+    let views = mfos::estimator::eval::object_views(ds, split, obj).unwrap();
+    let proxy = ds.model_info(obj).unwrap().proxy_box();
+    let candidates = mfos::estimator::eval::candidates(&views);
+    est.build_references_with(&candidates, proxy, mfos::geometry::ProxyKind::Cuboid, |i| {
+        mfos::data::load_rgb(&views[i].rgb_path).context(|| format!("reference {i}"))
+    })
+    .unwrap()
+}
