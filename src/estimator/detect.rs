@@ -36,8 +36,8 @@ use super::clock::Clock;
 use super::error::input_error;
 use super::keypoints::{extract as extract_keypoints, localize_levels, window_levels, KeypointOptions};
 use super::options::{json_options, RecropBox};
-use super::track::clip_box;
-use super::{projected_proxy_box, EncodedReferences, Estimate, Estimator, PoseEstimate, Query, Result};
+use super::query::projected_box_in;
+use super::{EncodedReferences, Estimate, Estimator, PoseEstimate, Query, Result};
 use crate::geometry::{rect_iou, Intrinsics};
 
 /// Candidate grid and refinement.
@@ -611,7 +611,7 @@ impl Estimator {
         else {
             return Ok(None);
         };
-        let Some(bbox) = projected_proxy_box(&k, &found.pose, &refs.proxy).and_then(|b| clip_box(b, w, h)) else {
+        let Some(bbox) = projected_box_in(&k, &found.pose, &refs.proxy, image) else {
             return Ok(None);
         };
         let ms = clock.ms();
@@ -637,8 +637,7 @@ impl Estimator {
                 })
             }
         }
-        let target =
-            estimate.pose().and_then(|p| projected_proxy_box(&k, p, &refs.proxy)).and_then(|b| clip_box(b, w, h));
+        let target = estimate.pose().and_then(|p| projected_box_in(&k, p, &refs.proxy, image));
         let detection = Detection { bbox: target.unwrap_or(bbox), score, estimate, proposal: false };
         Ok(Some((detection, target)))
     }

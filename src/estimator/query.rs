@@ -142,6 +142,13 @@ pub fn projected_proxy_box(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox) -> Opt
         .map(|r| [r[0], r[1], r[2] - r[0], r[3] - r[1]])
 }
 
+/// [`projected_proxy_box`] clipped to the `image` it is seen in: where a
+/// localized pose puts the object (a detection's box, a keyframe's region).
+pub(crate) fn projected_box_in(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox, image: &RgbImage) -> Option<[f64; 4]> {
+    let (w, h) = (image.width() as f64, image.height() as f64);
+    projected_proxy_box(k, pose, proxy).and_then(|b| super::track::clip_box(b, w, h))
+}
+
 /// [`projected_proxy_box`] with both sides times `scale` about its centre:
 /// the object's own box estimated from the pose ([`RecropBox::Silhouette`](super::RecropBox::Silhouette)).
 pub fn silhouette_box(k: &Intrinsics, pose: &Pose, proxy: &ProxyBox, scale: f64) -> Option<[f64; 4]> {

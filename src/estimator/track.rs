@@ -28,7 +28,7 @@ use super::detect::DetectOptions;
 use super::error::{input_error, NoPose};
 use super::keypoints::{extract as extract_keypoints, KeypointView, PairCache};
 use super::options::{json_options, RecropBox};
-use super::query::projected_proxy_box;
+use super::query::projected_box_in;
 use super::{EncodedReferences, Estimate, Estimator, Query, Result};
 use crate::geometry::{viewing_direction, Intrinsics};
 
@@ -132,8 +132,6 @@ pub struct Tracker<'a> {
     /// The references' keypoint views, then the keyframes (slot `i` of the
     /// ring at position `refs.keypoints.len() + i`).
     views: Vec<KeypointView>,
-    /// Viewing directions of `views` about the proxy centre.
-    dirs: Vec<DVec3>,
     /// Pairs of `views`: the references' own, seeded from `refs`, and the
     /// keyframes' (forgotten when a slot is reused).
     pairs: PairCache,
@@ -157,10 +155,8 @@ impl<'a> Tracker<'a> {
         first_box: Option<[f64; 4]>,
         opts: TrackOptions,
     ) -> Self {
-        let centre = DVec3::from_array(refs.proxy.centre);
-        let dirs = refs.keypoints.iter().map(|v| viewing_direction(&v.pose, centre).unwrap_or(DVec3::Z)).collect();
         let pairs = PairCache::seeded_from(&refs.keypoint_pairs);
-        Tracker { est, refs, opts, bbox: first_box, next: 0, views: refs.keypoints.clone(), dirs, pairs, slot: 0 }
+        Tracker { est, refs, opts, bbox: first_box, next: 0, views: refs.keypoints.clone(), pairs, slot: 0 }
     }
 
     /// Keyframes held now.
@@ -177,31 +173,27 @@ impl<'a> Tracker<'a> {
         else {
             return;
         };
-        if o.keyframes == 0 || self.refs.keypoints.len() < 2 {
+        if o.keyframes == 0 {
             return;
         }
         let centre = DVec3::from_array(self.refs.proxy.centre);
         let Some(dir) = viewing_direction(&p.pose, centre) else { return };
         let cos = o.keyframe_spacing_deg.to_radians().cos();
-        if self.dirs.iter().any(|d| d.dot(dir) > cos) {
+        if self.views.iter().filter_map(|v| viewing_direction(&v.pose, centre)).any(|d| d.dot(dir) > cos) {
             return;
         }
         // Its keypoints inside its projected proxy box, as a reference view's.
-        let (w, h) = (image.width() as f64, image.height() as f64);
-        let Some(region) = projected_proxy_box(k, &p.pose, &self.refs.proxy).and_then(|b| clip_box(b, w, h)) else {
-            return;
-        };
+        let Some(region) = projected_box_in(k, &p.pose, &self.refs.proxy, image) else { return };
         let keypoints = extract_keypoints(image, region, &self.est.options().keypoints);
         let base = self.refs.keypoints.len();
         let view =
             KeypointView { source_index: index, keyframe: true, k: *k, pose: p.pose, keypoints: keypoints.into() };
         if self.views.len() - base < o.keyframes {
             self.views.push(view);
-            self.dirs.push(dir);
         } else {
             let at = base + self.slot;
             self.pairs.forget(at);
-            (self.views[at], self.dirs[at]) = (view, dir);
+            self.views[at] = view;
         }
         self.slot = (self.slot + 1) % o.keyframes;
     }
@@ -223,11 +215,10 @@ impl<'a> Tracker<'a> {
             None => None,
         };
         let mut redetected = false;
-        let good = |e: &Estimate| self.opts.is_good(e);
-        let weak = tracked.as_ref().is_none_or(|(_, e)| !good(e));
+        let weak = tracked.as_ref().is_none_or(|(_, e)| !self.opts.is_good(e));
         if weak && (tracked.is_none() || self.opts.redetect) {
             let best = self.est.detect(self.refs, image, k, &self.opts.detect).await?.into_iter().next();
-            if let Some(d) = best.filter(|d| tracked.is_none() || good(&d.estimate)) {
+            if let Some(d) = best.filter(|d| tracked.is_none() || self.opts.is_good(&d.estimate)) {
                 tracked = Some((d.bbox, d.estimate));
                 redetected = true;
             }
@@ -240,7 +231,7 @@ impl<'a> Tracker<'a> {
         // own box (`silhouette_scale`, the box the crop rule expects), clipped
         // to the image (as the evaluation's query boxes are).
         let moved = Some(&estimate)
-            .filter(|e| good(e))
+            .filter(|e| self.opts.is_good(e))
             .and_then(|e| self.est.next_box(self.refs, &k, e, RecropBox::Silhouette))
             .and_then(|b| clip_box(b, w, h));
         if moved.is_some() {
