@@ -122,9 +122,11 @@ fn shipped_weights_on_a_real_capture() {
 /// where the network alone has a median of 11 deg from the ground-truth box
 /// (and its candidate grid detects 1 of 30 photos of the validation capture,
 /// demo/MODEL.md); the test asks for
-/// 5 of 6 localized and within 2 deg / 1 cm each way, and for those
-/// detections an IoU of at least 0.8 with `bbox_obj`. It prints the inliers
-/// and errors.
+/// 5 of 6 localized and within 2 deg / 2 cm each way (measured from the
+/// ground-truth box: at most 0.11 deg / 1.28 cm with the default `min_side`
+/// 512, 0.08 deg / 0.36 cm with 0; ADD(S)'s threshold on this capture is 23
+/// cm), and for those detections an IoU of at least 0.8 with `bbox_obj`. It
+/// prints the inliers and errors.
 #[test]
 fn keypoint_localization_on_a_real_capture() {
     use mfos::estimator::DetectOptions;
@@ -148,7 +150,7 @@ fn keypoint_localization_on_a_real_capture() {
                 m.translation_error_cm
             );
             if q.keypoint_inliers.is_some() {
-                assert!(m.rotation_error_deg < 2.0 && m.translation_error_cm < 1.0, "frame {}: {m:?}", q.im_id);
+                assert!(m.rotation_error_deg < 2.0 && m.translation_error_cm < 2.0, "frame {}: {m:?}", q.im_id);
                 if detect {
                     assert!(q.detect_iou.is_some_and(|iou| iou >= 0.8), "frame {}: IoU {:?}", q.im_id, q.detect_iou);
                 }
@@ -160,9 +162,97 @@ fn keypoint_localization_on_a_real_capture() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// `ethiopian_head` imported with the project's capture import (every 4th
-/// frame held out, 512 px) into a fresh folder of the test's temp dir;
-/// `None` (reported absent) without the shared captures.
+/// Small objects in clutter (`keypoints.min_side`): the first 4 held-out
+/// frames of ethiopian_head shrunk to a third (the 512 px photos at about
+/// 170 px, as a photo taken from three times as far) and pasted in the
+/// middle of a 512 px background photo (BSDS500, as the validation set of
+/// demo/MODEL.md), estimated from their box with the default options and
+/// with `min_side` 0, against the same references. The default upscales the
+/// crop region 2x before extraction; the test asks it to localize at least
+/// 3 of the 4, each within 2 deg / 5 cm (a third of the resolution: about
+/// 3x the full-size depth error), and to find more inliers in total than
+/// without. On the validation capture shrunk into cluttered mosaics it took
+/// the localized photos from 18 to 26 of 30 (demo/MODEL.md). It prints the
+/// inliers.
+#[test]
+fn upscaled_keypoints_localize_a_small_object_in_clutter() {
+    use mfos::estimator::KeypointOptions;
+    use mfos::geometry::Intrinsics;
+    let background = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/backgrounds/bsds500/train/100075.jpg");
+    if !background.is_file() {
+        common::absent(&format!("{} is not there", background.display()));
+        return;
+    }
+    let Some(out) = import_real_capture("demo_weights_small") else { return };
+    let ds = BopDataset::open(out.join("bop")).unwrap();
+    let est = common::demo_estimator(EstimatorOptions::default());
+    assert_eq!(est.options().keypoints.min_side, 512);
+    let plain = common::demo_estimator(EstimatorOptions {
+        keypoints: KeypointOptions { min_side: 0, ..Default::default() },
+        ..Default::default()
+    });
+    let refs = common::bop_references(&est, &ds, "train", 1);
+    let frames: Vec<BopView> = object_views(&ds, "test", 1).unwrap().into_iter().take(4).collect();
+    let bg = load_rgb(&background).unwrap();
+    // Each photo shrunk (the scale per axis after rounding) and pasted at the
+    // centre of the background resized to the photo's size.
+    let scenes: Vec<(RgbImage, f64, f64, f64, f64)> = frames
+        .iter()
+        .map(|f| {
+            let img = load_rgb(&f.rgb_path).unwrap();
+            let (w, h) = ((img.width() as f64 / 3.0).round() as u32, (img.height() as f64 / 3.0).round() as u32);
+            let small = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
+            let mut scene =
+                image::imageops::resize(&bg, img.width(), img.height(), image::imageops::FilterType::Triangle);
+            let (ox, oy) = ((img.width() - w) / 2, (img.height() - h) / 2);
+            image::imageops::replace(&mut scene, &small, ox as i64, oy as i64);
+            (scene, w as f64 / img.width() as f64, h as f64 / img.height() as f64, ox as f64, oy as f64)
+        })
+        .collect();
+    let queries: Vec<Query<'_>> = frames
+        .iter()
+        .zip(&scenes)
+        .map(|(f, (image, sx, sy, ox, oy))| {
+            // Pixel centres: u' + 0.5 = s (u + 0.5) + o.
+            let k = Intrinsics::new(
+                f.k.fx * sx,
+                f.k.fy * sy,
+                sx * (f.k.cx + 0.5) - 0.5 + ox,
+                sy * (f.k.cy + 0.5) - 0.5 + oy,
+            );
+            let b = f.bbox_obj.unwrap();
+            Query { image, k, bbox: [b[0] * sx + ox, b[1] * sy + oy, b[2] * sx, b[3] * sy] }
+        })
+        .collect();
+    let mut totals = Vec::new();
+    for (name, e) in [("min_side 512", &est), ("min_side 0", &plain)] {
+        let (mut localized, mut total) = (0, 0);
+        for (f, r) in frames.iter().zip(pollster::block_on(e.estimate(&refs, &queries)).unwrap()) {
+            let Ok(p) = r.result else {
+                eprintln!("{name}: frame {}: no pose", f.im_id);
+                continue;
+            };
+            let (deg, cm) = (rotation_error_deg(&f.pose, &p.pose), 100.0 * translation_error(&f.pose, &p.pose));
+            let inliers = p.keypoints.as_ref().map(|k| k.inliers);
+            eprintln!("{name}: frame {}: keypoint inliers {inliers:?}, {deg:.2} deg, {cm:.2} cm", f.im_id);
+            if let Some(n) = inliers {
+                total += n;
+                if e.options().keypoints.min_side > 0 {
+                    assert!(deg < 2.0 && cm < 5.0, "frame {} localized at {deg:.2} deg, {cm:.2} cm", f.im_id);
+                }
+                localized += 1;
+            }
+        }
+        if e.options().keypoints.min_side > 0 {
+            assert!(localized >= 3, "{localized} of 4 small frames localized");
+        }
+        totals.push(total);
+    }
+    eprintln!("total keypoint inliers: {} upscaled, {} as they are", totals[0], totals[1]);
+    assert!(totals[0] > totals[1], "inliers upscaled / plain: {totals:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 /// Tracking a real sequence with keyframes (TrackOptions::keyframes): the
 /// first 16 frames of ethiopian_head in capture order (imported with
 /// `--every 4 --invert`: 16 references, the other frames the sequence),
@@ -236,6 +326,9 @@ fn tracking_a_real_sequence_with_keyframes() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// `ethiopian_head` imported with the project's capture import (every 4th
+/// frame held out, 512 px) into a fresh folder of the test's temp dir;
+/// `None` (reported absent) without the shared captures.
 fn import_real_capture(name: &str) -> Option<std::path::PathBuf> {
     use mfos::capture::{import, ImportOptions};
     let capture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/captures/ethiopian_head");

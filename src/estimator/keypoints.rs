@@ -106,6 +106,14 @@ pub struct KeypointOptions {
     /// A box larger than this (pixels, longer side) is downscaled to it
     /// before extraction. Default 512.
     pub max_side: u32,
+    /// A region smaller than this (pixels, longer side) is upscaled to it,
+    /// by at most `max_upscale`, before extraction: a small object's finest
+    /// texture then yields keypoints at the scales the references' do
+    /// (demo/MODEL.md: the validation capture shrunk into cluttered photos,
+    /// 66.7 -> 90.0 % ADD(S)). 0: never. Default 512.
+    pub min_side: u32,
+    /// The largest factor `min_side` upscales by. Default 2.
+    pub max_upscale: f64,
     /// Strongest keypoints kept per image. Default 2000.
     pub max_keypoints: usize,
     /// The query's strongest keypoints used to rank the reference views.
@@ -149,6 +157,8 @@ impl Default for KeypointOptions {
             auto_min_side: 128.0,
             max_views: 128,
             max_side: 512,
+            min_side: 512,
+            max_upscale: 2.0,
             max_keypoints: 2000,
             retrieval_keypoints: 300,
             retrieve: 4,
@@ -165,6 +175,19 @@ impl Default for KeypointOptions {
 }
 
 impl KeypointOptions {
+    /// The factor a region of longer side `side` (pixels) is resized by
+    /// before extraction: down to `max_side`, or up to `min_side` (at most
+    /// `max_upscale`).
+    pub fn scale_for(&self, side: f64) -> f64 {
+        if side > self.max_side as f64 {
+            self.max_side as f64 / side
+        } else if side < self.min_side as f64 {
+            (self.min_side as f64 / side).min(self.max_upscale).max(1.0)
+        } else {
+            1.0
+        }
+    }
+
     /// Whether localization runs for reference views whose boxes have the
     /// median longer side `box_side` (pixels; `None`: no box known).
     pub fn runs_for(&self, box_side: Option<f64>) -> bool {
@@ -212,6 +235,9 @@ impl KeypointOptions {
             if !(v.is_finite() && v > 0.0) {
                 return bad(name, format!("must be finite and > 0, got {v}"));
             }
+        }
+        if !(self.max_upscale.is_finite() && self.max_upscale >= 1.0) {
+            return bad("max_upscale", format!("must be finite and >= 1, got {}", self.max_upscale));
         }
         if let Some(&s) = self.window_scales.iter().find(|&&s| !(s > 0.0 && s <= 1.0)) {
             return bad("window_scales", format!("each must be in (0, 1], got {s}"));
@@ -300,10 +326,12 @@ pub fn extract(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Ke
     }
     let sub = image::imageops::crop_imm(image, x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32).to_image();
     let gray = image::imageops::grayscale(&sub);
-    let s = (opts.max_side as f64 / (x1 - x0).max(y1 - y0)).min(1.0);
+    let s = opts.scale_for((x1 - x0).max(y1 - y0));
+    let (nw, nh) = (((x1 - x0) * s).round().max(1.0) as u32, ((y1 - y0) * s).round().max(1.0) as u32);
     let gray = if s < 1.0 {
-        let (nw, nh) = (((x1 - x0) * s).round().max(1.0) as u32, ((y1 - y0) * s).round().max(1.0) as u32);
         image::imageops::resize(&gray, nw, nh, image::imageops::FilterType::Triangle)
+    } else if s > 1.0 {
+        image::imageops::resize(&gray, nw, nh, image::imageops::FilterType::CatmullRom)
     } else {
         gray
     };
@@ -805,6 +833,63 @@ mod tests {
         }
     }
 
+    /// `min_side`: a photo shrunk to 200 px (a small object), upscaled 2x
+    /// before extraction, gives keypoints that map back onto those of the
+    /// shrunk photo as it is (matched to them, the median offset per axis
+    /// is under 0.1 px), and more of them. Whether they localize better is
+    /// measured end to end (tests/demo_weights.rs, demo/MODEL.md).
+    #[test]
+    #[cfg(not(target_arch = "wasm32"))]
+    fn upscaled_keypoints_land_on_the_plain_ones() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/data/captures/ethiopian_head/images/DSC_0007.JPG");
+        if !path.is_file() {
+            assert!(std::env::var_os("CI").is_none(), "{} missing (CI is set: nothing may be skipped)", path.display());
+            return;
+        }
+        let image = crate::data::load_rgb(&path).unwrap();
+        let f = image.width().max(image.height()) as f64 / 200.0;
+        let (w, h) = ((image.width() as f64 / f).round() as u32, (image.height() as f64 / f).round() as u32);
+        let small = image::imageops::resize(&image, w, h, image::imageops::FilterType::Triangle);
+        let region = [0.0, 0.0, w as f64, h as f64];
+        let plain = extract(&small, region, &KeypointOptions { min_side: 0, ..KeypointOptions::default() });
+        let opts = KeypointOptions::default();
+        assert_eq!(opts.scale_for(w.max(h) as f64), 2.0);
+        let up = extract(&small, region, &opts);
+        let matches = ratio_matches(&up, 0..up.len(), &plain, 0.6);
+        let close: Vec<DVec2> =
+            matches.iter().map(|&(i, j)| up.points[i] - plain.points[j]).filter(|v| v.length() < 1.5).collect();
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let (mx, my) = (median(close.iter().map(|v| v.x).collect()), median(close.iter().map(|v| v.y).collect()));
+        eprintln!(
+            "{} keypoints upscaled, {} plain; {} of {} matches within 1.5 px, median offset ({mx:.3}, {my:.3}) px",
+            up.len(),
+            plain.len(),
+            close.len(),
+            matches.len()
+        );
+        assert!(close.len() >= 50, "{} close matches", close.len());
+        assert!(mx.abs() < 0.1 && my.abs() < 0.1, "median offset ({mx}, {my}) px");
+        assert!(up.len() > plain.len(), "{} keypoints upscaled, {} plain", up.len(), plain.len());
+    }
+
+    #[test]
+    fn regions_are_resized_towards_max_side_and_min_side() {
+        let o = KeypointOptions::default();
+        assert_eq!((o.max_side, o.min_side, o.max_upscale), (512, 512, 2.0));
+        assert_eq!(o.scale_for(1024.0), 0.5);
+        assert_eq!(o.scale_for(512.0), 1.0);
+        assert_eq!(o.scale_for(400.0), 1.28);
+        assert_eq!(o.scale_for(100.0), 2.0);
+        let never = KeypointOptions { min_side: 0, ..o.clone() };
+        assert_eq!(never.scale_for(100.0), 1.0);
+        let between = KeypointOptions { max_side: 800, min_side: 400, ..o };
+        assert_eq!(between.scale_for(600.0), 1.0);
+    }
+
     #[test]
     fn window_levels_cover_the_region() {
         let region = [10.0, 20.0, 100.0, 50.0];
@@ -828,6 +913,8 @@ mod tests {
         assert!(e.contains("keypoints.ratio"), "{e}");
         let e = KeypointOptions { detect_side: 8, ..on.clone() }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.detect_side"), "{e}");
+        let e = KeypointOptions { max_upscale: 0.5, ..on.clone() }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.max_upscale"), "{e}");
         let e = KeypointOptions { window_scales: vec![0.5, 1.5], ..on.clone() }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.window_scales"), "{e}");
         let e = KeypointOptions { detect_keypoints: 0, ..on }.validate().unwrap_err().to_string();
