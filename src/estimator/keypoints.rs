@@ -796,39 +796,50 @@ mod tests {
         assert!(localize(&other, &k, &refs, &opts, 0).is_none());
     }
 
+    /// A real photo (ethiopian_head, 1000 px), or `None` where the shared
+    /// data is absent (never under CI).
+    #[cfg(not(target_arch = "wasm32"))]
+    fn real_photo() -> Option<RgbImage> {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/data/captures/ethiopian_head/images/DSC_0007.JPG");
+        if !path.is_file() {
+            assert!(std::env::var_os("CI").is_none(), "{} missing (CI is set: nothing may be skipped)", path.display());
+            return None;
+        }
+        Some(crate::data::load_rgb(&path).unwrap())
+    }
+
+    /// `a`'s ratio-test matches in `b`, those of the same feature (closer
+    /// than `within` px), and their median offset per axis.
+    #[cfg(not(target_arch = "wasm32"))]
+    fn matched_offsets(a: &Keypoints, b: &Keypoints, ratio: f64, within: f64) -> (usize, usize, f64, f64) {
+        let matches = ratio_matches(a, 0..a.len(), b, ratio);
+        let close: Vec<DVec2> =
+            matches.iter().map(|&(i, j)| a.points[i] - b.points[j]).filter(|v| v.length() < within).collect();
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        let (mx, my) = (median(close.iter().map(|v| v.x).collect()), median(close.iter().map(|v| v.y).collect()));
+        (matches.len(), close.len(), mx, my)
+    }
+
     /// Downscaled extraction maps keypoints back to full-image pixel centres:
     /// on a real photo (1000 px) extracted at full size and at half and
     /// quarter size, the matched keypoints' positions agree without a bias.
     #[test]
     #[cfg(not(target_arch = "wasm32"))]
     fn downscaled_keypoints_land_on_the_full_size_ones() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/data/captures/ethiopian_head/images/DSC_0007.JPG");
-        if !path.is_file() {
-            assert!(std::env::var_os("CI").is_none(), "{} missing (CI is set: nothing may be skipped)", path.display());
-            return;
-        }
-        let image = crate::data::load_rgb(&path).unwrap();
+        let Some(image) = real_photo() else { return };
         let region = [0.0, 0.0, image.width() as f64, image.height() as f64];
         let opts = |max_side| KeypointOptions { max_side, ..KeypointOptions::default() };
         let full = extract(&image, region, &opts(1000));
         for side in [500, 250] {
             let small = extract(&image, region, &opts(side));
-            let matches = ratio_matches(&small, 0..small.len(), &full, 0.6);
-            // Only matches of the same feature (within 3 px), then the median offset per axis.
-            let close: Vec<DVec2> =
-                matches.iter().map(|&(i, j)| small.points[i] - full.points[j]).filter(|v| v.length() < 3.0).collect();
-            let median = |mut v: Vec<f64>| {
-                v.sort_by(f64::total_cmp);
-                v[v.len() / 2]
-            };
-            let (mx, my) = (median(close.iter().map(|v| v.x).collect()), median(close.iter().map(|v| v.y).collect()));
-            eprintln!(
-                "{side} px: {} of {} matches within 3 px; median offset ({mx:.3}, {my:.3}) px",
-                close.len(),
-                matches.len()
-            );
-            assert!(close.len() >= 50, "{side} px: {} close matches", close.len());
+            // Only matches of the same feature (within 3 px).
+            let (matches, close, mx, my) = matched_offsets(&small, &full, 0.6, 3.0);
+            eprintln!("{side} px: {close} of {matches} matches within 3 px; median offset ({mx:.3}, {my:.3}) px");
+            assert!(close >= 50, "{side} px: {close} close matches");
             assert!(mx.abs() < 0.2 && my.abs() < 0.2, "{side} px: median offset ({mx}, {my}) px");
         }
     }
@@ -841,13 +852,7 @@ mod tests {
     #[test]
     #[cfg(not(target_arch = "wasm32"))]
     fn upscaled_keypoints_land_on_the_plain_ones() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/data/captures/ethiopian_head/images/DSC_0007.JPG");
-        if !path.is_file() {
-            assert!(std::env::var_os("CI").is_none(), "{} missing (CI is set: nothing may be skipped)", path.display());
-            return;
-        }
-        let image = crate::data::load_rgb(&path).unwrap();
+        let Some(image) = real_photo() else { return };
         let f = image.width().max(image.height()) as f64 / 200.0;
         let (w, h) = ((image.width() as f64 / f).round() as u32, (image.height() as f64 / f).round() as u32);
         let small = image::imageops::resize(&image, w, h, image::imageops::FilterType::Triangle);
@@ -856,22 +861,13 @@ mod tests {
         let opts = KeypointOptions::default();
         assert_eq!(opts.scale_for(w.max(h) as f64), 2.0);
         let up = extract(&small, region, &opts);
-        let matches = ratio_matches(&up, 0..up.len(), &plain, 0.6);
-        let close: Vec<DVec2> =
-            matches.iter().map(|&(i, j)| up.points[i] - plain.points[j]).filter(|v| v.length() < 1.5).collect();
-        let median = |mut v: Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
-        let (mx, my) = (median(close.iter().map(|v| v.x).collect()), median(close.iter().map(|v| v.y).collect()));
+        let (matches, close, mx, my) = matched_offsets(&up, &plain, 0.6, 1.5);
         eprintln!(
-            "{} keypoints upscaled, {} plain; {} of {} matches within 1.5 px, median offset ({mx:.3}, {my:.3}) px",
+            "{} keypoints upscaled, {} plain; {close} of {matches} matches within 1.5 px, median offset ({mx:.3}, {my:.3}) px",
             up.len(),
             plain.len(),
-            close.len(),
-            matches.len()
         );
-        assert!(close.len() >= 50, "{} close matches", close.len());
+        assert!(close >= 50, "{close} close matches");
         assert!(mx.abs() < 0.1 && my.abs() < 0.1, "median offset ({mx}, {my}) px");
         assert!(up.len() > plain.len(), "{} keypoints upscaled, {} plain", up.len(), plain.len());
     }
