@@ -6,8 +6,9 @@
 //! SIFT) are extracted inside each reference view's box. Per query: the
 //! keypoints inside its crop are matched (nearest neighbour, Lowe's ratio
 //! test) against every reference view; the `retrieve` views with the most
-//! matches are matched with each other, those matches kept where they meet
-//! the epipolar line of the two known poses and triangulated; the query's
+//! matches are matched with each other and with their `neighbours` nearest
+//! views by rotation, those matches kept where they meet the epipolar line
+//! of the two known poses and triangulated; the query's
 //! matches to triangulated keypoints give 2D-3D pairs for the project's PnP
 //! RANSAC (SQPnP). A pose with at least `min_inliers` inliers replaces the
 //! network's. The network's pose is not needed (the views are retrieved by
@@ -122,6 +123,14 @@ pub struct KeypointOptions {
     /// Reference views (most matches first) triangulated against each other
     /// and matched in full. Default 4.
     pub retrieve: usize,
+    /// Each retrieved view is also triangulated against this many other
+    /// views, those whose rotations are closest to its own: where the views
+    /// are far apart (a sparse capture, a specular object), the retrieved
+    /// views share few keypoints with each other, and a view's nearest
+    /// neighbours give its keypoints their object points. The pairs are
+    /// cached like the retrieved ones. 0: the retrieved views only.
+    /// Default 4.
+    pub neighbours: usize,
     /// Lowe's ratio test: nearest / second-nearest descriptor distance below
     /// this. Default 0.8.
     pub ratio: f64,
@@ -162,6 +171,7 @@ impl Default for KeypointOptions {
             max_keypoints: 2000,
             retrieval_keypoints: 300,
             retrieve: 4,
+            neighbours: 4,
             ratio: 0.8,
             epipolar_px: 2.0,
             threshold_px: 3.0,
@@ -608,6 +618,23 @@ fn localize_with(
             }
         }
     }
+    // Then against each one's nearest views by rotation, outside the top
+    // (closest first: the largest trace of the relative rotation).
+    if opts.neighbours > 0 {
+        for (a, &va) in top.iter().enumerate() {
+            let closeness = |v: usize| {
+                let m = refs[va].pose.r * refs[v].pose.r.transpose();
+                m.x_axis.x + m.y_axis.y + m.z_axis.z
+            };
+            let mut near: Vec<usize> = (0..refs.len()).filter(|v| !top.contains(v)).collect();
+            near.sort_by(|&x, &y| closeness(y).total_cmp(&closeness(x)).then(x.cmp(&y)));
+            for &v in near.iter().take(opts.neighbours) {
+                for &(i, _, x) in cache.get(refs, va, v, opts).iter() {
+                    object_points[a][i].get_or_insert(x);
+                }
+            }
+        }
+    }
     // The query's matches to them: the retrieval's rows, then the rest.
     let (mut object, mut image) = (Vec::new(), Vec::new());
     for (a, (first, v)) in score.into_iter().enumerate() {
@@ -750,7 +777,8 @@ mod tests {
             .collect();
         let truth = pose_at(0.37);
         let q = view(truth, 0.3, &mut rng);
-        let opts = KeypointOptions { enabled: KeypointSwitch::On, ..KeypointOptions::default() };
+        // The retrieved views' pairs only (`neighbours` has its own test).
+        let opts = KeypointOptions { enabled: KeypointSwitch::On, neighbours: 0, ..KeypointOptions::default() };
         let got = localize(&q, &k, &refs, &opts, 0).expect("a pose");
         let rot = (got.pose.r.transpose() * truth.r).to_cols_array();
         let angle = ((rot[0] + rot[4] + rot[8] - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
@@ -794,6 +822,60 @@ mod tests {
             (0..q.len()).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
         let other = Keypoints::new(q.points.clone(), &random);
         assert!(localize(&other, &k, &refs, &opts, 0).is_none());
+    }
+
+    /// Two retrieved views that share no keypoint (each sees its own half of
+    /// the object) give no object points; each one's nearest view by
+    /// rotation (`neighbours`), which sees part of the same half and is not
+    /// retrieved (fewer matches), gives them, and the pose is found.
+    #[test]
+    fn nearest_views_give_object_points_where_the_retrieved_views_share_none() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let pts: Vec<DVec3> = (0..300)
+            .map(|_| {
+                DVec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05))
+            })
+            .collect();
+        let desc: Vec<[u8; 128]> =
+            (0..pts.len()).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
+        let k = Intrinsics::new(500.0, 500.0, 256.0, 256.0);
+        let pose_at =
+            |yaw: f64| Pose::new(DMat3::from_rotation_y(yaw) * DMat3::from_rotation_x(0.3), DVec3::new(0.0, 0.0, 0.4));
+        let view = |pose: Pose, seen: Range<usize>| {
+            let points =
+                pts[seen.clone()].iter().map(|p| k.project(pose.apply(*p)).map(DVec2::from).unwrap()).collect();
+            Keypoints::new(points, &desc[seen])
+        };
+        // (yaw, keypoints seen): A, B are retrieved (150 matches each); A'
+        // and B' (100 each) are 0.1 rad from A and B and 0.2-0.4 from the other.
+        let refs: Vec<KeypointView> = [(0.2, 0..150), (0.5, 150..300), (0.3, 0..100), (0.6, 150..250)]
+            .into_iter()
+            .enumerate()
+            .map(|(i, (yaw, seen))| {
+                let pose = pose_at(yaw);
+                KeypointView { source_index: i, keyframe: false, k, pose, keypoints: Arc::new(view(pose, seen)) }
+            })
+            .collect();
+        let truth = pose_at(0.37);
+        let q = view(truth, 0..300);
+        let opts = |neighbours| KeypointOptions {
+            enabled: KeypointSwitch::On,
+            retrieve: 2,
+            neighbours,
+            ..KeypointOptions::default()
+        };
+        assert_eq!(localize(&q, &k, &refs, &opts(0), 0), None);
+        let cache = PairCache::default();
+        let got = localize_cached(&q, &k, &refs, &cache, &opts(1), 0).expect("a pose");
+        let rot = (got.pose.r.transpose() * truth.r).to_cols_array();
+        let angle = ((rot[0] + rot[4] + rot[8] - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+        let dt = (got.pose.t - truth.t).length();
+        assert!(angle < 0.2 && dt < 1e-3, "rotation {angle} deg, translation {dt} m");
+        // The object points of A's first 100 and B's first 100 keypoints.
+        assert!(got.views == [0, 1] && got.pairs == 200 && got.inliers >= 190, "{got:?}");
+        // A-B, A-A', B-B': the nearest views by rotation, not the other half's.
+        assert_eq!(cache.len(), 3);
     }
 
     /// A real photo (ethiopian_head, 1000 px), or `None` where the shared
