@@ -736,23 +736,32 @@ pub fn localize_levels(
 mod tests {
     use super::*;
 
+    /// 300 random object points in a 10 cm cube with unique random
+    /// descriptors, and the generator for what follows.
+    fn random_object(seed: u64) -> (rand_chacha::ChaCha8Rng, Vec<DVec3>, Vec<[u8; 128]>) {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let coord = |rng: &mut rand_chacha::ChaCha8Rng| rng.random_range(-0.05..0.05);
+        let pts: Vec<DVec3> = (0..300).map(|_| DVec3::new(coord(&mut rng), coord(&mut rng), coord(&mut rng))).collect();
+        let desc = (0..pts.len()).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
+        (rng, pts, desc)
+    }
+
+    const TEST_K: Intrinsics = Intrinsics { fx: 500.0, fy: 500.0, cx: 256.0, cy: 256.0 };
+
+    /// A camera 40 cm from the object, turned by `yaw` about its y axis.
+    fn test_pose(yaw: f64) -> Pose {
+        Pose::new(DMat3::from_rotation_y(yaw) * DMat3::from_rotation_x(0.3), DVec3::new(0.0, 0.0, 0.4))
+    }
+
     /// Views of random object points with unique random descriptors: the
     /// pipeline (retrieval, epipolar filter, triangulation, PnP) recovers the
     /// query pose exactly; a query seen from elsewhere is not matched.
     #[test]
     fn localizes_a_query_from_posed_views_with_shared_keypoints() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let pts: Vec<DVec3> = (0..300)
-            .map(|_| {
-                DVec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05))
-            })
-            .collect();
-        let desc: Vec<[u8; 128]> =
-            (0..pts.len()).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
-        let k = Intrinsics::new(500.0, 500.0, 256.0, 256.0);
-        let pose_at =
-            |yaw: f64| Pose::new(DMat3::from_rotation_y(yaw) * DMat3::from_rotation_x(0.3), DVec3::new(0.0, 0.0, 0.4));
+        use rand::Rng;
+        let (mut rng, pts, desc) = random_object(3);
+        let (k, pose_at) = (TEST_K, test_pose);
         let view = |pose: Pose, noise: f64, rng: &mut rand_chacha::ChaCha8Rng| {
             let points = pts
                 .iter()
@@ -830,18 +839,8 @@ mod tests {
     /// retrieved (fewer matches), gives them, and the pose is found.
     #[test]
     fn nearest_views_give_object_points_where_the_retrieved_views_share_none() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let pts: Vec<DVec3> = (0..300)
-            .map(|_| {
-                DVec3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05))
-            })
-            .collect();
-        let desc: Vec<[u8; 128]> =
-            (0..pts.len()).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
-        let k = Intrinsics::new(500.0, 500.0, 256.0, 256.0);
-        let pose_at =
-            |yaw: f64| Pose::new(DMat3::from_rotation_y(yaw) * DMat3::from_rotation_x(0.3), DVec3::new(0.0, 0.0, 0.4));
+        let (_, pts, desc) = random_object(5);
+        let (k, pose_at) = (TEST_K, test_pose);
         let view = |pose: Pose, seen: Range<usize>| {
             let points =
                 pts[seen.clone()].iter().map(|p| k.project(pose.apply(*p)).map(DVec2::from).unwrap()).collect();
