@@ -31,7 +31,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use super::error::{input_error, Result};
-use crate::geometry::{solve_pnp_ransac, Intrinsics, Pose, RansacOptions};
+use crate::geometry::{rotation_error, solve_pnp_ransac, Intrinsics, Pose, RansacOptions};
 
 /// Whether keypoint localization runs: JSON `true`, `false` or `"auto"`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -618,16 +618,12 @@ fn localize_with(
             }
         }
     }
-    // Then against each one's nearest views by rotation, outside the top
-    // (closest first: the largest trace of the relative rotation).
+    // Then against each one's nearest views by rotation, outside the top.
     if opts.neighbours > 0 {
         for (a, &va) in top.iter().enumerate() {
-            let closeness = |v: usize| {
-                let m = refs[va].pose.r * refs[v].pose.r.transpose();
-                m.x_axis.x + m.y_axis.y + m.z_axis.z
-            };
+            let angle = |v: usize| rotation_error(&refs[v].pose, &refs[va].pose);
             let mut near: Vec<usize> = (0..refs.len()).filter(|v| !top.contains(v)).collect();
-            near.sort_by(|&x, &y| closeness(y).total_cmp(&closeness(x)).then(x.cmp(&y)));
+            near.sort_by(|&x, &y| angle(x).total_cmp(&angle(y)).then(x.cmp(&y)));
             for &v in near.iter().take(opts.neighbours) {
                 for &(i, _, x) in cache.get(refs, va, v, opts).iter() {
                     object_points[a][i].get_or_insert(x);
@@ -735,6 +731,7 @@ pub fn localize_levels(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::{rotation_error_deg, translation_error};
 
     /// 300 random object points in a 10 cm cube with unique random
     /// descriptors, and the generator for what follows.
@@ -789,9 +786,7 @@ mod tests {
         // The retrieved views' pairs only (`neighbours` has its own test).
         let opts = KeypointOptions { enabled: KeypointSwitch::On, neighbours: 0, ..KeypointOptions::default() };
         let got = localize(&q, &k, &refs, &opts, 0).expect("a pose");
-        let rot = (got.pose.r.transpose() * truth.r).to_cols_array();
-        let angle = ((rot[0] + rot[4] + rot[8] - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
-        let dt = (got.pose.t - truth.t).length();
+        let (angle, dt) = (rotation_error_deg(&truth, &got.pose), translation_error(&truth, &got.pose));
         assert!(angle < 0.2 && dt < 1e-3, "rotation {angle} deg, translation {dt} m");
         assert!(got.inliers >= 250 && got.views.len() == 4, "{got:?}");
         // The pairs' points from a cache: the same pose, 6 pairs computed once.
@@ -867,9 +862,7 @@ mod tests {
         assert_eq!(localize(&q, &k, &refs, &opts(0), 0), None);
         let cache = PairCache::default();
         let got = localize_cached(&q, &k, &refs, &cache, &opts(1), 0).expect("a pose");
-        let rot = (got.pose.r.transpose() * truth.r).to_cols_array();
-        let angle = ((rot[0] + rot[4] + rot[8] - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
-        let dt = (got.pose.t - truth.t).length();
+        let (angle, dt) = (rotation_error_deg(&truth, &got.pose), translation_error(&truth, &got.pose));
         assert!(angle < 0.2 && dt < 1e-3, "rotation {angle} deg, translation {dt} m");
         // The object points of A's first 100 and B's first 100 keypoints.
         assert!(got.views == [0, 1] && got.pairs == 200 && got.inliers >= 190, "{got:?}");
