@@ -193,6 +193,8 @@ fn run(a: &Args) -> AnyResult<()> {
                 if let Some(kp) = &p.keypoints {
                     line["keypoint_inliers"] = json!(kp.inliers);
                     line["keypoint_keyframes"] = json!(kp.keyframes);
+                    line["keypoint_view_angle_deg"] = json!(kp.view_angle_deg);
+                    line["keypoint_orientation_error_deg"] = json!(kp.orientation_error_deg);
                 }
             }
             Err(why) => {

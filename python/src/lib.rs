@@ -154,6 +154,8 @@ fn estimate_dict<'py>(py: Python<'py>, e: &Estimate, maps: bool) -> PyResult<Bou
             d.set_item("mean_confidence", p.mean_confidence)?;
             if let Some(kp) = &p.keypoints {
                 d.set_item("keypoint_inliers", kp.inliers)?;
+                d.set_item("keypoint_view_angle_deg", kp.view_angle_deg)?;
+                d.set_item("keypoint_orientation_error_deg", kp.orientation_error_deg)?;
             }
         }
         Err(why) => {

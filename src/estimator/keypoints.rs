@@ -141,6 +141,22 @@ pub struct KeypointOptions {
     pub threshold_px: f64,
     /// A pose with fewer inliers keeps the network's. Default 15.
     pub min_inliers: usize,
+    /// A pose whose inliers' median view angle
+    /// ([`KeypointPose::view_angle_deg`]) exceeds this (degrees) is
+    /// rejected: SIFT does not match a surface point across much more than
+    /// 45 deg of viewpoint change, so such a pose puts the query where its
+    /// matches could not have come from (a flipped or chance pose). On the
+    /// validation captures right poses reach 45 deg and wrong ones 37-169
+    /// (demo/MODEL.md). 180: never. Default 60.
+    pub max_view_angle: f64,
+    /// A pose whose inliers' median orientation error
+    /// ([`KeypointPose::orientation_error_deg`]) exceeds this (degrees) is
+    /// rejected: a matched feature turns in the image as the pose turns it,
+    /// so a pose rolled far from what the keypoints' orientations show
+    /// (matches of repeated texture fitted by a turned pose) is not the
+    /// object's. On the validation captures right poses reach 9 deg and
+    /// wrong ones 14-163 (demo/MODEL.md). 180: never. Default 30.
+    pub max_orientation_error: f64,
     /// Detection ([`Estimator::detect`](super::Estimator::detect)) first
     /// localizes the whole image; with a pose, its projected proxy box is the
     /// detection and the network's candidate grid is not run. Default true.
@@ -176,6 +192,8 @@ impl Default for KeypointOptions {
             epipolar_px: 2.0,
             threshold_px: 3.0,
             min_inliers: 15,
+            max_view_angle: 60.0,
+            max_orientation_error: 30.0,
             detect: true,
             detect_side: 1024,
             detect_keypoints: 4000,
@@ -252,6 +270,13 @@ impl KeypointOptions {
         if let Some(&s) = self.window_scales.iter().find(|&&s| !(s > 0.0 && s <= 1.0)) {
             return bad("window_scales", format!("each must be in (0, 1], got {s}"));
         }
+        for (name, v) in
+            [("max_view_angle", self.max_view_angle), ("max_orientation_error", self.max_orientation_error)]
+        {
+            if !(v > 0.0 && v <= 180.0) {
+                return bad(name, format!("must be in (0, 180] degrees, got {v}"));
+            }
+        }
         if self.min_inliers < 4 {
             return bad("min_inliers", format!("PnP needs at least 4, got {}", self.min_inliers));
         }
@@ -264,6 +289,9 @@ impl KeypointOptions {
 pub struct Keypoints {
     /// Full-image pixel coordinates (pixel centres at integers, as `K`).
     pub points: Vec<DVec2>,
+    /// Each keypoint's orientation, radians in image coordinates (from +x
+    /// towards +y, which points down): SIFT's dominant gradient direction.
+    pub angles: Vec<f64>,
     /// Descriptors as columns (`128 x n`), for the GEMM of [`ratio_matches`].
     descriptors: DMatrix<f32>,
     /// Squared norm of each descriptor.
@@ -281,7 +309,15 @@ impl Keypoints {
         let data: Vec<f32> = descriptors.iter().flatten().map(|&v| v as f32).collect();
         let descriptors = DMatrix::from_column_slice(128, points.len(), &data);
         let norms = descriptors.column_iter().map(|c| c.norm_squared()).collect();
-        Keypoints { points, descriptors, norms }
+        let angles = vec![0.0; points.len()];
+        Keypoints { points, angles, descriptors, norms }
+    }
+
+    /// The same keypoints with these orientations (see `angles`).
+    fn with_angles(mut self, angles: Vec<f64>) -> Self {
+        assert_eq!(angles.len(), self.points.len());
+        self.angles = angles;
+        self
     }
 
     pub fn len(&self) -> usize {
@@ -293,6 +329,7 @@ impl Keypoints {
         let keep = self.indices_inside(region);
         Keypoints {
             points: keep.iter().map(|&i| self.points[i]).collect(),
+            angles: keep.iter().map(|&i| self.angles[i]).collect(),
             descriptors: DMatrix::from_fn(128, keep.len(), |r, c| self.descriptors[(r, keep[c])]),
             norms: keep.iter().map(|&i| self.norms[i]).collect(),
         }
@@ -349,6 +386,7 @@ pub fn extract(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Ke
     let mut order: Vec<usize> = (0..r.keypoints.len()).collect();
     order.sort_by(|&a, &b| r.keypoints[b].response.total_cmp(&r.keypoints[a].response));
     let (mut points, mut descriptors) = (Vec::with_capacity(order.len()), Vec::with_capacity(order.len()));
+    let mut angles = Vec::with_capacity(order.len());
     for i in order {
         let kp = &r.keypoints[i];
         // The crate's coordinates are off the pixel centres by an amount that
@@ -362,8 +400,11 @@ pub fn extract(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Ke
         }
         points.push(p);
         descriptors.push(d);
+        // The crate reports degrees from +x towards +y (checked by the test
+        // `keypoint_orientations_turn_with_the_image`).
+        angles.push((kp.angle as f64).to_radians());
     }
-    Keypoints::new(points, &descriptors)
+    Keypoints::new(points, &descriptors).with_angles(angles)
 }
 
 /// Where `sift-features` 0.1 puts a keypoint of size `size` relative to the
@@ -487,6 +528,14 @@ pub struct KeypointPose {
     pub views: Vec<usize>,
     /// The retrieved keyframes of a tracker (frame indices).
     pub keyframes: Vec<usize>,
+    /// Median over the inliers of the angle (degrees) at the object point
+    /// between the query camera and the view its keypoint matched: how far
+    /// the pose puts the query from the views that gave its matches.
+    pub view_angle_deg: f64,
+    /// Median over the inliers of how far (degrees) the query keypoint's
+    /// SIFT orientation turns from its matched keypoint's beyond the turn
+    /// the pose predicts there: a pose rolled against what the image shows.
+    pub orientation_error_deg: f64,
 }
 
 /// The object points triangulated from ordered pairs of reference views,
@@ -577,14 +626,17 @@ pub fn localize_cached(
     seed: u64,
 ) -> Option<KeypointPose> {
     let matches = |v: usize, rows: Range<usize>| ratio_matches(q, rows, &refs[v].keypoints, opts.ratio);
-    localize_with(&q.points, matches, k, refs, cache, opts, seed)
+    localize_with(&q.points, &q.angles, matches, k, refs, cache, opts, seed)
 }
 
-/// The steps of [`localize`] for query keypoints at `points` (strongest
-/// first), `matches(view, rows)` giving the ratio-test matches `(i, j)` of
-/// the keypoints `rows` in reference view `view`.
+/// The steps of [`localize`] for query keypoints at `points` with
+/// orientations `angles` (strongest first), `matches(view, rows)` giving the
+/// ratio-test matches `(i, j)` of the keypoints `rows` in reference view
+/// `view`.
+#[allow(clippy::too_many_arguments)]
 fn localize_with(
     points: &[DVec2],
+    angles: &[f64],
     matches: impl Fn(usize, Range<usize>) -> Vec<(usize, usize)> + Sync,
     k: &Intrinsics,
     refs: &[KeypointView],
@@ -632,12 +684,13 @@ fn localize_with(
         }
     }
     // The query's matches to them: the retrieval's rows, then the rest.
-    let (mut object, mut image) = (Vec::new(), Vec::new());
+    let (mut object, mut image, mut source) = (Vec::new(), Vec::new(), Vec::new());
     for (a, (first, v)) in score.into_iter().enumerate() {
         for (i, j) in first.into_iter().chain(matches(v, n..len)) {
             if let Some(x) = object_points[a][j] {
                 object.push(x);
                 image.push(points[i]);
+                source.push(Match { view: v, turn: angles[i] - refs[v].keypoints.angles[j] });
             }
         }
     }
@@ -646,13 +699,103 @@ fn localize_with(
     }
     let ransac = RansacOptions { threshold_px: opts.threshold_px, seed, ..RansacOptions::default() };
     let fit = solve_pnp_ransac(&object, &image, k, None, &ransac).ok()?;
-    (fit.inliers.len() >= opts.min_inliers).then(|| KeypointPose {
+    if fit.inliers.len() < opts.min_inliers {
+        return None;
+    }
+    let view_angle_deg = median_view_angle(&fit.pose, &fit.inliers, &object, &source, refs);
+    let orientation_error_deg = median_orientation_error(&fit.pose, k, &fit.inliers, &object, &source, refs);
+    let agrees = view_angle_deg <= opts.max_view_angle && orientation_error_deg <= opts.max_orientation_error;
+    agrees.then(|| KeypointPose {
+        view_angle_deg,
+        orientation_error_deg,
         pose: fit.pose,
         inliers: fit.inliers.len(),
         pairs: object.len(),
         views: top.iter().filter(|&&i| !refs[i].keyframe).map(|&i| refs[i].source_index).collect(),
         keyframes: top.iter().filter(|&&i| refs[i].keyframe).map(|&i| refs[i].source_index).collect(),
     })
+}
+
+/// `a` wrapped to (-pi, pi].
+fn wrap_angle(a: f64) -> f64 {
+    let t = a.rem_euclid(std::f64::consts::TAU);
+    if t > std::f64::consts::PI {
+        t - std::f64::consts::TAU
+    } else {
+        t
+    }
+}
+
+/// The camera centre of `pose` in object coordinates.
+fn camera_centre(pose: &Pose) -> DVec3 {
+    -(pose.r.transpose() * pose.t)
+}
+
+/// Where a 2D-3D pair came from: the reference view whose keypoint gave
+/// the object point, and the query keypoint's orientation minus that one's.
+struct Match {
+    view: usize,
+    turn: f64,
+}
+
+/// The upper median of `v` (0 when empty).
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(0.0)
+}
+
+/// [`KeypointPose::view_angle_deg`]: the median over `inliers` of the angle
+/// at `object[i]` between the query camera (`pose`) and the matched view's.
+fn median_view_angle(pose: &Pose, inliers: &[usize], object: &[DVec3], source: &[Match], refs: &[KeypointView]) -> f64 {
+    let q = camera_centre(pose);
+    median(
+        inliers
+            .iter()
+            .map(|&i| {
+                let x = object[i];
+                (q - x).angle_between(camera_centre(&refs[source[i].view].pose) - x).to_degrees()
+            })
+            .collect(),
+    )
+}
+
+/// How far (radians, image coordinates) the image of a short segment at
+/// object point `x`, lying across the ray of view `from` along its image's
+/// +x, turns from that view (`None` behind either camera).
+fn predicted_turn(x: DVec3, from: &KeypointView, pose: &Pose, k: &Intrinsics) -> Option<f64> {
+    let xc = from.pose.apply(x);
+    let ray = xc.normalize();
+    let across = (DVec3::X - ray * ray.x).normalize() * 0.01 * xc.length();
+    let y = from.pose.r.transpose() * (xc + across - from.pose.t);
+    let direction = |k: &Intrinsics, p: &Pose| -> Option<f64> {
+        let (a, b) = (k.project(p.apply(x))?, k.project(p.apply(y))?);
+        Some((b.1 - a.1).atan2(b.0 - a.0))
+    };
+    Some(direction(k, pose)? - direction(&from.k, &from.pose)?)
+}
+
+/// [`KeypointPose::orientation_error_deg`]: the median over `inliers` of how
+/// far the query keypoint's orientation turns from its matched keypoint's
+/// beyond what `pose` predicts.
+fn median_orientation_error(
+    pose: &Pose,
+    k: &Intrinsics,
+    inliers: &[usize],
+    object: &[DVec3],
+    source: &[Match],
+    refs: &[KeypointView],
+) -> f64 {
+    median(
+        inliers
+            .iter()
+            .map(|&i| {
+                let m = &source[i];
+                predicted_turn(object[i], &refs[m.view], pose, k)
+                    .map_or(std::f64::consts::PI, |t| wrap_angle(m.turn - t).abs())
+                    .to_degrees()
+            })
+            .collect(),
+    )
 }
 
 /// The regions [`localize_levels`] tries for `region` (x, y, w, h): the
@@ -713,11 +856,12 @@ pub fn localize_levels(
                 Some(t) => {
                     let idx = q.indices_inside(r);
                     let points: Vec<DVec2> = idx.iter().map(|&i| q.points[i]).collect();
+                    let angles: Vec<f64> = idx.iter().map(|&i| q.angles[i]).collect();
                     let matches = |v: usize, rows: Range<usize>| -> Vec<(usize, usize)> {
                         let end = rows.end.min(idx.len());
                         (rows.start.min(end)..end).filter_map(|i| t[v][idx[i]].map(|j| (i, j))).collect()
                     };
-                    localize_with(&points, matches, k, refs, cache, opts, seed)
+                    localize_with(&points, &angles, matches, k, refs, cache, opts, seed)
                 }
             })
             .max_by(|a, b| a.inliers.cmp(&b.inliers).then(b.pairs.cmp(&a.pairs)));
@@ -870,6 +1014,77 @@ mod tests {
         assert_eq!(cache.len(), 3);
     }
 
+    /// The object points seen by views at yaw 0-0.45 rad, with the query's
+    /// keypoints where a camera behind the object (yaw pi + 0.2) would see
+    /// them: PnP fits that pose exactly, but it puts the query about 160 deg
+    /// from the views its matches came from, which no SIFT match survives;
+    /// `max_view_angle` rejects it, 180 keeps it. The same query seen from
+    /// yaw 0.37 is kept, with its median view angle under 20 deg.
+    #[test]
+    fn a_pose_facing_away_from_its_matched_views_is_rejected() {
+        let (_, pts, desc) = random_object(7);
+        let (k, pose_at) = (TEST_K, test_pose);
+        let view = |pose: Pose| {
+            Keypoints::new(pts.iter().map(|p| k.project(pose.apply(*p)).map(DVec2::from).unwrap()).collect(), &desc)
+        };
+        let refs: Vec<KeypointView> = (0..4)
+            .map(|i| {
+                let pose = pose_at(0.15 * i as f64);
+                KeypointView { source_index: i, keyframe: false, k, pose, keypoints: Arc::new(view(pose)) }
+            })
+            .collect();
+        // (The orientation check is left out: it would reject this pose too.)
+        let opts = |max_view_angle| KeypointOptions {
+            enabled: KeypointSwitch::On,
+            max_view_angle,
+            max_orientation_error: 180.0,
+            ..KeypointOptions::default()
+        };
+        let front = pose_at(0.37);
+        let got = localize(&view(front), &k, &refs, &opts(60.0), 0).expect("a pose");
+        assert!(rotation_error_deg(&front, &got.pose) < 0.1 && got.view_angle_deg < 20.0, "{got:?}");
+        let behind = pose_at(std::f64::consts::PI + 0.2);
+        assert_eq!(localize(&view(behind), &k, &refs, &opts(60.0), 0), None);
+        let kept = localize(&view(behind), &k, &refs, &opts(180.0), 0).expect("a pose");
+        assert!(rotation_error_deg(&behind, &kept.pose) < 0.1, "{kept:?}");
+        assert!(kept.view_angle_deg > 140.0 && kept.inliers >= 290, "{kept:?}");
+    }
+
+    /// The views' keypoints all have orientation 0. A query camera rolled
+    /// 90 deg about its optical axis (at yaw 0.37) sees them turned by 90 deg
+    /// in the image: with its keypoints' orientations turned by that much
+    /// (as SIFT finds them) the rolled pose is kept; with the unturned
+    /// orientations of the views, the same points' pose is rejected: it
+    /// turns the features 90 deg against what the keypoints show.
+    #[test]
+    fn a_pose_rolled_against_the_keypoint_orientations_is_rejected() {
+        use std::f64::consts::FRAC_PI_2;
+        let (_, pts, desc) = random_object(9);
+        let (k, pose_at) = (TEST_K, test_pose);
+        let view = |pose: Pose| {
+            Keypoints::new(pts.iter().map(|p| k.project(pose.apply(*p)).map(DVec2::from).unwrap()).collect(), &desc)
+        };
+        let refs: Vec<KeypointView> = (0..4)
+            .map(|i| {
+                let pose = pose_at(0.15 * i as f64);
+                KeypointView { source_index: i, keyframe: false, k, pose, keypoints: Arc::new(view(pose)) }
+            })
+            .collect();
+        let front = pose_at(0.37);
+        let roll = DMat3::from_rotation_z(FRAC_PI_2);
+        let rolled = Pose::new(roll * front.r, roll * front.t);
+        let opts = KeypointOptions { enabled: KeypointSwitch::On, ..KeypointOptions::default() };
+        let turned = view(rolled).with_angles(vec![FRAC_PI_2; pts.len()]);
+        let got = localize(&turned, &k, &refs, &opts, 0).expect("a pose");
+        assert!(rotation_error_deg(&rolled, &got.pose) < 0.1, "{got:?}");
+        assert!(got.orientation_error_deg < 10.0 && got.view_angle_deg < 20.0, "{got:?}");
+        assert_eq!(localize(&view(rolled), &k, &refs, &opts, 0), None);
+        let off = KeypointOptions { max_orientation_error: 180.0, ..opts };
+        let kept = localize(&view(rolled), &k, &refs, &off, 0).expect("a pose");
+        assert!(rotation_error_deg(&rolled, &kept.pose) < 0.1, "{kept:?}");
+        assert!(kept.orientation_error_deg > 80.0 && kept.orientation_error_deg < 100.0, "{kept:?}");
+    }
+
     /// A real photo (ethiopian_head, 1000 px), or `None` where the shared
     /// data is absent (never under CI).
     #[cfg(not(target_arch = "wasm32"))]
@@ -916,6 +1131,40 @@ mod tests {
             assert!(close >= 50, "{side} px: {close} close matches");
             assert!(mx.abs() < 0.2 && my.abs() < 0.2, "{side} px: median offset ({mx}, {my}) px");
         }
+    }
+
+    /// Orientations are in image coordinates: a real photo turned 90 deg
+    /// clockwise (+90 deg from +x towards +y) gives its matched keypoints
+    /// orientations 90 deg larger.
+    #[test]
+    #[cfg(not(target_arch = "wasm32"))]
+    fn keypoint_orientations_turn_with_the_image() {
+        let Some(image) = real_photo() else { return };
+        let image = image::imageops::resize(
+            &image,
+            500,
+            500 * image.height() / image.width(),
+            image::imageops::FilterType::Triangle,
+        );
+        let turned = image::imageops::rotate90(&image);
+        let (w, h) = (image.width() as f64, image.height() as f64);
+        let opts = KeypointOptions::default();
+        let a = extract(&image, [0.0, 0.0, w, h], &opts);
+        let b = extract(&turned, [0.0, 0.0, h, w], &opts);
+        // rotate90 moves pixel (x, y) to (h - 1 - y, x).
+        let mut turns: Vec<f64> = ratio_matches(&a, 0..a.len(), &b, 0.6)
+            .into_iter()
+            .filter(|&(i, j)| {
+                let p = a.points[i];
+                (DVec2::new(h - 1.0 - p.y, p.x) - b.points[j]).length() < 2.0
+            })
+            .map(|(i, j)| wrap_angle(b.angles[j] - a.angles[i]).to_degrees())
+            .collect();
+        assert!(turns.len() >= 50, "{} matches of the same feature", turns.len());
+        turns.sort_by(f64::total_cmp);
+        let median = turns[turns.len() / 2];
+        eprintln!("{} matches: median turn {median:.2} deg", turns.len());
+        assert!((median - 90.0).abs() < 3.0, "median turn {median} deg");
     }
 
     /// `min_side`: a photo shrunk to 200 px (a small object), upscaled 2x
@@ -987,6 +1236,10 @@ mod tests {
         assert!(e.contains("keypoints.max_upscale"), "{e}");
         let e = KeypointOptions { window_scales: vec![0.5, 1.5], ..on.clone() }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.window_scales"), "{e}");
+        let e = KeypointOptions { max_view_angle: 0.0, ..on.clone() }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.max_view_angle"), "{e}");
+        let e = KeypointOptions { max_orientation_error: 200.0, ..on.clone() }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.max_orientation_error"), "{e}");
         let e = KeypointOptions { detect_keypoints: 0, ..on }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.detect_keypoints"), "{e}");
         // Off: nothing else is checked; auto (the default) checks them all.

@@ -131,6 +131,12 @@ pub struct QueryRecord {
     /// (`EstimatorOptions::keypoints`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keypoint_inliers: Option<usize>,
+    /// [`KeypointPose::view_angle_deg`](crate::estimator::KeypointPose::view_angle_deg) of that pose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keypoint_view_angle_deg: Option<f64>,
+    /// [`KeypointPose::orientation_error_deg`](crate::estimator::KeypointPose::orientation_error_deg) of that pose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keypoint_orientation_error_deg: Option<f64>,
     /// Re-cropping rounds behind the estimate (`Estimate::recrops`).
     #[serde(default)]
     pub recrops: usize,
@@ -195,6 +201,8 @@ impl QueryRecord {
             iterations: None,
             mean_confidence: None,
             keypoint_inliers: None,
+            keypoint_view_angle_deg: None,
+            keypoint_orientation_error_deg: None,
             recrops: 0,
             crop: None,
             detect_iou: None,
@@ -234,6 +242,8 @@ pub fn record(
             r.iterations = Some(p.iterations);
             r.mean_confidence = Some(p.mean_confidence);
             r.keypoint_inliers = p.keypoints.as_ref().map(|k| k.inliers);
+            r.keypoint_view_angle_deg = p.keypoints.as_ref().map(|k| k.view_angle_deg);
+            r.keypoint_orientation_error_deg = p.keypoints.as_ref().map(|k| k.orientation_error_deg);
         }
         Err(why) => {
             r.failure = Some(why.tag().to_string());
