@@ -145,17 +145,22 @@ pub struct KeypointOptions {
     /// ([`KeypointPose::view_angle_deg`]) exceeds this (degrees) is
     /// rejected: SIFT does not match a surface point across much more than
     /// 45 deg of viewpoint change, so such a pose puts the query where its
-    /// matches could not have come from (a flipped or chance pose). On the
-    /// validation captures right poses reach 45 deg and wrong ones 37-169
-    /// (demo/MODEL.md). 180: never. Default 60.
+    /// matches could not have come from (a chance pose). 180: never, the
+    /// default. On the validation captures right poses reach 45 deg and the
+    /// chance poses of a loosened setting (`min_inliers` 6, `ratio` 0.9)
+    /// 16-169; 60 with `max_orientation_error` 30 rejects 17 of those 19
+    /// and no right pose there, but at the default `min_inliers` and
+    /// `ratio` no chance pose appears to reject (demo/MODEL.md), so both
+    /// are for loosened settings.
     pub max_view_angle: f64,
     /// A pose whose inliers' median orientation error
     /// ([`KeypointPose::orientation_error_deg`]) exceeds this (degrees) is
     /// rejected: a matched feature turns in the image as the pose turns it,
     /// so a pose rolled far from what the keypoints' orientations show
     /// (matches of repeated texture fitted by a turned pose) is not the
-    /// object's. On the validation captures right poses reach 9 deg and
-    /// wrong ones 14-163 (demo/MODEL.md). 180: never. Default 30.
+    /// object's. On the validation captures right poses reach 9 deg and the
+    /// chance poses of a loosened setting 14-166. 180: never, the default
+    /// (see `max_view_angle`).
     pub max_orientation_error: f64,
     /// Detection ([`Estimator::detect`](super::Estimator::detect)) first
     /// localizes the whole image; with a pose, its projected proxy box is the
@@ -192,8 +197,8 @@ impl Default for KeypointOptions {
             epipolar_px: 2.0,
             threshold_px: 3.0,
             min_inliers: 15,
-            max_view_angle: 60.0,
-            max_orientation_error: 30.0,
+            max_view_angle: 180.0,
+            max_orientation_error: 180.0,
             detect: true,
             detect_side: 1024,
             detect_keypoints: 4000,
@@ -314,6 +319,7 @@ impl Keypoints {
     }
 
     /// The same keypoints with these orientations (see `angles`).
+    #[cfg_attr(target_arch = "wasm32", allow(dead_code))] // SIFT (extract) is native only
     fn with_angles(mut self, angles: Vec<f64>) -> Self {
         assert_eq!(angles.len(), self.points.len());
         self.angles = angles;
@@ -702,8 +708,9 @@ fn localize_with(
     if fit.inliers.len() < opts.min_inliers {
         return None;
     }
-    let view_angle_deg = median_view_angle(&fit.pose, &fit.inliers, &object, &source, refs);
-    let orientation_error_deg = median_orientation_error(&fit.pose, k, &fit.inliers, &object, &source, refs);
+    let points = check_points(&fit.inliers, &object, &source, refs);
+    let view_angle_deg = median_view_angle(&fit.pose, &fit.inliers, &points, &source, refs);
+    let orientation_error_deg = median_orientation_error(&fit.pose, k, &fit.inliers, &points, &source, refs);
     let agrees = view_angle_deg <= opts.max_view_angle && orientation_error_deg <= opts.max_orientation_error;
     agrees.then(|| KeypointPose {
         view_angle_deg,
@@ -744,17 +751,37 @@ fn median(mut v: Vec<f64>) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(0.0)
 }
 
-/// [`KeypointPose::view_angle_deg`]: the median over `inliers` of the angle
-/// at `object[i]` between the query camera (`pose`) and the matched view's.
-fn median_view_angle(pose: &Pose, inliers: &[usize], object: &[DVec3], source: &[Match], refs: &[KeypointView]) -> f64 {
+/// The inliers' points for the two checks: each one on the ray of its
+/// keypoint in the view it matched, at the depth there of the inliers'
+/// median object point. A point triangulated from a short baseline can lie
+/// far off along that ray, and the angles at it would be wrong; the ray
+/// itself is what the match fixes.
+fn check_points(inliers: &[usize], object: &[DVec3], source: &[Match], refs: &[KeypointView]) -> Vec<DVec3> {
+    let axis = |f: fn(&DVec3) -> f64| median(inliers.iter().map(|&i| f(&object[i])).collect());
+    let centre = DVec3::new(axis(|p| p.x), axis(|p| p.y), axis(|p| p.z));
+    inliers
+        .iter()
+        .map(|&i| {
+            let view = &refs[source[i].view].pose;
+            let (xc, depth) = (view.apply(object[i]), view.apply(centre).z);
+            if xc.z <= 0.0 || depth <= 0.0 {
+                return object[i];
+            }
+            view.r.transpose() * (xc * (depth / xc.z) - view.t)
+        })
+        .collect()
+}
+
+/// [`KeypointPose::view_angle_deg`]: the median over the inliers of the
+/// angle at each one's check point between the query camera (`pose`) and
+/// the matched view's.
+fn median_view_angle(pose: &Pose, inliers: &[usize], points: &[DVec3], source: &[Match], refs: &[KeypointView]) -> f64 {
     let q = camera_centre(pose);
     median(
         inliers
             .iter()
-            .map(|&i| {
-                let x = object[i];
-                (q - x).angle_between(camera_centre(&refs[source[i].view].pose) - x).to_degrees()
-            })
+            .zip(points)
+            .map(|(&i, &x)| (q - x).angle_between(camera_centre(&refs[source[i].view].pose) - x).to_degrees())
             .collect(),
     )
 }
@@ -774,23 +801,24 @@ fn predicted_turn(x: DVec3, from: &KeypointView, pose: &Pose, k: &Intrinsics) ->
     Some(direction(k, pose)? - direction(&from.k, &from.pose)?)
 }
 
-/// [`KeypointPose::orientation_error_deg`]: the median over `inliers` of how
-/// far the query keypoint's orientation turns from its matched keypoint's
-/// beyond what `pose` predicts.
+/// [`KeypointPose::orientation_error_deg`]: the median over the inliers of
+/// how far the query keypoint's orientation turns from its matched
+/// keypoint's beyond what `pose` predicts at its check point.
 fn median_orientation_error(
     pose: &Pose,
     k: &Intrinsics,
     inliers: &[usize],
-    object: &[DVec3],
+    points: &[DVec3],
     source: &[Match],
     refs: &[KeypointView],
 ) -> f64 {
     median(
         inliers
             .iter()
-            .map(|&i| {
+            .zip(points)
+            .map(|(&i, &x)| {
                 let m = &source[i];
-                predicted_turn(object[i], &refs[m.view], pose, k)
+                predicted_turn(x, &refs[m.view], pose, k)
                     .map_or(std::f64::consts::PI, |t| wrap_angle(m.turn - t).abs())
                     .to_degrees()
             })
@@ -1033,11 +1061,10 @@ mod tests {
                 KeypointView { source_index: i, keyframe: false, k, pose, keypoints: Arc::new(view(pose)) }
             })
             .collect();
-        // (The orientation check is left out: it would reject this pose too.)
+        // (The orientation check is off, the default: it would reject this pose too.)
         let opts = |max_view_angle| KeypointOptions {
             enabled: KeypointSwitch::On,
             max_view_angle,
-            max_orientation_error: 180.0,
             ..KeypointOptions::default()
         };
         let front = pose_at(0.37);
@@ -1073,7 +1100,8 @@ mod tests {
         let front = pose_at(0.37);
         let roll = DMat3::from_rotation_z(FRAC_PI_2);
         let rolled = Pose::new(roll * front.r, roll * front.t);
-        let opts = KeypointOptions { enabled: KeypointSwitch::On, ..KeypointOptions::default() };
+        let opts =
+            KeypointOptions { enabled: KeypointSwitch::On, max_orientation_error: 30.0, ..KeypointOptions::default() };
         let turned = view(rolled).with_angles(vec![FRAC_PI_2; pts.len()]);
         let got = localize(&turned, &k, &refs, &opts, 0).expect("a pose");
         assert!(rotation_error_deg(&rolled, &got.pose) < 0.1, "{got:?}");
