@@ -1042,6 +1042,22 @@ mod tests {
         assert_eq!(cache.len(), 3);
     }
 
+    /// Every one of `pts` seen by `pose` (`TEST_K`), orientations 0.
+    fn projected(pts: &[DVec3], desc: &[[u8; 128]], pose: Pose) -> Keypoints {
+        Keypoints::new(pts.iter().map(|p| TEST_K.project(pose.apply(*p)).map(DVec2::from).unwrap()).collect(), desc)
+    }
+
+    /// Four views of `pts` at yaw 0, 0.15, 0.3 and 0.45 rad.
+    fn yaw_views(pts: &[DVec3], desc: &[[u8; 128]]) -> Vec<KeypointView> {
+        (0..4)
+            .map(|i| {
+                let pose = test_pose(0.15 * i as f64);
+                let keypoints = Arc::new(projected(pts, desc, pose));
+                KeypointView { source_index: i, keyframe: false, k: TEST_K, pose, keypoints }
+            })
+            .collect()
+    }
+
     /// The object points seen by views at yaw 0-0.45 rad, with the query's
     /// keypoints where a camera behind the object (yaw pi + 0.2) would see
     /// them: PnP fits that pose exactly, but it puts the query about 160 deg
@@ -1052,15 +1068,8 @@ mod tests {
     fn a_pose_facing_away_from_its_matched_views_is_rejected() {
         let (_, pts, desc) = random_object(7);
         let (k, pose_at) = (TEST_K, test_pose);
-        let view = |pose: Pose| {
-            Keypoints::new(pts.iter().map(|p| k.project(pose.apply(*p)).map(DVec2::from).unwrap()).collect(), &desc)
-        };
-        let refs: Vec<KeypointView> = (0..4)
-            .map(|i| {
-                let pose = pose_at(0.15 * i as f64);
-                KeypointView { source_index: i, keyframe: false, k, pose, keypoints: Arc::new(view(pose)) }
-            })
-            .collect();
+        let view = |pose: Pose| projected(&pts, &desc, pose);
+        let refs = yaw_views(&pts, &desc);
         // (The orientation check is off, the default: it would reject this pose too.)
         let opts = |max_view_angle| KeypointOptions {
             enabled: KeypointSwitch::On,
@@ -1088,15 +1097,8 @@ mod tests {
         use std::f64::consts::FRAC_PI_2;
         let (_, pts, desc) = random_object(9);
         let (k, pose_at) = (TEST_K, test_pose);
-        let view = |pose: Pose| {
-            Keypoints::new(pts.iter().map(|p| k.project(pose.apply(*p)).map(DVec2::from).unwrap()).collect(), &desc)
-        };
-        let refs: Vec<KeypointView> = (0..4)
-            .map(|i| {
-                let pose = pose_at(0.15 * i as f64);
-                KeypointView { source_index: i, keyframe: false, k, pose, keypoints: Arc::new(view(pose)) }
-            })
-            .collect();
+        let view = |pose: Pose| projected(&pts, &desc, pose);
+        let refs = yaw_views(&pts, &desc);
         let front = pose_at(0.37);
         let roll = DMat3::from_rotation_z(FRAC_PI_2);
         let rolled = Pose::new(roll * front.r, roll * front.t);
