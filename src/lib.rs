@@ -13,6 +13,7 @@ pub mod estimator;
 pub mod geometry;
 pub mod gpu;
 pub mod model;
+mod stats;
 pub mod viz;
 
 /// `len` numbers uniform in `[lo, hi)` from a ChaCha8 stream seeded with

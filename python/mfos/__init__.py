@@ -96,11 +96,12 @@ class EstimateResult:
     #: with the option ``keypoints`` (on by default for photographs): the PnP inliers of keypoint
     #: localization when its pose replaced the network's; None: the network's pose
     keypoint_inliers: Optional[int] = None
-    #: and the median angle (degrees) at its inliers' object points between the query camera and
-    #: the reference views they matched (SPEC 6.6e step 5; over ``max_view_angle`` it is rejected)
+    #: and the median angle (degrees) at its inliers' points between the query camera and the
+    #: reference views they matched (SPEC 6.6e step 5; with ``max_view_angle`` set, a pose over
+    #: it is rejected; off by default)
     keypoint_view_angle_deg: Optional[float] = None
     #: and the median angle (degrees) by which its inliers' SIFT orientations turn from their
-    #: matches' beyond what the pose predicts (over ``max_orientation_error`` it is rejected)
+    #: matches' beyond what the pose predicts (likewise ``max_orientation_error``; off by default)
     keypoint_orientation_error_deg: Optional[float] = None
     #: with ``Estimator.track``: the box behind the frame's estimate, whether it was lost and
     #: whether it came from a detection in the whole frame; with ``Estimator.detect`` (or

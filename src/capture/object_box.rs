@@ -18,6 +18,7 @@ use rand::{Rng, SeedableRng};
 use super::CaptureError;
 use crate::data::capture::{Capture, CaptureCamera};
 use crate::geometry::Pose;
+use crate::stats::{median_point, upper_median};
 
 /// An oriented box in capture coordinates.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -346,7 +347,7 @@ pub struct PointsFit {
 pub fn from_points(capture: &Capture, points: &[DVec3]) -> Result<(ObjectBox, PointsFit), CaptureError> {
     let (c0, h0) = view_region(capture)?;
     let dist: Vec<f64> = capture.frames.iter().map(|f| (f.centre() - c0).length()).collect();
-    let scene = median(&dist);
+    let scene = upper_median(&dist);
     // Points most frames see (the object stays in view; background does not).
     let seen = |p: DVec3| {
         let n = capture
@@ -378,12 +379,8 @@ pub fn from_points(capture: &Capture, points: &[DVec3]) -> Result<(ObjectBox, Po
         )));
     }
     // Keep the cluster: points within 3 median distances of the median point.
-    let med = DVec3::new(
-        median(&obj.iter().map(|p| p.x).collect::<Vec<_>>()),
-        median(&obj.iter().map(|p| p.y).collect::<Vec<_>>()),
-        median(&obj.iter().map(|p| p.z).collect::<Vec<_>>()),
-    );
-    let md = median(&obj.iter().map(|p| (*p - med).length()).collect::<Vec<_>>());
+    let med = median_point(&obj);
+    let md = upper_median(&obj.iter().map(|p| (*p - med).length()).collect::<Vec<_>>());
     obj.retain(|p| (*p - med).length() <= 3.0 * md);
     let up = plane.map(|(p, _)| p.normal).unwrap_or_else(|| capture.mean_up());
     let mut b = tightest_box(&obj, up, 0.02, 0.0);
@@ -419,12 +416,6 @@ pub fn support_plane(points: &[DVec3], cameras: &[DVec3], look_at: DVec3, thresh
         rest.retain(|p| plane.distance(*p).abs() >= threshold);
     }
     None
-}
-
-fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    s.get(s.len() / 2).copied().unwrap_or(0.0)
 }
 
 fn bounds(points: &[DVec3]) -> (DVec3, DVec3) {

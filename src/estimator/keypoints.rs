@@ -32,6 +32,7 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{input_error, Result};
 use crate::geometry::{rotation_error, solve_pnp_ransac, Intrinsics, Pose, RansacOptions};
+use crate::stats::{median_point, upper_median};
 
 /// Whether keypoint localization runs: JSON `true`, `false` or `"auto"`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -534,9 +535,10 @@ pub struct KeypointPose {
     pub views: Vec<usize>,
     /// The retrieved keyframes of a tracker (frame indices).
     pub keyframes: Vec<usize>,
-    /// Median over the inliers of the angle (degrees) at the object point
-    /// between the query camera and the view its keypoint matched: how far
-    /// the pose puts the query from the views that gave its matches.
+    /// Median over the inliers of the angle (degrees), at the inlier's
+    /// point on its keypoint's ray (at the inliers' median depth), between
+    /// the query camera and the view its keypoint matched: how far the pose
+    /// puts the query from the views that gave its matches.
     pub view_angle_deg: f64,
     /// Median over the inliers of how far (degrees) the query keypoint's
     /// SIFT orientation turns from its matched keypoint's beyond the turn
@@ -733,22 +735,11 @@ fn wrap_angle(a: f64) -> f64 {
     }
 }
 
-/// The camera centre of `pose` in object coordinates.
-fn camera_centre(pose: &Pose) -> DVec3 {
-    -(pose.r.transpose() * pose.t)
-}
-
 /// Where a 2D-3D pair came from: the reference view whose keypoint gave
 /// the object point, and the query keypoint's orientation minus that one's.
 struct Match {
     view: usize,
     turn: f64,
-}
-
-/// The upper median of `v` (0 when empty).
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(0.0)
 }
 
 /// The inliers' points for the two checks: each one on the ray of its
@@ -757,8 +748,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// far off along that ray, and the angles at it would be wrong; the ray
 /// itself is what the match fixes.
 fn check_points(inliers: &[usize], object: &[DVec3], source: &[Match], refs: &[KeypointView]) -> Vec<DVec3> {
-    let axis = |f: fn(&DVec3) -> f64| median(inliers.iter().map(|&i| f(&object[i])).collect());
-    let centre = DVec3::new(axis(|p| p.x), axis(|p| p.y), axis(|p| p.z));
+    let centre = median_point(&inliers.iter().map(|&i| object[i]).collect::<Vec<_>>());
     inliers
         .iter()
         .map(|&i| {
@@ -776,14 +766,11 @@ fn check_points(inliers: &[usize], object: &[DVec3], source: &[Match], refs: &[K
 /// angle at each one's check point between the query camera (`pose`) and
 /// the matched view's.
 fn median_view_angle(pose: &Pose, inliers: &[usize], points: &[DVec3], source: &[Match], refs: &[KeypointView]) -> f64 {
-    let q = camera_centre(pose);
-    median(
-        inliers
-            .iter()
-            .zip(points)
-            .map(|(&i, &x)| (q - x).angle_between(camera_centre(&refs[source[i].view].pose) - x).to_degrees())
-            .collect(),
-    )
+    let q = pose.camera_centre_in_object();
+    let angle = |(&i, &x): (&usize, &DVec3)| {
+        (q - x).angle_between(refs[source[i].view].pose.camera_centre_in_object() - x).to_degrees()
+    };
+    upper_median(&inliers.iter().zip(points).map(angle).collect::<Vec<_>>())
 }
 
 /// How far (radians, image coordinates) the image of a short segment at
@@ -812,18 +799,13 @@ fn median_orientation_error(
     source: &[Match],
     refs: &[KeypointView],
 ) -> f64 {
-    median(
-        inliers
-            .iter()
-            .zip(points)
-            .map(|(&i, &x)| {
-                let m = &source[i];
-                predicted_turn(x, &refs[m.view], pose, k)
-                    .map_or(std::f64::consts::PI, |t| wrap_angle(m.turn - t).abs())
-                    .to_degrees()
-            })
-            .collect(),
-    )
+    let error = |(&i, &x): (&usize, &DVec3)| {
+        let m = &source[i];
+        predicted_turn(x, &refs[m.view], pose, k)
+            .map_or(std::f64::consts::PI, |t| wrap_angle(m.turn - t).abs())
+            .to_degrees()
+    };
+    upper_median(&inliers.iter().zip(points).map(error).collect::<Vec<_>>())
 }
 
 /// The regions [`localize_levels`] tries for `region` (x, y, w, h): the
@@ -1182,7 +1164,7 @@ mod tests {
         let a = extract(&image, [0.0, 0.0, w, h], &opts);
         let b = extract(&turned, [0.0, 0.0, h, w], &opts);
         // rotate90 moves pixel (x, y) to (h - 1 - y, x).
-        let mut turns: Vec<f64> = ratio_matches(&a, 0..a.len(), &b, 0.6)
+        let turns: Vec<f64> = ratio_matches(&a, 0..a.len(), &b, 0.6)
             .into_iter()
             .filter(|&(i, j)| {
                 let p = a.points[i];
@@ -1191,8 +1173,7 @@ mod tests {
             .map(|(i, j)| wrap_angle(b.angles[j] - a.angles[i]).to_degrees())
             .collect();
         assert!(turns.len() >= 50, "{} matches of the same feature", turns.len());
-        turns.sort_by(f64::total_cmp);
-        let median = turns[turns.len() / 2];
+        let median = upper_median(&turns);
         eprintln!("{} matches: median turn {median:.2} deg", turns.len());
         assert!((median - 90.0).abs() < 3.0, "median turn {median} deg");
     }
