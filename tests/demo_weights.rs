@@ -177,7 +177,6 @@ fn keypoint_localization_on_a_real_capture() {
 #[test]
 fn upscaled_keypoints_localize_a_small_object_in_clutter() {
     use mfos::estimator::KeypointOptions;
-    use mfos::geometry::Intrinsics;
     let background = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/backgrounds/bsds500/train/100075.jpg");
     if !background.is_file() {
         common::absent(&format!("{} is not there", background.display()));
@@ -194,36 +193,8 @@ fn upscaled_keypoints_localize_a_small_object_in_clutter() {
     let refs = common::bop_references(&est, &ds, "train", 1);
     let frames: Vec<BopView> = object_views(&ds, "test", 1).unwrap().into_iter().take(4).collect();
     let bg = load_rgb(&background).unwrap();
-    // Each photo shrunk (the scale per axis after rounding) and pasted at the
-    // centre of the background resized to the photo's size.
-    let scenes: Vec<(RgbImage, f64, f64, f64, f64)> = frames
-        .iter()
-        .map(|f| {
-            let img = load_rgb(&f.rgb_path).unwrap();
-            let (w, h) = ((img.width() as f64 / 3.0).round() as u32, (img.height() as f64 / 3.0).round() as u32);
-            let small = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
-            let mut scene =
-                image::imageops::resize(&bg, img.width(), img.height(), image::imageops::FilterType::Triangle);
-            let (ox, oy) = ((img.width() - w) / 2, (img.height() - h) / 2);
-            image::imageops::replace(&mut scene, &small, ox as i64, oy as i64);
-            (scene, w as f64 / img.width() as f64, h as f64 / img.height() as f64, ox as f64, oy as f64)
-        })
-        .collect();
-    let queries: Vec<Query<'_>> = frames
-        .iter()
-        .zip(&scenes)
-        .map(|(f, (image, sx, sy, ox, oy))| {
-            // Pixel centres: u' + 0.5 = s (u + 0.5) + o.
-            let k = Intrinsics::new(
-                f.k.fx * sx,
-                f.k.fy * sy,
-                sx * (f.k.cx + 0.5) - 0.5 + ox,
-                sy * (f.k.cy + 0.5) - 0.5 + oy,
-            );
-            let b = f.bbox_obj.unwrap();
-            Query { image, k, bbox: [b[0] * sx + ox, b[1] * sy + oy, b[2] * sx, b[3] * sy] }
-        })
-        .collect();
+    let scenes = shrunk_in_clutter(&frames, &bg, 3.0, None);
+    let queries: Vec<Query<'_>> = scenes.iter().map(|(image, k, bbox)| Query { image, k: *k, bbox: *bbox }).collect();
     let mut totals = Vec::new();
     for (name, e) in [("min_side 512", &est), ("min_side 0", &plain)] {
         let (mut localized, mut total) = (0, 0);
@@ -250,6 +221,109 @@ fn upscaled_keypoints_localize_a_small_object_in_clutter() {
     }
     eprintln!("total keypoint inliers: {} upscaled, {} as they are", totals[0], totals[1]);
     assert!(totals[0] > totals[1], "inliers upscaled / plain: {totals:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Each of `frames`' photos shrunk by `shrink` (the scale per axis after
+/// rounding) and pasted at the centre of `bg` resized to `canvas` (the
+/// photo's own size when `None`): the scene, its intrinsics and the shrunk
+/// `bbox_obj`.
+fn shrunk_in_clutter(
+    frames: &[BopView],
+    bg: &RgbImage,
+    shrink: f64,
+    canvas: Option<(u32, u32)>,
+) -> Vec<(RgbImage, mfos::geometry::Intrinsics, [f64; 4])> {
+    frames
+        .iter()
+        .map(|f| {
+            let img = load_rgb(&f.rgb_path).unwrap();
+            let (w, h) = ((img.width() as f64 / shrink).round() as u32, (img.height() as f64 / shrink).round() as u32);
+            let small = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
+            let (cw, ch) = canvas.unwrap_or((img.width(), img.height()));
+            let mut scene = image::imageops::resize(bg, cw, ch, image::imageops::FilterType::Triangle);
+            let (ox, oy) = ((cw - w) / 2, (ch - h) / 2);
+            image::imageops::replace(&mut scene, &small, ox as i64, oy as i64);
+            let (sx, sy, ox, oy) =
+                (w as f64 / img.width() as f64, h as f64 / img.height() as f64, ox as f64, oy as f64);
+            // Pixel centres: u' + 0.5 = s (u + 0.5) + o.
+            let k = mfos::geometry::Intrinsics::new(
+                f.k.fx * sx,
+                f.k.fy * sy,
+                sx * (f.k.cx + 0.5) - 0.5 + ox,
+                sy * (f.k.cy + 0.5) - 0.5 + oy,
+            );
+            let b = f.bbox_obj.unwrap();
+            (scene, k, [b[0] * sx + ox, b[1] * sy + oy, b[2] * sx, b[3] * sy])
+        })
+        .collect()
+}
+
+/// Detection of a small object in a wide cluttered image
+/// (`keypoints.detect_upscale`): the first 4 held-out frames of beer_can
+/// (a printed label, fine texture; its box about 180 px at 512 px) shrunk
+/// to a third and pasted in the middle of a 962 x 642 background photo (BSDS500, the
+/// validation mosaics' size), detected with no box, with the default
+/// options and with `detect_upscale` 1, against the same references (a
+/// one-scale network grid, which runs only where the keypoints find
+/// nothing). At the image's own scale the label's print lies below SIFT's
+/// first octave; the default extracts the image again at 2x where the first
+/// pass finds no pose. The test asks the default to detect at least 3 of
+/// the 4 by keypoints, each with IoU >= 0.5 against the shrunk `bbox_obj`
+/// and within 5 deg (a third of the resolution; measured 2.4-3.9 deg), and
+/// to detect more by keypoints than without the second pass (measured: 3
+/// against 1). On the validation capture's mosaics it took ADD(S)-0.1d from
+/// 63 to 97 % (demo/MODEL.md). It prints what each found.
+#[test]
+fn upscaled_detection_finds_a_small_object_in_a_wide_image() {
+    use mfos::estimator::{box_iou, DetectOptions, KeypointOptions};
+    let background = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/backgrounds/bsds500/train/100075.jpg");
+    if !background.is_file() {
+        common::absent(&format!("{} is not there", background.display()));
+        return;
+    }
+    let Some(out) = import_capture("beer_can", "demo_weights_small_detect") else { return };
+    let ds = BopDataset::open(out.join("bop")).unwrap();
+    let est = common::demo_estimator(EstimatorOptions::default());
+    assert_eq!(est.options().keypoints.detect_upscale, 2.0);
+    let single = common::demo_estimator(EstimatorOptions {
+        keypoints: KeypointOptions { detect_upscale: 1.0, ..Default::default() },
+        ..Default::default()
+    });
+    let refs = common::bop_references(&est, &ds, "train", 1);
+    let frames: Vec<BopView> = object_views(&ds, "test", 1).unwrap().into_iter().take(4).collect();
+    let scenes = shrunk_in_clutter(&frames, &load_rgb(&background).unwrap(), 3.0, Some((962, 642)));
+    let grid = DetectOptions { scales: vec![0.5], ..Default::default() };
+    let (mut found, mut imprecise) = (Vec::new(), Vec::new());
+    for (name, e) in [("detect_upscale 2", &est), ("detect_upscale 1", &single)] {
+        let mut by_keypoints = 0;
+        for (f, (image, k, bbox)) in frames.iter().zip(&scenes) {
+            let d = pollster::block_on(e.detect(&refs, image, *k, &grid)).unwrap();
+            let Some(best) = d.first() else {
+                eprintln!("{name}: frame {}: nothing detected", f.im_id);
+                continue;
+            };
+            let iou = box_iou(&best.bbox, bbox);
+            let keypoints = best.estimate.result.as_ref().ok().and_then(|p| p.keypoints.as_ref()).map(|k| k.inliers);
+            let (deg, cm) = best.estimate.pose().map_or((f64::INFINITY, f64::INFINITY), |p| {
+                (rotation_error_deg(&f.pose, p), 100.0 * translation_error(&f.pose, p))
+            });
+            eprintln!(
+                "{name}: frame {}: keypoint inliers {keypoints:?}, IoU {iou:.2}, {deg:.2} deg, {cm:.2} cm",
+                f.im_id
+            );
+            if keypoints.is_some() {
+                by_keypoints += 1;
+                if e.options().keypoints.detect_upscale > 1.0 && !(iou >= 0.5 && deg < 5.0) {
+                    imprecise.push(f.im_id);
+                }
+            }
+        }
+        found.push(by_keypoints);
+    }
+    eprintln!("detected by keypoints: {} with the second pass, {} without", found[0], found[1]);
+    assert!(imprecise.is_empty(), "frames off the object or its pose with the second pass: {imprecise:?}");
+    assert!(found[0] >= 3 && found[0] > found[1], "detected by keypoints (2x pass, none): {found:?}");
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -330,10 +404,15 @@ fn tracking_a_real_sequence_with_keyframes() {
 /// frame held out, 512 px) into a fresh folder of the test's temp dir;
 /// `None` (reported absent) without the shared captures.
 fn import_real_capture(name: &str) -> Option<std::path::PathBuf> {
+    import_capture("ethiopian_head", name)
+}
+
+/// [`import_real_capture`] of the shared capture `capture`.
+fn import_capture(capture: &str, name: &str) -> Option<std::path::PathBuf> {
     use mfos::capture::{import, ImportOptions};
-    let capture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/captures/ethiopian_head");
+    let capture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/captures").join(capture);
     if !capture.is_dir() {
-        common::absent("../shared/data/captures/ethiopian_head is not there");
+        common::absent(&format!("{} is not there", capture.display()));
         return None;
     }
     let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);

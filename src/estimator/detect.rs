@@ -34,7 +34,7 @@ use serde::{Deserialize, Serialize};
 
 use super::clock::Clock;
 use super::error::input_error;
-use super::keypoints::{extract as extract_keypoints, localize_levels, window_levels, KeypointOptions};
+use super::keypoints::{extract as extract_keypoints, localize_levels, window_levels, KeypointOptions, Keypoints};
 use super::options::{json_options, RecropBox};
 use super::query::projected_box_in;
 use super::{EncodedReferences, Estimate, Estimator, PoseEstimate, Query, Result};
@@ -607,8 +607,23 @@ impl Estimator {
         let points = extract_keypoints(image, [0.0, 0.0, w, h], &whole);
         let levels = window_levels([0.0, 0.0, w, h], &opts.window_scales);
         let seed = self.options().seed;
-        let Some(found) = localize_levels(&points, &k, &refs.keypoints, &refs.keypoint_pairs, &levels, opts, seed)
-        else {
+        let localize = |points: &Keypoints| {
+            localize_levels(points, &k, &refs.keypoints, &refs.keypoint_pairs, &levels, opts, seed)
+        };
+        let mut found = localize(&points);
+        if found.is_none() && opts.detect_upscale > 1.0 {
+            let f = opts.detect_upscale;
+            let side = (w.max(h) * whole.scale_for(w.max(h)) * f).round() as u32;
+            let finer = KeypointOptions {
+                max_side: side,
+                min_side: side,
+                max_upscale: f * whole.scale_for(w.max(h)),
+                max_keypoints: (opts.detect_keypoints as f64 * f * f).round() as usize,
+                ..opts.clone()
+            };
+            found = localize(&extract_keypoints(image, [0.0, 0.0, w, h], &finer));
+        }
+        let Some(found) = found else {
             return Ok(None);
         };
         let Some(bbox) = projected_box_in(&k, &found.pose, &refs.proxy, image) else {

@@ -172,6 +172,13 @@ pub struct KeypointOptions {
     pub detect_side: u32,
     /// Strongest keypoints kept from the whole image. Default 4000.
     pub detect_keypoints: usize,
+    /// Where the whole image and its windows give no pose, the image is
+    /// extracted again upscaled by this factor (longer side at most
+    /// `detect_side` times it, `detect_keypoints` times its square kept) and
+    /// its windows are localized again: an object a few hundred pixels
+    /// across has its finest texture below SIFT's first octave at the
+    /// image's own scale. 1: no second pass.
+    pub detect_upscale: f64,
     /// Where a region (a query's crop, or the whole image in detection)
     /// gives no pose (its strongest keypoints can all be background), square
     /// windows of these sides (fractions of the region's shorter side,
@@ -203,6 +210,7 @@ impl Default for KeypointOptions {
             detect: true,
             detect_side: 1024,
             detect_keypoints: 4000,
+            detect_upscale: 2.0,
             window_scales: vec![0.6, 0.35],
         }
     }
@@ -270,8 +278,10 @@ impl KeypointOptions {
                 return bad(name, format!("must be finite and > 0, got {v}"));
             }
         }
-        if !(self.max_upscale.is_finite() && self.max_upscale >= 1.0) {
-            return bad("max_upscale", format!("must be finite and >= 1, got {}", self.max_upscale));
+        for (name, v) in [("max_upscale", self.max_upscale), ("detect_upscale", self.detect_upscale)] {
+            if !(v.is_finite() && v >= 1.0) {
+                return bad(name, format!("must be finite and >= 1, got {v}"));
+            }
         }
         if let Some(&s) = self.window_scales.iter().find(|&&s| !(s > 0.0 && s <= 1.0)) {
             return bad("window_scales", format!("each must be in (0, 1], got {s}"));
@@ -1245,6 +1255,8 @@ mod tests {
         assert!(e.contains("keypoints.detect_side"), "{e}");
         let e = KeypointOptions { max_upscale: 0.5, ..on.clone() }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.max_upscale"), "{e}");
+        let e = KeypointOptions { detect_upscale: f64::NAN, ..on.clone() }.validate().unwrap_err().to_string();
+        assert!(e.contains("keypoints.detect_upscale"), "{e}");
         let e = KeypointOptions { window_scales: vec![0.5, 1.5], ..on.clone() }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.window_scales"), "{e}");
         let e = KeypointOptions { max_view_angle: 0.0, ..on.clone() }.validate().unwrap_err().to_string();
