@@ -177,13 +177,9 @@ fn keypoint_localization_on_a_real_capture() {
 #[test]
 fn upscaled_keypoints_localize_a_small_object_in_clutter() {
     use mfos::estimator::KeypointOptions;
-    let background = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/backgrounds/bsds500/train/100075.jpg");
-    if !background.is_file() {
-        common::absent(&format!("{} is not there", background.display()));
+    let Some((out, ds, frames, scenes)) = small_in_clutter("ethiopian_head", "demo_weights_small", None) else {
         return;
-    }
-    let Some(out) = import_real_capture("demo_weights_small") else { return };
-    let ds = BopDataset::open(out.join("bop")).unwrap();
+    };
     let est = common::demo_estimator(EstimatorOptions::default());
     assert_eq!(est.options().keypoints.min_side, 512);
     let plain = common::demo_estimator(EstimatorOptions {
@@ -191,9 +187,6 @@ fn upscaled_keypoints_localize_a_small_object_in_clutter() {
         ..Default::default()
     });
     let refs = common::bop_references(&est, &ds, "train", 1);
-    let frames: Vec<BopView> = object_views(&ds, "test", 1).unwrap().into_iter().take(4).collect();
-    let bg = load_rgb(&background).unwrap();
-    let scenes = shrunk_in_clutter(&frames, &bg, 3.0, None);
     let queries: Vec<Query<'_>> = scenes.iter().map(|(image, k, bbox)| Query { image, k: *k, bbox: *bbox }).collect();
     let mut totals = Vec::new();
     for (name, e) in [("min_side 512", &est), ("min_side 0", &plain)] {
@@ -224,24 +217,38 @@ fn upscaled_keypoints_localize_a_small_object_in_clutter() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// Each of `frames`' photos shrunk by `shrink` (the scale per axis after
-/// rounding) and pasted at the centre of `bg` resized to `canvas` (the
-/// photo's own size when `None`): the scene, its intrinsics and the shrunk
-/// `bbox_obj`.
-fn shrunk_in_clutter(
-    frames: &[BopView],
-    bg: &RgbImage,
-    shrink: f64,
+/// A shrunk photo in clutter: the image, its intrinsics and the object's box.
+type Scene = (RgbImage, mfos::geometry::Intrinsics, [f64; 4]);
+
+/// Small objects in clutter: `capture` imported ([`import_capture`] into
+/// `dir`), and its first 4 held-out frames, each photo shrunk to a third
+/// (the scale per axis after rounding) and pasted at the centre of a
+/// BSDS500 background photo resized to `canvas` (the photo's own size when
+/// `None`): the import, its dataset, the frames and per frame the scene,
+/// its intrinsics and the shrunk `bbox_obj`. `None` (reported absent)
+/// without the shared data.
+fn small_in_clutter(
+    capture: &str,
+    dir: &str,
     canvas: Option<(u32, u32)>,
-) -> Vec<(RgbImage, mfos::geometry::Intrinsics, [f64; 4])> {
-    frames
+) -> Option<(std::path::PathBuf, BopDataset, Vec<BopView>, Vec<Scene>)> {
+    let background = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/backgrounds/bsds500/train/100075.jpg");
+    if !background.is_file() {
+        common::absent(&format!("{} is not there", background.display()));
+        return None;
+    }
+    let out = import_capture(capture, dir)?;
+    let ds = BopDataset::open(out.join("bop")).unwrap();
+    let frames: Vec<BopView> = object_views(&ds, "test", 1).unwrap().into_iter().take(4).collect();
+    let bg = load_rgb(&background).unwrap();
+    let scenes = frames
         .iter()
         .map(|f| {
             let img = load_rgb(&f.rgb_path).unwrap();
-            let (w, h) = ((img.width() as f64 / shrink).round() as u32, (img.height() as f64 / shrink).round() as u32);
+            let (w, h) = ((img.width() as f64 / 3.0).round() as u32, (img.height() as f64 / 3.0).round() as u32);
             let small = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
             let (cw, ch) = canvas.unwrap_or((img.width(), img.height()));
-            let mut scene = image::imageops::resize(bg, cw, ch, image::imageops::FilterType::Triangle);
+            let mut scene = image::imageops::resize(&bg, cw, ch, image::imageops::FilterType::Triangle);
             let (ox, oy) = ((cw - w) / 2, (ch - h) / 2);
             image::imageops::replace(&mut scene, &small, ox as i64, oy as i64);
             let (sx, sy, ox, oy) =
@@ -256,7 +263,8 @@ fn shrunk_in_clutter(
             let b = f.bbox_obj.unwrap();
             (scene, k, [b[0] * sx + ox, b[1] * sy + oy, b[2] * sx, b[3] * sy])
         })
-        .collect()
+        .collect();
+    Some((out, ds, frames, scenes))
 }
 
 /// Detection of a small object in a wide cluttered image
@@ -277,13 +285,10 @@ fn shrunk_in_clutter(
 #[test]
 fn upscaled_detection_finds_a_small_object_in_a_wide_image() {
     use mfos::estimator::{box_iou, DetectOptions, KeypointOptions};
-    let background = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/backgrounds/bsds500/train/100075.jpg");
-    if !background.is_file() {
-        common::absent(&format!("{} is not there", background.display()));
+    let Some((out, ds, frames, scenes)) = small_in_clutter("beer_can", "demo_weights_small_detect", Some((962, 642)))
+    else {
         return;
-    }
-    let Some(out) = import_capture("beer_can", "demo_weights_small_detect") else { return };
-    let ds = BopDataset::open(out.join("bop")).unwrap();
+    };
     let est = common::demo_estimator(EstimatorOptions::default());
     assert_eq!(est.options().keypoints.detect_upscale, 2.0);
     let single = common::demo_estimator(EstimatorOptions {
@@ -291,8 +296,6 @@ fn upscaled_detection_finds_a_small_object_in_a_wide_image() {
         ..Default::default()
     });
     let refs = common::bop_references(&est, &ds, "train", 1);
-    let frames: Vec<BopView> = object_views(&ds, "test", 1).unwrap().into_iter().take(4).collect();
-    let scenes = shrunk_in_clutter(&frames, &load_rgb(&background).unwrap(), 3.0, Some((962, 642)));
     let grid = DetectOptions { scales: vec![0.5], ..Default::default() };
     let (mut found, mut imprecise) = (Vec::new(), Vec::new());
     for (name, e) in [("detect_upscale 2", &est), ("detect_upscale 1", &single)] {

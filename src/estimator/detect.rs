@@ -612,12 +612,14 @@ impl Estimator {
         };
         let mut found = localize(&points);
         if found.is_none() && opts.detect_upscale > 1.0 {
-            let f = opts.detect_upscale;
-            let side = (w.max(h) * whole.scale_for(w.max(h)) * f).round() as u32;
+            // The first pass's scale times the factor: `max_side` and
+            // `min_side` both at the resulting longer side give exactly it.
+            let (f, first) = (opts.detect_upscale, whole.scale_for(w.max(h)));
+            let side = (w.max(h) * first * f).round() as u32;
             let finer = KeypointOptions {
                 max_side: side,
                 min_side: side,
-                max_upscale: f * whole.scale_for(w.max(h)),
+                max_upscale: f * first,
                 max_keypoints: (opts.detect_keypoints as f64 * f * f).round() as usize,
                 ..opts.clone()
             };

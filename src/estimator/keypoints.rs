@@ -177,7 +177,7 @@ pub struct KeypointOptions {
     /// `detect_side` times it, `detect_keypoints` times its square kept) and
     /// its windows are localized again: an object a few hundred pixels
     /// across has its finest texture below SIFT's first octave at the
-    /// image's own scale. 1: no second pass.
+    /// image's own scale. 1: no second pass; at most 4.
     pub detect_upscale: f64,
     /// Where a region (a query's crop, or the whole image in detection)
     /// gives no pose (its strongest keypoints can all be background), square
@@ -278,10 +278,12 @@ impl KeypointOptions {
                 return bad(name, format!("must be finite and > 0, got {v}"));
             }
         }
-        for (name, v) in [("max_upscale", self.max_upscale), ("detect_upscale", self.detect_upscale)] {
-            if !(v.is_finite() && v >= 1.0) {
-                return bad(name, format!("must be finite and >= 1, got {v}"));
-            }
+        if !(self.max_upscale.is_finite() && self.max_upscale >= 1.0) {
+            return bad("max_upscale", format!("must be finite and >= 1, got {}", self.max_upscale));
+        }
+        // Its square multiplies the pixels and keypoints of a whole photo.
+        if !(1.0..=4.0).contains(&self.detect_upscale) {
+            return bad("detect_upscale", format!("must be in [1, 4], got {}", self.detect_upscale));
         }
         if let Some(&s) = self.window_scales.iter().find(|&&s| !(s > 0.0 && s <= 1.0)) {
             return bad("window_scales", format!("each must be in (0, 1], got {s}"));
@@ -1255,8 +1257,10 @@ mod tests {
         assert!(e.contains("keypoints.detect_side"), "{e}");
         let e = KeypointOptions { max_upscale: 0.5, ..on.clone() }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.max_upscale"), "{e}");
-        let e = KeypointOptions { detect_upscale: f64::NAN, ..on.clone() }.validate().unwrap_err().to_string();
-        assert!(e.contains("keypoints.detect_upscale"), "{e}");
+        for bad in [f64::NAN, 0.5, 8.0] {
+            let e = KeypointOptions { detect_upscale: bad, ..on.clone() }.validate().unwrap_err().to_string();
+            assert!(e.contains("keypoints.detect_upscale"), "{e}");
+        }
         let e = KeypointOptions { window_scales: vec![0.5, 1.5], ..on.clone() }.validate().unwrap_err().to_string();
         assert!(e.contains("keypoints.window_scales"), "{e}");
         let e = KeypointOptions { max_view_angle: 0.0, ..on.clone() }.validate().unwrap_err().to_string();
