@@ -56,14 +56,9 @@ impl DepthCalibration {
     /// The scale the views give: `exp(median log ratio)`, or 1 with fewer
     /// than [`CALIBRATION_MIN_VIEWS`].
     pub fn from_log_ratios(views: usize, log_ratios: Vec<f64>, ms: f64) -> Self {
-        let scale = if log_ratios.len() >= CALIBRATION_MIN_VIEWS {
-            let mut s = log_ratios.clone();
-            s.sort_by(f64::total_cmp);
-            let m = s.len() / 2;
-            let median = if s.len() % 2 == 1 { s[m] } else { 0.5 * (s[m - 1] + s[m]) };
-            median.exp()
-        } else {
-            1.0
+        let scale = match crate::stats::median(&log_ratios) {
+            Some(m) if log_ratios.len() >= CALIBRATION_MIN_VIEWS => m.exp(),
+            _ => 1.0,
         };
         DepthCalibration { scale, views, log_ratios, ms }
     }

@@ -277,7 +277,7 @@ pub(crate) fn prepare_reference_views(
     let box_side = (opts.keypoints.enabled != KeypointSwitch::Off)
         .then(|| {
             let sides = chosen.iter().take(max_views).filter_map(|&i| keypoint_box(&candidates[i]));
-            median(sides.map(|b| b[2].max(b[3])).collect())
+            crate::stats::median(&sides.map(|b| b[2].max(b[3])).collect::<Vec<_>>())
         })
         .flatten();
     let keypoint_views = if opts.keypoints.runs_for(box_side) { max_views } else { 0 };
@@ -315,17 +315,6 @@ pub(crate) fn prepare_reference_views(
     out.keypoint_ms = if keypoint_views > 0 { clock.ms() } else { 0.0 };
     out.keypoint_box_side = box_side;
     Ok(out)
-}
-
-/// The median of `v` (the mean of the middle two for an even count); `None` when empty.
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    match n {
-        0 => None,
-        _ if n % 2 == 1 => Some(v[n / 2]),
-        _ => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
-    }
 }
 
 /// What [`prepare_reference_views`] loads from one FPS order.

@@ -48,14 +48,8 @@ fn pct(records: &[&QueryRecord], ok: impl Fn(&QueryMetrics) -> bool) -> f64 {
 
 /// Median with failures as `+inf`; `None` when the median is infinite or there are no records.
 fn median(records: &[&QueryRecord], f: impl Fn(&QueryMetrics) -> f64) -> Option<f64> {
-    let mut v: Vec<f64> = records.iter().map(|r| r.metrics.as_ref().map_or(f64::INFINITY, &f)).collect();
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    let med = if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) };
-    med.is_finite().then_some(med)
+    let v: Vec<f64> = records.iter().map(|r| r.metrics.as_ref().map_or(f64::INFINITY, &f)).collect();
+    crate::stats::median(&v).filter(|m| m.is_finite())
 }
 
 fn mean_of(records: &[&QueryRecord], f: impl Fn(&QueryRecord) -> f64) -> f64 {
