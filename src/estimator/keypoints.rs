@@ -380,28 +380,58 @@ pub struct KeypointView {
 }
 
 /// SIFT keypoints inside `region` (x, y, w, h, clipped to the image) of `image`.
-#[cfg(not(target_arch = "wasm32"))]
 pub fn extract(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Keypoints {
-    let (w, h) = (image.width() as f64, image.height() as f64);
-    let x0 = region[0].max(0.0).floor();
-    let y0 = region[1].max(0.0).floor();
-    let x1 = (region[0] + region[2]).min(w).ceil();
-    let y1 = (region[1] + region[3]).min(h).ceil();
-    if !(x1 - x0 >= 16.0 && y1 - y0 >= 16.0) {
-        return Keypoints::default();
+    SiftRegion::new(image, region, opts).map_or_else(Keypoints::default, |r| sift(&r, opts.max_keypoints))
+}
+
+/// [`sift`] on each of `regions` (none: no keypoints), in parallel
+/// natively: the SIFT of one region is single-threaded.
+pub(crate) fn sift_each(regions: &[Option<SiftRegion>], max_keypoints: usize) -> Vec<Keypoints> {
+    per_view(regions.len(), |i| regions[i].as_ref().map_or_else(Keypoints::default, |r| sift(r, max_keypoints)))
+}
+
+/// The grey image SIFT runs on: a region cropped from an image and resized
+/// by `scale` (`opts.scale_for` its longer side), with its origin: at most
+/// `max_side` px, so many can be held while their SIFT runs in parallel.
+#[cfg_attr(target_arch = "wasm32", allow(dead_code))] // SIFT is native only
+pub(crate) struct SiftRegion {
+    gray: image::GrayImage,
+    scale: f64,
+    origin: DVec2,
+}
+
+impl SiftRegion {
+    /// `None` where the clipped region is under 16 px either way.
+    pub(crate) fn new(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Option<Self> {
+        let (w, h) = (image.width() as f64, image.height() as f64);
+        let x0 = region[0].max(0.0).floor();
+        let y0 = region[1].max(0.0).floor();
+        let x1 = (region[0] + region[2]).min(w).ceil();
+        let y1 = (region[1] + region[3]).min(h).ceil();
+        if !(x1 - x0 >= 16.0 && y1 - y0 >= 16.0) {
+            return None;
+        }
+        let sub = image::imageops::crop_imm(image, x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32).to_image();
+        let gray = image::imageops::grayscale(&sub);
+        let s = opts.scale_for((x1 - x0).max(y1 - y0));
+        let (nw, nh) = (((x1 - x0) * s).round().max(1.0) as u32, ((y1 - y0) * s).round().max(1.0) as u32);
+        let gray = if s < 1.0 {
+            image::imageops::resize(&gray, nw, nh, image::imageops::FilterType::Triangle)
+        } else if s > 1.0 {
+            image::imageops::resize(&gray, nw, nh, image::imageops::FilterType::CatmullRom)
+        } else {
+            gray
+        };
+        Some(SiftRegion { gray, scale: s, origin: DVec2::new(x0, y0) })
     }
-    let sub = image::imageops::crop_imm(image, x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32).to_image();
-    let gray = image::imageops::grayscale(&sub);
-    let s = opts.scale_for((x1 - x0).max(y1 - y0));
-    let (nw, nh) = (((x1 - x0) * s).round().max(1.0) as u32, ((y1 - y0) * s).round().max(1.0) as u32);
-    let gray = if s < 1.0 {
-        image::imageops::resize(&gray, nw, nh, image::imageops::FilterType::Triangle)
-    } else if s > 1.0 {
-        image::imageops::resize(&gray, nw, nh, image::imageops::FilterType::CatmullRom)
-    } else {
-        gray
-    };
-    let r = sift_features::sift(&gray, Some(opts.max_keypoints));
+}
+
+/// SIFT on `region`, the `max_keypoints` strongest, strongest first, in
+/// full-image pixels.
+#[cfg(not(target_arch = "wasm32"))]
+fn sift(region: &SiftRegion, max_keypoints: usize) -> Keypoints {
+    let (s, o) = (region.scale, region.origin);
+    let r = sift_features::sift(&region.gray, Some(max_keypoints));
     let mut order: Vec<usize> = (0..r.keypoints.len()).collect();
     order.sort_by(|&a, &b| r.keypoints[b].response.total_cmp(&r.keypoints[a].response));
     let (mut points, mut descriptors) = (Vec::with_capacity(order.len()), Vec::with_capacity(order.len()));
@@ -412,7 +442,7 @@ pub fn extract(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Ke
         // depends on the octave, which a downscale would magnify; remove it,
         // then map the resized pixel centres back to full-image ones.
         let b = octave_bias(kp.size as f64);
-        let p = DVec2::new((kp.x as f64 - b + 0.5) / s - 0.5 + x0, (kp.y as f64 - b + 0.5) / s - 0.5 + y0);
+        let p = DVec2::new((kp.x as f64 - b + 0.5) / s - 0.5 + o.x, (kp.y as f64 - b + 0.5) / s - 0.5 + o.y);
         let mut d = [0u8; 128];
         for (j, v) in d.iter_mut().enumerate() {
             *v = r.descriptors[[i, j]];
@@ -444,38 +474,99 @@ fn octave_bias(size: f64) -> f64 {
 }
 
 #[cfg(target_arch = "wasm32")]
-pub fn extract(_image: &RgbImage, _region: [f64; 4], _opts: &KeypointOptions) -> Keypoints {
+fn sift(_region: &SiftRegion, _max_keypoints: usize) -> Keypoints {
     Keypoints::default()
 }
 
 /// `(i, j)` for each descriptor `i` in `rows` of `a` whose nearest
 /// neighbour `j` in `b` passes the ratio test (L2 distances, as OpenCV's).
-/// Distances from one matrix product: `|a|^2 + |b|^2 - 2 a.b`.
 fn ratio_matches(a: &Keypoints, rows: Range<usize>, b: &Keypoints, ratio: f64) -> Vec<(usize, usize)> {
     let (start, end) = (rows.start, rows.end.min(a.len()));
-    if start >= end || b.len() < 2 {
+    if start >= end {
         return Vec::new();
     }
     let left = a.descriptors.columns(start, end - start).transpose();
+    nearest_passing(&left, &a.norms[start..end], b, ratio).into_iter().map(|(i, j)| (start + i, j)).collect()
+}
+
+/// [`ratio_matches`] for the descriptors `rows` of `a` in any order:
+/// `(r, j)` with `r` one of `rows`.
+fn ratio_matches_of(a: &Keypoints, rows: &[usize], b: &Keypoints, ratio: f64) -> Vec<(usize, usize)> {
+    if rows.is_empty() {
+        return Vec::new();
+    }
+    let left = a.descriptors.select_columns(rows).transpose();
+    let norms: Vec<f32> = rows.iter().map(|&r| a.norms[r]).collect();
+    nearest_passing(&left, &norms, b, ratio).into_iter().map(|(i, j)| (rows[i], j)).collect()
+}
+
+/// `(i, j)` for each row `i` of `left` (descriptors as rows, squared norms
+/// `norms`) whose nearest neighbour `j` in `b` passes the ratio test.
+/// Distances from one matrix product: `|a|^2 + |b|^2 - 2 a.b`.
+fn nearest_passing(left: &DMatrix<f32>, norms: &[f32], b: &Keypoints, ratio: f64) -> Vec<(usize, usize)> {
+    if b.len() < 2 {
+        return Vec::new();
+    }
     let dots = left * &b.descriptors;
     let r2 = (ratio * ratio) as f32;
     let mut out = Vec::new();
-    for i in start..end {
+    for (i, &na) in norms.iter().enumerate() {
         let (mut best, mut second, mut arg) = (f32::INFINITY, f32::INFINITY, 0);
         for (j, &nb) in b.norms.iter().enumerate() {
-            let d = nb - 2.0 * dots[(i - start, j)];
+            let d = nb - 2.0 * dots[(i, j)];
             if d < best {
                 (second, best, arg) = (best, d, j);
             } else if d < second {
                 second = d;
             }
         }
-        let (best, second) = ((best + a.norms[i]).max(0.0), (second + a.norms[i]).max(0.0));
+        let (best, second) = ((best + na).max(0.0), (second + na).max(0.0));
         if best < r2 * second {
             out.push((i, arg));
         }
     }
     out
+}
+
+/// The ratio-test matches of one image's keypoints in each view, each
+/// computed the first time a region asks for it and kept for the others
+/// (a keypoint's match does not depend on the other keypoints). Windows
+/// need their strongest keypoints in every view (the retrieval) but the
+/// rest only in the few views they retrieve, so most of the full table is
+/// never computed.
+struct MatchTable<'a> {
+    q: &'a Keypoints,
+    refs: &'a [KeypointView],
+    ratio: f64,
+    /// Per view, per query keypoint: [`MatchTable::UNKNOWN`],
+    /// [`MatchTable::NONE`] or the matched keypoint's index.
+    views: Vec<Mutex<Vec<u32>>>,
+}
+
+impl<'a> MatchTable<'a> {
+    const UNKNOWN: u32 = u32::MAX;
+    const NONE: u32 = u32::MAX - 1;
+
+    fn new(q: &'a Keypoints, refs: &'a [KeypointView], ratio: f64) -> Self {
+        let views = refs.iter().map(|_| Mutex::new(vec![Self::UNKNOWN; q.len()])).collect();
+        MatchTable { q, refs, ratio, views }
+    }
+
+    /// `(i, j)` for the query keypoints `idx[i]`, `i` in `rows`, that
+    /// match keypoint `j` of view `v`.
+    fn matches(&self, v: usize, idx: &[usize], rows: Range<usize>) -> Vec<(usize, usize)> {
+        let end = rows.end.min(idx.len());
+        let rows = rows.start.min(end)..end;
+        let Ok(mut row) = self.views[v].lock() else { return Vec::new() };
+        let missing: Vec<usize> = idx[rows.clone()].iter().copied().filter(|&g| row[g] == Self::UNKNOWN).collect();
+        for &g in &missing {
+            row[g] = Self::NONE;
+        }
+        for (g, j) in ratio_matches_of(self.q, &missing, &self.refs[v].keypoints, self.ratio) {
+            row[g] = j as u32;
+        }
+        rows.filter(|&i| row[idx[i]] < Self::NONE).map(|i| (i, row[idx[i]] as usize)).collect()
+    }
 }
 
 fn skew(v: DVec3) -> DMat3 {
@@ -704,9 +795,10 @@ fn localize_with(
         }
     }
     // The query's matches to them: the retrieval's rows, then the rest.
+    let rest = per_view(top.len(), |a| matches(top[a], n..len));
     let (mut object, mut image, mut source) = (Vec::new(), Vec::new(), Vec::new());
-    for (a, (first, v)) in score.into_iter().enumerate() {
-        for (i, j) in first.into_iter().chain(matches(v, n..len)) {
+    for (a, ((first, v), rest)) in score.into_iter().zip(rest).enumerate() {
+        for (i, j) in first.into_iter().chain(rest) {
             if let Some(x) = object_points[a][j] {
                 object.push(x);
                 image.push(points[i]);
@@ -831,7 +923,7 @@ pub fn window_levels(region: [f64; 4], scales: &[f64]) -> Vec<Vec<[f64; 4]>> {
     levels
 }
 
-/// `f(v)` for every view `v < n`, in parallel natively.
+/// `f(v)` for every `v < n` (views, regions), in parallel natively.
 fn per_view<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
     #[cfg(not(target_arch = "wasm32"))]
     {
@@ -845,11 +937,8 @@ fn per_view<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
 /// Localization of a whole image from its keypoints `q`: each level of
 /// `levels` (regions, coarse to fine) localizes the keypoints inside each of
 /// its regions as [`localize_cached`] would; the first level that gives a
-/// pose gives the one with the most inliers. The first level is matched as
-/// it comes (a single region, usually the whole image, needs only its
-/// strongest keypoints for the retrieval); before a level with more regions,
-/// every keypoint of `q` is matched against every view once, and each region
-/// reads its matches from that table.
+/// pose gives the one with the most inliers. The regions share one
+/// [`MatchTable`] of `q`'s matches, filled as they ask.
 pub fn localize_levels(
     q: &Keypoints,
     k: &Intrinsics,
@@ -859,34 +948,18 @@ pub fn localize_levels(
     opts: &KeypointOptions,
     seed: u64,
 ) -> Option<KeypointPose> {
-    // table[v][i]: the match of query keypoint i in view v.
-    let mut table: Option<Vec<Vec<Option<usize>>>> = None;
+    let table = MatchTable::new(q, refs, opts.ratio);
     for level in levels {
-        if level.len() > 1 && table.is_none() {
-            table = Some(per_view(refs.len(), |v| {
-                let mut row = vec![None; q.len()];
-                for (i, j) in ratio_matches(q, 0..q.len(), &refs[v].keypoints, opts.ratio) {
-                    row[i] = Some(j);
-                }
-                row
-            }));
-        }
-        let best = level
-            .iter()
-            .filter_map(|&r| match &table {
-                None => localize_cached(&q.inside(r), k, refs, cache, opts, seed),
-                Some(t) => {
-                    let idx = q.indices_inside(r);
-                    let points: Vec<DVec2> = idx.iter().map(|&i| q.points[i]).collect();
-                    let angles: Vec<f64> = idx.iter().map(|&i| q.angles[i]).collect();
-                    let matches = |v: usize, rows: Range<usize>| -> Vec<(usize, usize)> {
-                        let end = rows.end.min(idx.len());
-                        (rows.start.min(end)..end).filter_map(|i| t[v][idx[i]].map(|j| (i, j))).collect()
-                    };
-                    localize_with(&points, &angles, matches, k, refs, cache, opts, seed)
-                }
-            })
-            .max_by(|a, b| a.inliers.cmp(&b.inliers).then(b.pairs.cmp(&a.pairs)));
+        // The regions in parallel (each one's pose does not depend on the
+        // others or on the order the table is filled in), picked in order.
+        let found = per_view(level.len(), |r| {
+            let idx = q.indices_inside(level[r]);
+            let points: Vec<DVec2> = idx.iter().map(|&i| q.points[i]).collect();
+            let angles: Vec<f64> = idx.iter().map(|&i| q.angles[i]).collect();
+            let matches = |v: usize, rows: Range<usize>| table.matches(v, &idx, rows);
+            localize_with(&points, &angles, matches, k, refs, cache, opts, seed)
+        });
+        let best = found.into_iter().flatten().max_by(|a, b| a.inliers.cmp(&b.inliers).then(b.pairs.cmp(&a.pairs)));
         if best.is_some() {
             return best;
         }
@@ -992,6 +1065,40 @@ mod tests {
             (0..q.len()).map(|_| std::array::from_fn(|_| rng.random_range(0..=255u8))).collect();
         let other = Keypoints::new(q.points.clone(), &random);
         assert!(localize(&other, &k, &refs, &opts, 0).is_none());
+    }
+
+    /// The match table answers each keypoint as the full ratio test does,
+    /// whichever regions ask first and in whatever order, and computes only
+    /// what is asked.
+    #[test]
+    fn the_match_table_answers_as_the_full_ratio_test() {
+        use rand::Rng;
+        let (mut rng, pts, desc) = random_object(11);
+        let refs = yaw_views(&pts, &desc);
+        // Query descriptors: noisy copies of the object's (most match) and
+        // random ones (most do not).
+        let mut noisy: Vec<[u8; 128]> =
+            desc.iter().map(|d| std::array::from_fn(|c| d[c].saturating_add(rng.random_range(0..40u8)))).collect();
+        noisy.extend((0..200).map(|_| -> [u8; 128] { std::array::from_fn(|_| rng.random_range(0..=255u8)) }));
+        let q = Keypoints::new(vec![DVec2::ZERO; noisy.len()], &noisy);
+        let table = MatchTable::new(&q, &refs, 0.8);
+        let evens: Vec<usize> = (0..q.len()).step_by(2).collect();
+        let all: Vec<usize> = (0..q.len()).rev().collect();
+        for (v, view) in refs.iter().enumerate() {
+            let full = ratio_matches(&q, 0..q.len(), &view.keypoints, 0.8);
+            assert!(full.len() > 50 && full.len() < q.len() - 100, "{} of {}", full.len(), q.len());
+            let expect = |idx: &[usize], rows: Range<usize>| -> Vec<(usize, usize)> {
+                rows.filter_map(|i| full.iter().find(|m| m.0 == idx[i]).map(|m| (i, m.1))).collect()
+            };
+            assert_eq!(table.matches(v, &evens, 0..30), expect(&evens, 0..30));
+            let known =
+                |t: &MatchTable| t.views[v].lock().unwrap().iter().filter(|&&m| m != MatchTable::UNKNOWN).count();
+            assert_eq!(known(&table), 30);
+            assert_eq!(table.matches(v, &all, 10..q.len() + 5), expect(&all, 10..q.len()));
+            assert_eq!(table.matches(v, &evens, 0..evens.len()), expect(&evens, 0..evens.len()));
+            // Never asked: the odd keypoints among the last 10.
+            assert_eq!(known(&table), q.len() - (q.len() - 10..q.len()).filter(|g| g % 2 == 1).count());
+        }
     }
 
     /// Two retrieved views that share no keypoint (each sees its own half of

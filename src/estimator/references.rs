@@ -9,7 +9,7 @@ use image::RgbImage;
 use super::calibrate::DepthCalibration;
 use super::clock::Clock;
 use super::error::{input_error, Context, Result};
-use super::keypoints::{extract as extract_keypoints, KeypointOptions, KeypointSwitch, KeypointView, PairCache};
+use super::keypoints::{sift_each, KeypointOptions, KeypointSwitch, KeypointView, PairCache, SiftRegion};
 use super::options::EstimatorOptions;
 use super::query::silhouette_box;
 use crate::geometry::{
@@ -282,6 +282,7 @@ pub(crate) fn prepare_reference_views(
         .flatten();
     let keypoint_views = if opts.keypoints.runs_for(box_side) { max_views } else { 0 };
     let mut out = LoadedViews::default();
+    let mut sift_regions = Vec::new();
     let clock = Clock::start();
     for (pos, &i) in chosen.iter().enumerate() {
         let c = &candidates[i];
@@ -302,16 +303,23 @@ pub(crate) fn prepare_reference_views(
             out.calibration.push(prepare_reference(i, &image, &q, proxy, kind, opts.crop_scale, n)?.view);
         }
         if let Some(b) = keypoint_box {
-            let keypoints = extract_keypoints(&image, b, &opts.keypoints);
-            out.keypoints.push(KeypointView {
-                source_index: i,
-                keyframe: false,
-                k: c.k,
-                pose: c.pose,
-                keypoints: keypoints.into(),
-            });
+            sift_regions.push(((i, c), SiftRegion::new(&image, b, &opts.keypoints)));
         }
     }
+    // The SIFT of the views after loading them, in parallel (the regions are small).
+    let (views, regions): (Vec<_>, Vec<_>) = sift_regions.into_iter().unzip();
+    let keypoints = sift_each(&regions, opts.keypoints.max_keypoints);
+    out.keypoints = views
+        .into_iter()
+        .zip(keypoints)
+        .map(|((i, c), keypoints)| KeypointView {
+            source_index: i,
+            keyframe: false,
+            k: c.k,
+            pose: c.pose,
+            keypoints: keypoints.into(),
+        })
+        .collect();
     out.keypoint_ms = if keypoint_views > 0 { clock.ms() } else { 0.0 };
     out.keypoint_box_side = box_side;
     Ok(out)
