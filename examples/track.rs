@@ -127,7 +127,7 @@ fn run(a: &Args) -> AnyResult<()> {
     let est = Estimator::from_checkpoint(&gpu, &a.weights, opts)?;
     if est.options().keypoints.enabled.may_run() {
         eprintln!(
-            "extracting the references' SIFT keypoints where they are photos (about 0.5 s per view at 512 px)..."
+            "extracting the references' SIFT keypoints where they are photos (about 0.5 s per view at 512 px on one core; the views run in parallel)..."
         );
     }
     let (refs, frames, model) = match (&a.bop, &a.refs, &a.frames) {

@@ -18,8 +18,10 @@
 //!
 //! Matching is brute force (descriptor distances from one matrix product per
 //! pair of images; the retrieval with the query's `retrieval_keypoints`
-//! strongest keypoints only); extraction is about 0.5 s per 512 px view. Native builds only: the wasm build reports the
-//! option as unavailable.
+//! strongest keypoints only; windows share a `MatchTable` filled as they
+//! ask); extraction is about 0.5 s per 512 px view on one core, the views in
+//! parallel. Native builds only: the wasm build reports the option as
+//! unavailable.
 
 use std::collections::HashMap;
 use std::ops::Range;
