@@ -393,8 +393,9 @@ pub(crate) fn sift_each(regions: &[Option<SiftRegion>], max_keypoints: usize) ->
 }
 
 /// The grey image SIFT runs on: a region cropped from an image and resized
-/// by `scale` (`opts.scale_for` its longer side), with its origin: at most
-/// `max_side` px, so many can be held while their SIFT runs in parallel.
+/// by `scale` (`opts.scale_for` its longer side), with its origin. A
+/// reference view's is at most `max_side` (or `min_side`) px, so the
+/// builder holds them all while their SIFT runs in parallel.
 #[cfg_attr(target_arch = "wasm32", allow(dead_code))] // SIFT is native only
 pub(crate) struct SiftRegion {
     gray: image::GrayImage,
