@@ -6,8 +6,9 @@
 #  2. the web app web/ (scripts/web_build.sh): the demo pose against the native
 #     `estimate` example, the box overlay on the canvas (screenshot in
 #     out/web_app.png), the error texts for a malformed reference set, a
-#     corrupt weights file and bad options, and the options' round trip
-#     (scripts/webgpu/app_drive.mjs).
+#     corrupt weights file and bad options, the options' round trip, and a
+#     real photograph localized by SIFT keypoints in wasm against the native
+#     pose (the shared ethiopian_head capture; scripts/webgpu/app_drive.mjs).
 #
 # Usage: bash scripts/webgpu_test.sh [--install-only]
 # Env: WEBGPU_TEST_TIMEOUT (seconds a page step may take, default 300),
@@ -98,6 +99,45 @@ bash scripts/web_build.sh
 mkdir -p out
 cargo run -q --release --example estimate >out/estimate_demo.json 2>out/estimate_demo.log ||
     { cat out/estimate_demo.log; echo "webgpu_test: native estimate failed"; exit 1; }
+# A real photograph for the page's keypoint check: the shared ethiopian_head
+# capture imported at 512 px with every 4th frame held out, its first held-out
+# frame estimated natively with the defaults (keypoints "auto": on for photos).
+CAPTURE=../shared/data/captures/ethiopian_head
+REAL_SPEC=""
+if [ -d "$CAPTURE" ]; then
+    rm -rf out/web_capture
+    cargo run -q --release --example capture -- import "$CAPTURE" --out out/web_capture/refset.json \
+        --max-side 512 --every 4 --bop out/web_capture/bop --no-figure >out/web_capture_import.log 2>&1 ||
+        { cat out/web_capture_import.log; echo "webgpu_test: capture import failed"; exit 1; }
+    # The query: the BOP test split's first frame, its K and box (bbox_obj).
+    read -r QIMG QK QBOX < <(python3 - <<'PY2'
+import json
+d = "out/web_capture/bop/test/000001/"
+cam, info = json.load(open(d + "scene_camera.json")), json.load(open(d + "scene_gt_info.json"))
+i = min(cam, key=int)
+k = cam[i]["cam_K"]
+print(f"{d}rgb/{int(i):06d}.jpg", ",".join(map(str, [k[0], k[4], k[2], k[5]])), ",".join(map(str, info[i][0]["bbox_obj"])))
+PY2
+    )
+    cargo run -q --release --example estimate -- --weights demo/mfos_demo.safetensors --refs out/web_capture/refset.json \
+        --image "$QIMG" --k "$QK" --box "$QBOX" --out out/web_capture/native.png \
+        >out/web_capture/native.json 2>out/web_capture/native.log ||
+        { cat out/web_capture/native.log; echo "webgpu_test: native estimate of the capture failed"; exit 1; }
+    # The spec the page reads, with the frame's ground-truth pose (BOP: mm) for its figure.
+    python3 -c 'import json, sys; gt = json.load(open("out/web_capture/bop/test/000001/scene_gt.json"))
+g = gt[min(gt, key=int)][0]
+print(json.dumps({"refset": "out/web_capture/refset.json", "image": sys.argv[1],
+    "K": [float(x) for x in sys.argv[2].split(",")], "box": [float(x) for x in sys.argv[3].split(",")],
+    "gt": {"R": g["cam_R_m2c"], "t": [x / 1000 for x in g["cam_t_m2c"]]},
+    "native": "out/web_capture/native.json", "nativeLog": "out/web_capture/native.log"}))' \
+        "$QIMG" "$QK" "$QBOX" >out/web_capture/query.json
+    REAL_SPEC=out/web_capture/query.json
+elif [ -n "${CI:-}" ]; then
+    echo "webgpu_test: $CAPTURE is missing (the real-photograph check needs the shared captures)"
+    exit 1
+else
+    echo "webgpu_test: $CAPTURE absent: the page's real-photograph (keypoint) check is skipped"
+fi
 kill "$SERVER_PID" 2>/dev/null || true
 python3 -m http.server "$PORT" --bind 127.0.0.1 --directory . >/dev/null 2>&1 &
 SERVER_PID=$!
@@ -109,7 +149,7 @@ rm -rf "$PROFILE" && mkdir -p "$PROFILE"
 start=$(date +%s)
 set +e
 timeout $((3 * TIMEOUT)) node scripts/webgpu/app_drive.mjs "http://127.0.0.1:$PORT/web/index.html" "$TIMEOUT" \
-    "$PROFILE" out/estimate_demo.json out/web_app.png
+    "$PROFILE" out/estimate_demo.json out/web_app.png $REAL_SPEC
 rc=$?
 set -e
 echo "webgpu_test: web app part took $(($(date +%s) - start)) s, exit $rc"

@@ -112,7 +112,7 @@ async function run({ weights, weightsKey, options, refset, query }) {
   if (reuse) {
     refs = c.refs;
   } else {
-    setState("running", `encoding references (K = ${est.options.numRefs})`);
+    setState("running", `encoding references (K = ${est.options.numRefs}; SIFT keypoints too where the views are photos)`);
     if (c && c.est === est) c.refs.free();
     app.refsCache = null;
     refs = await est.encodeReferences(refset.text, refset.images, refset.name);
@@ -124,7 +124,8 @@ async function run({ weights, weightsKey, options, refset, query }) {
   const r = await est.estimate(refs, query.image, query.K, query.box, { maps: true });
   const tEst = performance.now() - t2;
   const result = { ...r, label: query.label, encodeMs: refs.encodeMs, refsWallMs: tRefs, refsReused: !!reuse,
-                   estimateWallMs: tEst, loadMs: tLoad, adapter: est.adapter, numRefs: refs.count };
+                   estimateWallMs: tEst, loadMs: tLoad, adapter: est.adapter, numRefs: refs.count,
+                   keypointViews: refs.keypointViews, keypointMs: refs.keypointMs, keypointSummary: refs.keypointSummary };
   if (query.gt) result.gtCorners = Array.from(refs.projectBox(query.gt.R, query.gt.t, query.K));
   await draw(result, query);
   app.last = result;
@@ -189,7 +190,10 @@ async function draw(result, query) {
   let text = `${result.label}\n`;
   if (result.ok) {
     text += `R = [${result.R.map((x) => f(x)).join(", ")}]\nt = [${result.t.map((x) => f(x)).join(", ")}] m\n`;
-    text += `inliers ${result.inliers} of ${result.sampledPoints}, mean confidence ${f(result.meanConfidence, 2)}`;
+    text += result.keypoints
+      ? `localized by SIFT keypoints: ${result.keypoints.inliers} inliers of ${result.keypoints.pairs} 2D-3D pairs ` +
+        `(reference views ${result.keypoints.views.join(", ")})`
+      : `network pose: inliers ${result.inliers} of ${result.sampledPoints}, mean confidence ${f(result.meanConfidence, 2)}`;
     if (query.gt) {
       const e = poseError(result, query.gt);
       result.errors = e;
@@ -203,7 +207,9 @@ async function draw(result, query) {
   $("timings").innerHTML = "<tr><th>stage</th><th>ms</th></tr>" + [
     ["load weights + WebGPU device", result.loadMs],
     [result.refsReused ? `references: reused (${result.numRefs} views encoded by an earlier run)`
-      : `references: select, crop, pointmaps, encode (${result.numRefs} views)`, result.refsWallMs],
+      : `references: select, crop, pointmaps, encode (${result.numRefs} views)` +
+        (result.keypointViews ? `, SIFT keypoints (${result.keypointViews} views, CPU: ${f(result.keypointMs, 0)} ms)` : ""),
+      result.refsWallMs],
     ["query: decode image", t.decodeMs],
     ["query: crop (CPU)", t.cropMs],
     ["query: network (WebGPU)", t.networkMs],

@@ -5,15 +5,19 @@
 //       really drawn (overlay-coloured pixels along the projected box edges),
 //   (c) a malformed reference-set JSON, a corrupt weights file and bad
 //       options each show the documented error text in the page (no hang),
-//   (d) options round-trip through the Rust serde structs in camelCase.
+//   (d) options round-trip through the Rust serde structs in camelCase,
+//   (e) with REAL_JSON (a real capture's query, written by webgpu_test.sh): the
+//       photo is localized by SIFT keypoints in wasm, as natively, and the
+//       browser's pose equals the native one within the same tolerance; the
+//       page is asked for the images the estimator reads and no others.
 // Prints the browser's per-stage timings next to the native ones.
-// Usage: node app_drive.mjs URL TIMEOUT_S USER_DATA_DIR NATIVE_JSON SCREENSHOT_PNG
+// Usage: node app_drive.mjs URL TIMEOUT_S USER_DATA_DIR NATIVE_JSON SCREENSHOT_PNG [REAL_JSON]
 import { readFileSync } from "node:fs";
 import { createRequire } from "node:module";
 const require = createRequire(process.env.PLAYWRIGHT_CORE_DIR + "/");
 const { chromium } = require("playwright-core");
 
-const [url, timeoutS, userDataDir, nativePath, shotPath] = process.argv.slice(2);
+const [url, timeoutS, userDataDir, nativePath, shotPath, realPath] = process.argv.slice(2);
 const native = JSON.parse(readFileSync(nativePath, "utf8")).network;
 const args = (process.env.CHROMIUM_FLAGS || "").split(/\s+/).filter(Boolean);
 const TOL_DEG = 0.5, TOL_CM = 0.5;
@@ -65,6 +69,13 @@ try {
   }
   check(r.mapSizes[0] > 0 && r.mapSizes[1] > 0 && r.mapsDiffer,
     `coordinate and confidence maps returned (${r.mapSizes.join(", ")} px, distinct: ${r.mapsDiffer})`);
+
+  // The demo's renders are too small for keypoints ("auto" leaves them off),
+  // so only its 16 encoded views were asked for.
+  const demoRefs = await page.evaluate(() => ({ n: window.mfosApp.refsCache?.refs?.paths?.length,
+    kp: window.mfosApp.refsCache?.refs?.keypointViews, summary: window.mfosApp.refsCache?.refs?.keypointSummary }));
+  check(demoRefs.n === 16 && demoRefs.kp === 0 && /off/.test(demoRefs.summary ?? ""),
+    `demo references: ${demoRefs.n} images asked for, ${demoRefs.kp} keypoint views (${demoRefs.summary})`);
 
   // (b) screenshot + the overlay is on the canvas along the projected edges
   await page.locator("#figure").screenshot({ path: shotPath });
@@ -142,8 +153,61 @@ try {
     "lmIterations" in o.defaults.ransac, `options round-trip in camelCase (${JSON.stringify(o.got)})`);
   // The TypeScript declarations (hand-written in web/src/lib.rs) name every option.
   const dts = readFileSync("web/pkg/mfos_web.d.ts", "utf8");
-  const undeclared = [...Object.keys(o.defaults), ...Object.keys(o.defaults.ransac)].filter((k) => !dts.includes(`${k}?:`));
+  const undeclared = [...Object.keys(o.defaults), ...Object.keys(o.defaults.ransac), ...Object.keys(o.defaults.keypoints)].filter((k) => !dts.includes(`${k}?:`));
   check(undeclared.length === 0, `mfos_web.d.ts declares every option (missing: ${undeclared.join(", ") || "none"})`);
+
+  // (e) a real photograph: keypoint localization in wasm against the native estimate
+  if (realPath) {
+    const spec = JSON.parse(readFileSync(realPath, "utf8"));
+    const nat = JSON.parse(readFileSync(spec.native, "utf8"));
+    const natLog = readFileSync(spec.nativeLog, "utf8");
+    const views = JSON.parse(readFileSync(spec.refset, "utf8")).views.length;
+    // Through the app's own run (as a user's data): the estimator at its defaults.
+    const b = await page.evaluate(async (spec) => {
+      const d = await window.mfosApp.demoInputs();
+      const root = new URL("/", location.href);
+      const fetchBytes = async (u) => new Uint8Array(await (await fetch(u)).arrayBuffer());
+      const refsetUrl = new URL(spec.refset, root);
+      const asked = [];
+      const images = (p) => { asked.push(p); return fetchBytes(new URL(p, refsetUrl)); };
+      const refset = { text: await (await fetch(refsetUrl)).text(), name: spec.refset, images };
+      const query = { image: await fetchBytes(new URL(spec.image, root)), K: spec.K, box: spec.box, gt: spec.gt,
+        label: spec.image };
+      await window.mfosApp.run({ weights: d.weights, weightsKey: d.weightsKey, options: {}, refset, query });
+      const { coordsImage, confidenceImage, ...r } = window.mfosApp.last;
+      return { r, state: window.mfosApp.state, error: window.mfosApp.error, asked: asked.length,
+        distinct: new Set(asked).size, pose: document.getElementById("pose").textContent,
+        timings: document.getElementById("timings").textContent };
+    }, spec);
+    check(b.state === "done", `real photograph run finished (state ${b.state}${b.error ? `: ${b.error}` : ""})`);
+    const photoShot = shotPath.replace(/\.png$/, "_photo.png");
+    await page.locator("#figure").screenshot({ path: photoShot });
+    console.log(`screenshot: ${photoShot}`);
+    b.summary = b.r.keypointSummary;
+    console.log(`real photograph ${spec.image}: browser ${b.summary}`);
+    console.log(`  native: ${(natLog.match(/SIFT keypoints of \d+ views \(.*/) || ["?"])[0]}`);
+    check(b.r.keypointViews === views && b.asked === views && b.distinct === views,
+      `real photograph: all ${views} reference photos asked for once (${b.asked} asks, ${b.distinct} distinct) ` +
+      `and given keypoints (${b.r.keypointViews}); ${b.r.numRefs} encoded`);
+    check(b.pose.includes(`localized by SIFT keypoints: ${b.r.keypoints?.inliers} inliers`) &&
+      b.timings.includes(`SIFT keypoints (${views} views`), `the page says how the pose was found: "${b.pose.split("\n").at(-1)}"`);
+    check(b.r.ok && !!b.r.keypoints && !!nat.keypoints,
+      `real photograph localized by keypoints on both sides (browser ${b.r.keypoints ? `${b.r.keypoints.inliers} inliers` : b.r.noPose ?? "network pose"}, ` +
+      `native ${nat.keypoints ? `${nat.keypoints.inliers} inliers` : "network pose"})`);
+    if (b.r.errors) console.log(`  browser error vs ground truth: ${b.r.errors.rotationDeg.toFixed(2)} deg, ${b.r.errors.translationCm.toFixed(2)} cm`);
+    if (b.r.ok && nat.pose) {
+      const dr = rotationDiffDeg(b.r.R, nat.pose.R);
+      const dt = Math.hypot(...b.r.t.map((x, i) => x - nat.pose.t[i])) * 100;
+      check(dr <= TOL_DEG && dt <= TOL_CM,
+        `real photograph: browser pose = native pose: ${dr.toFixed(4)} deg, ${dt.toFixed(4)} cm ` +
+        `(tolerance ${TOL_DEG} deg, ${TOL_CM} cm); keypoint inliers ${b.r.keypoints?.inliers} vs ${nat.keypoints?.inliers}, ` +
+        `pairs ${b.r.keypoints?.pairs} vs ${nat.keypoints?.pairs}, views [${b.r.keypoints?.views}] vs [${nat.keypoints?.views}]`);
+    }
+    console.log(`  browser: references ${b.r.refsWallMs.toFixed(0)} ms (keypoints ${b.r.keypointMs.toFixed(0)} ms), ` +
+      `query ${b.r.estimateWallMs.toFixed(0)} ms (keypoint PnP in pnpMs ${b.r.timingsMs.pnpMs.toFixed(0)}); ` +
+      `native: references ${(natLog.match(/(\d+) views in (\d+) ms/) || [])[2] ?? "?"} ms (2 threads), query ${nat.timings_ms.total.toFixed(0)} ms ` +
+      `(pnp ${nat.timings_ms.pnp.toFixed(0)})`);
+  }
 
   // (c) documented errors, shown in the page, no hang
   const errorCase = async (what, mutate, expect) => {

@@ -20,8 +20,7 @@
 //! pair of images; the retrieval with the query's `retrieval_keypoints`
 //! strongest keypoints only; windows share a `MatchTable` filled as they
 //! ask); extraction is about 0.5 s per 512 px view on one core, the views in
-//! parallel. Native builds only: the wasm build reports the option as
-//! unavailable.
+//! parallel natively (the wasm build runs the same code on one thread).
 
 use std::collections::HashMap;
 use std::ops::Range;
@@ -43,20 +42,15 @@ pub enum KeypointSwitch {
     On,
     /// On where the reference views show the object large enough for SIFT:
     /// the median longer side of their boxes (the given box, else the
-    /// projected proxy box) at least [`KeypointOptions::auto_min_side`]; off
-    /// in the wasm build, which has no keypoints.
+    /// projected proxy box) at least [`KeypointOptions::auto_min_side`].
     #[default]
     Auto,
 }
 
 impl KeypointSwitch {
-    /// Whether it can be on for some reference set in this build.
+    /// Whether it can be on for some reference set.
     pub fn may_run(self) -> bool {
-        match self {
-            KeypointSwitch::Off => false,
-            KeypointSwitch::On => true,
-            KeypointSwitch::Auto => cfg!(not(target_arch = "wasm32")),
-        }
+        self != KeypointSwitch::Off
     }
 }
 
@@ -236,7 +230,7 @@ impl KeypointOptions {
     /// median longer side `box_side` (pixels; `None`: no box known).
     pub fn runs_for(&self, box_side: Option<f64>) -> bool {
         match self.enabled {
-            KeypointSwitch::Auto => self.enabled.may_run() && box_side.is_some_and(|s| s >= self.auto_min_side),
+            KeypointSwitch::Auto => box_side.is_some_and(|s| s >= self.auto_min_side),
             e => e.may_run(),
         }
     }
@@ -248,9 +242,6 @@ impl KeypointOptions {
         }
         if self.enabled == KeypointSwitch::Off {
             return Ok(());
-        }
-        if cfg!(target_arch = "wasm32") && self.enabled == KeypointSwitch::On {
-            return bad("enabled", "keypoint localization is not in the wasm build (native only)".into());
         }
         if self.max_views < 2 {
             return bad("max_views", format!("triangulation needs at least 2 views, got {}", self.max_views));
@@ -334,7 +325,6 @@ impl Keypoints {
     }
 
     /// The same keypoints with these orientations (see `angles`).
-    #[cfg_attr(target_arch = "wasm32", allow(dead_code))] // SIFT (extract) is native only
     fn with_angles(mut self, angles: Vec<f64>) -> Self {
         assert_eq!(angles.len(), self.points.len());
         self.angles = angles;
@@ -396,7 +386,6 @@ pub(crate) fn sift_each(regions: &[Option<SiftRegion>], max_keypoints: usize) ->
 /// by `scale` (`opts.scale_for` its longer side), with its origin. A
 /// reference view's is at most `max_side` (or `min_side`) px, so the
 /// builder holds them all while their SIFT runs in parallel.
-#[cfg_attr(target_arch = "wasm32", allow(dead_code))] // SIFT is native only
 pub(crate) struct SiftRegion {
     gray: image::GrayImage,
     scale: f64,
@@ -431,7 +420,6 @@ impl SiftRegion {
 
 /// SIFT on `region`, the `max_keypoints` strongest, strongest first, in
 /// full-image pixels.
-#[cfg(not(target_arch = "wasm32"))]
 fn sift(region: &SiftRegion, max_keypoints: usize) -> Keypoints {
     let (s, o) = (region.scale, region.origin);
     let r = sift_features::sift(&region.gray, Some(max_keypoints));
@@ -470,15 +458,9 @@ fn sift(region: &SiftRegion, max_keypoints: usize) -> Keypoints {
 /// 0.5`, which gives `o`. Checked by the test
 /// `downscaled_keypoints_land_on_the_full_size_ones` (before: a 0.75 px gap
 /// between half-size and full-size extraction, 2 px at a quarter).
-#[cfg(not(target_arch = "wasm32"))]
 fn octave_bias(size: f64) -> f64 {
     let octave = ((size / 0.8).log2() - 1.0 / 6.0).floor().max(0.0);
     0.25 - (2f64.powf(octave) - 1.0) / 2.0
-}
-
-#[cfg(target_arch = "wasm32")]
-fn sift(_region: &SiftRegion, _max_keypoints: usize) -> Keypoints {
-    Keypoints::default()
 }
 
 /// `(i, j)` for each descriptor `i` in `rows` of `a` whose nearest

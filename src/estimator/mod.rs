@@ -106,12 +106,12 @@ pub use references::{
 pub use track::{TrackOptions, TrackedFrame, Tracker};
 
 use crate::data::RefSet;
-use crate::geometry::{normalize_chw, Intrinsics, Pose, ProxyBox, ProxyKind};
+use crate::geometry::{normalize_chw, Intrinsics, ProxyBox, ProxyKind};
 use crate::gpu::Gpu;
 use crate::model::{Checkpoint, Mfos};
 use clock::Clock;
 use query::{crop_motion, crop_query};
-use references::prepare_reference_views;
+use references::{prepare_reference_views, ReferencePlan};
 
 /// The network plus the options of the geometric stages.
 pub struct Estimator {
@@ -147,14 +147,16 @@ impl Estimator {
         self.model.config().img_size
     }
 
-    /// Indices of the views the builder loads, chosen by farthest-point
-    /// sampling of the viewing directions about the proxy centre (SPEC 7), in
-    /// selection order: the encoded ones (`num_refs`, or the pool with
-    /// `local_refs`: [`EstimatorOptions::encoded_refs`]), then any more the
-    /// depth calibration crops or keypoint localization reads
-    /// ([`EstimatorOptions::loaded_refs`]).
-    pub fn select_references(&self, poses: &[Pose], proxy: &ProxyBox) -> Result<Vec<usize>> {
-        select_reference_views(poses, proxy, self.options.loaded_refs(), self.options.seed)
+    /// Indices of the views [`Self::build_references_with`] loads, chosen by
+    /// farthest-point sampling of the viewing directions about the proxy
+    /// centre (SPEC 7), in selection order: the encoded ones (`num_refs`, or
+    /// the pool with `local_refs`: [`EstimatorOptions::encoded_refs`]), then
+    /// those the depth calibration crops or keypoint localization reads (of
+    /// the first [`EstimatorOptions::loaded_refs`]; keypoints `"auto"`
+    /// decides from the views' boxes, so no image is needed for it). A caller
+    /// that fetches images (the web build) loads just these.
+    pub fn select_references(&self, candidates: &[ReferenceCandidate], proxy: &ProxyBox) -> Result<Vec<usize>> {
+        Ok(ReferencePlan::new(&self.options, candidates, proxy)?.loaded(candidates))
     }
 
     /// Select, crop, render and encode in-memory reference views.

@@ -305,8 +305,8 @@ impl EstimatorOptions {
     /// of those it uses): [`EstimatorOptions::encoded_refs`], or the first
     /// `num_refs + depth_calibration` when that is more (the calibration
     /// views follow the first pass's), or the first `keypoints.max_views`
-    /// when keypoint localization can run (`On`, or `Auto` natively, which
-    /// decides from these views' boxes) and that is more.
+    /// when keypoint localization can run (`On`, or `Auto`, which decides
+    /// from these views' boxes) and that is more.
     pub fn loaded_refs(&self) -> usize {
         let calibrated = match self.depth_calibration {
             0 => self.encoded_refs(),
@@ -370,7 +370,7 @@ mod tests {
         assert_eq!(o(r#"{"keypoints": {"enabled": true}}"#).loaded_refs(), 128);
         assert_eq!(o(r#"{"keypoints": {"enabled": true, "max_views": 8}, "local_refs": 4}"#).loaded_refs(), 64);
         assert_eq!(o(r#"{"keypoints": {"enabled": true, "max_views": 8}}"#).loaded_refs(), 16);
-        // `auto` (the default) selects the keypoint views natively and
+        // `auto` (the default) selects the keypoint views and
         // decides from their boxes which images it reads.
         assert_eq!(o("{}").loaded_refs(), 128);
     }

@@ -264,39 +264,19 @@ pub(crate) fn prepare_reference_views(
     n: usize,
     mut load: impl FnMut(usize) -> Result<RgbImage>,
 ) -> Result<LoadedViews> {
-    if candidates.is_empty() {
-        return Err(input_error("references", "no reference views given"));
-    }
-    let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
-    let count = opts.encoded_refs();
-    let calib_positions = opts.num_refs..opts.num_refs + opts.depth_calibration;
-    let chosen = select_reference_views(&poses, proxy, opts.loaded_refs(), opts.seed)?;
-    // Keypoints inside a view's box (else its projected proxy box).
-    let keypoint_box = |c: &ReferenceCandidate| c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, proxy, 1.0));
-    let max_views = opts.keypoints.max_views;
-    let box_side = (opts.keypoints.enabled != KeypointSwitch::Off)
-        .then(|| {
-            let sides = chosen.iter().take(max_views).filter_map(|&i| keypoint_box(&candidates[i]));
-            crate::stats::median(&sides.map(|b| b[2].max(b[3])).collect::<Vec<_>>())
-        })
-        .flatten();
-    let keypoint_views = if opts.keypoints.runs_for(box_side) { max_views } else { 0 };
+    let plan = ReferencePlan::new(opts, candidates, proxy)?;
     let mut out = LoadedViews::default();
     let mut sift_regions = Vec::new();
     let clock = Clock::start();
-    for (pos, &i) in chosen.iter().enumerate() {
+    for (pos, &i) in plan.chosen.iter().enumerate() {
         let c = &candidates[i];
-        let as_query = calib_positions
-            .contains(&pos)
-            .then(|| c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, proxy, opts.depth_calibration_box)))
-            .flatten()
-            .map(|bbox| ReferenceCandidate { bbox: Some(bbox), ..*c });
-        let keypoint_box = (pos < keypoint_views).then(|| keypoint_box(c)).flatten();
-        if pos >= count && as_query.is_none() && keypoint_box.is_none() {
+        if !plan.needs(pos, c) {
             continue;
         }
         let image = load(i)?;
-        if pos < count {
+        let as_query = plan.calibration_box(pos, c).map(|bbox| ReferenceCandidate { bbox: Some(bbox), ..*c });
+        let keypoint_box = plan.keypoint_box(pos, c);
+        if pos < plan.count {
             out.refs.push(prepare_reference(i, &image, c, proxy, kind, opts.crop_scale, n)?);
         }
         if let Some(q) = as_query {
@@ -320,9 +300,82 @@ pub(crate) fn prepare_reference_views(
             keypoints: keypoints.into(),
         })
         .collect();
-    out.keypoint_ms = if keypoint_views > 0 { clock.ms() } else { 0.0 };
-    out.keypoint_box_side = box_side;
+    out.keypoint_ms = if plan.keypoint_views > 0 { clock.ms() } else { 0.0 };
+    out.keypoint_box_side = plan.box_side;
     Ok(out)
+}
+
+/// Which views of one FPS order [`prepare_reference_views`] reads, and what
+/// for: the first `count` are encoded, the calibration positions are cropped
+/// as queries, the first `keypoint_views` give keypoints. Shared with
+/// [`Estimator::select_references`](super::Estimator::select_references), so
+/// a caller that loads images itself (the web build) loads just these.
+pub(crate) struct ReferencePlan<'a> {
+    opts: &'a EstimatorOptions,
+    proxy: &'a ProxyBox,
+    /// The FPS order over every view the builder may read.
+    chosen: Vec<usize>,
+    count: usize,
+    /// The keypoint views' median box side (keypoints not off), which
+    /// decides `"auto"`.
+    box_side: Option<f64>,
+    keypoint_views: usize,
+}
+
+impl<'a> ReferencePlan<'a> {
+    pub(crate) fn new(
+        opts: &'a EstimatorOptions,
+        candidates: &[ReferenceCandidate],
+        proxy: &'a ProxyBox,
+    ) -> Result<Self> {
+        if candidates.is_empty() {
+            return Err(input_error("references", "no reference views given"));
+        }
+        let poses: Vec<Pose> = candidates.iter().map(|c| c.pose).collect();
+        let chosen = select_reference_views(&poses, proxy, opts.loaded_refs(), opts.seed)?;
+        let max_views = opts.keypoints.max_views;
+        let mut plan =
+            ReferencePlan { opts, proxy, chosen, count: opts.encoded_refs(), box_side: None, keypoint_views: 0 };
+        if opts.keypoints.enabled != KeypointSwitch::Off {
+            let sides = plan.chosen.iter().take(max_views).filter_map(|&i| plan.view_box(&candidates[i]));
+            plan.box_side = crate::stats::median(&sides.map(|b| b[2].max(b[3])).collect::<Vec<_>>());
+        }
+        if opts.keypoints.runs_for(plan.box_side) {
+            plan.keypoint_views = max_views;
+        }
+        Ok(plan)
+    }
+
+    /// A view's given box, else its projected proxy box (where its keypoints are).
+    fn view_box(&self, c: &ReferenceCandidate) -> Option<[f64; 4]> {
+        c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, self.proxy, 1.0))
+    }
+
+    /// The box FPS position `pos` is cropped around as a query, where it is a
+    /// depth-calibration view: its given box, else its projected proxy box
+    /// scaled by `depth_calibration_box`.
+    fn calibration_box(&self, pos: usize, c: &ReferenceCandidate) -> Option<[f64; 4]> {
+        let o = self.opts;
+        (o.num_refs..o.num_refs + o.depth_calibration)
+            .contains(&pos)
+            .then(|| c.bbox.or_else(|| silhouette_box(&c.k, &c.pose, self.proxy, o.depth_calibration_box)))
+            .flatten()
+    }
+
+    /// The region FPS position `pos` gives keypoints in, where it is a keypoint view.
+    fn keypoint_box(&self, pos: usize, c: &ReferenceCandidate) -> Option<[f64; 4]> {
+        (pos < self.keypoint_views).then(|| self.view_box(c)).flatten()
+    }
+
+    /// Whether FPS position `pos` (view `c`) is read at all.
+    fn needs(&self, pos: usize, c: &ReferenceCandidate) -> bool {
+        pos < self.count || self.calibration_box(pos, c).is_some() || self.keypoint_box(pos, c).is_some()
+    }
+
+    /// The views the builder loads, in FPS order.
+    pub(crate) fn loaded(&self, candidates: &[ReferenceCandidate]) -> Vec<usize> {
+        self.chosen.iter().enumerate().filter(|&(pos, &i)| self.needs(pos, &candidates[i])).map(|(_, &i)| i).collect()
+    }
 }
 
 /// What [`prepare_reference_views`] loads from one FPS order.
@@ -362,4 +415,75 @@ fn prepare_reference(
     let pointmap_pixels = pm.valid_count();
     let view = EncodedView { source_index: index, crop, k, pose: view.pose, image: crop_img, pointmap_pixels };
     Ok(PreparedReference { view, pointmap: pm.coords })
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::{DMat3, DVec3};
+
+    use super::*;
+
+    /// A camera 1 m out along `dir` looking at the origin.
+    fn look_from(dir: DVec3) -> Pose {
+        let z = -dir.normalize();
+        let up = if z.cross(DVec3::Y).length() > 1e-6 { DVec3::Y } else { DVec3::X };
+        let x = up.cross(z).normalize();
+        let r = DMat3::from_cols(x, z.cross(x), z).transpose();
+        Pose::new(r, -(r * dir.normalize()))
+    }
+
+    /// The views a caller is told to load are the ones the builder reads:
+    /// the encoded ones, the calibration views, and the keypoint views only
+    /// where `"auto"` turns keypoints on for these boxes.
+    #[test]
+    fn the_views_to_load_are_the_ones_the_builder_reads() {
+        let proxy = ProxyBox { centre: [0.0; 3], size: [0.2; 3] };
+        let k = Intrinsics::new(500.0, 500.0, 320.0, 240.0);
+        let views = |side: f64| -> Vec<ReferenceCandidate> {
+            (0..40)
+                .map(|i| {
+                    let a = i as f64 * 0.7;
+                    let dir = DVec3::new(a.cos(), 0.3 * (i as f64 * 1.3).sin(), a.sin());
+                    ReferenceCandidate { k, pose: look_from(dir), bbox: Some([100.0, 50.0, side, side]) }
+                })
+                .collect()
+        };
+        let image = RgbImage::new(640, 480);
+        let fps = |n: usize, c: &[ReferenceCandidate]| {
+            let poses: Vec<Pose> = c.iter().map(|c| c.pose).collect();
+            select_reference_views(&poses, &proxy, n, 0).unwrap()
+        };
+        let off = KeypointOptions { enabled: KeypointSwitch::Off, ..KeypointOptions::default() };
+        let cases = [
+            // (options, box side, views loaded, keypoint views). Photo-sized
+            // boxes: "auto" reads every view (under max_views 128) for keypoints.
+            (EstimatorOptions::default(), 300.0, 40, 40),
+            (
+                EstimatorOptions {
+                    keypoints: KeypointOptions { max_views: 24, ..KeypointOptions::default() },
+                    ..Default::default()
+                },
+                300.0,
+                24,
+                24,
+            ),
+            // Render-sized boxes: only the 16 encoded views (and the calibration's 4).
+            (EstimatorOptions::default(), 60.0, 16, 0),
+            (EstimatorOptions { depth_calibration: 4, ..Default::default() }, 60.0, 20, 0),
+            (EstimatorOptions { keypoints: off, ..Default::default() }, 300.0, 16, 0),
+        ];
+        for (opts, side, want, keypoint_views) in cases {
+            let c = views(side);
+            let loaded = ReferencePlan::new(&opts, &c, &proxy).unwrap().loaded(&c);
+            assert_eq!(loaded, fps(want, &c), "side {side}, {opts:?}");
+            let mut read = Vec::new();
+            let out = prepare_reference_views(&opts, &c, &proxy, ProxyKind::Cuboid, 32, |i| {
+                read.push(i);
+                Ok(image.clone())
+            })
+            .unwrap();
+            assert_eq!(read, loaded, "side {side}: the builder read other views than it said");
+            assert_eq!(out.keypoints.len(), keypoint_views, "side {side}");
+        }
+    }
 }

@@ -39,7 +39,7 @@ const TS_TYPES: &'static str = r#"
 export type ImageSource = ImageBitmap | ImageData | HTMLImageElement | HTMLCanvasElement
   | OffscreenCanvas | Blob | Uint8Array | ArrayBuffer;
 /** The reference set's images by the path written in its JSON, or a function
- *  from that path to the image (only the selected views are asked for). */
+ *  from that path to the image (only the views the estimator reads are asked for). */
 export type ImageProvider = Map<string, ImageSource> | Record<string, ImageSource>
   | ((path: string) => ImageSource | Promise<ImageSource>);
 /** The Rust `RansacOptions` in camelCase (its `seed` is replaced by the estimator's). */
@@ -58,19 +58,32 @@ export interface EstimatorOptions {
   silhouetteScale?: number;
   weightPrecision?: "auto" | "f32" | "f16"; memoryDilation?: number | null;
   localRefs?: number; refPool?: number; depthCalibration?: number; depthCalibrationBox?: number;
-  /** keypoint localization (SPEC 6.6e): native builds only, this build rejects `enabled: true`
-   *  (`"auto"`, the default, is off here) */
-  keypoints?: { enabled?: boolean | "auto"; autoMinSide?: number; maxViews?: number; maxSide?: number; maxKeypoints?: number;
-    retrievalKeypoints?: number; retrieve?: number; ratio?: number; epipolarPx?: number;
-    thresholdPx?: number; minInliers?: number; detect?: boolean; detectSide?: number; detectKeypoints?: number;
-    windowScales?: number[] };
+  /** keypoint localization (SPEC 6.6e): SIFT keypoints of the reference photos, on the CPU in
+   *  wasm (one thread); `"auto"`, the default, runs it where the views' boxes are at least
+   *  `autoMinSide` px (photographs, not small renders) */
+  keypoints?: KeypointOptions;
+}
+/** The Rust `KeypointOptions` in camelCase. */
+export interface KeypointOptions {
+  enabled?: boolean | "auto"; autoMinSide?: number; maxViews?: number; maxSide?: number; minSide?: number;
+  maxUpscale?: number; maxKeypoints?: number; retrievalKeypoints?: number; retrieve?: number; neighbours?: number;
+  ratio?: number; epipolarPx?: number; thresholdPx?: number; minInliers?: number; maxViewAngle?: number;
+  maxOrientationError?: number; detect?: boolean; detectSide?: number; detectKeypoints?: number;
+  detectUpscale?: number; windowScales?: number[];
+}
+/** A pose localized by keypoints (it replaced the network's): PnP inliers of `pairs` 2D-3D
+ *  pairs, the retrieved reference views (indices into the reference set's views) and a
+ *  tracker's keyframes (frame indices), and the two checks' medians (SPEC 6.6e). */
+export interface KeypointResult {
+  inliers: number; pairs: number; views: number[]; keyframes: number[];
+  viewAngleDeg: number; orientationErrorDeg: number;
 }
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
 /** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean
  *  confidence is `lost`; with `redetect` (default true) the whole frame is searched again
  *  (`detect`: the detector's grid), otherwise the next frame keeps the last good box. */
 export interface TrackOptions { minInliers?: number; minConfidence?: number; redetect?: boolean; detect?: DetectOptions;
-  /** keyframes of keypoint localization (native only: none in this build) */
+  /** keyframes of keypoint localization (SPEC 6.6c) */
   keyframes?: number; keyframeInliers?: number; keyframeSpacingDeg?: number }
 export interface Timings { cropMs: number; networkMs: number; pnpMs: number; totalMs: number; decodeMs: number }
 export interface EstimateResult {
@@ -89,6 +102,8 @@ export interface EstimateResult {
   localRefs: number[] | null;
   /** the 8 proxy-box corners projected at the estimate, query pixels ([x, y]) */
   boxCorners?: number[][];
+  /** set when keypoint localization gave the pose (the network's other fields stay); null otherwise */
+  keypoints?: KeypointResult | null;
   timingsMs: Timings;
   coordsImage?: ImageData; confidenceImage?: ImageData;
 }
@@ -379,6 +394,12 @@ fn estimate_json(e: &est::Estimate, refs: &EncodedReferences, k: &Intrinsics, de
             v["sampledPoints"] = json!(p.sampled_points);
             v["meanConfidence"] = json!(p.mean_confidence);
             v["boxCorners"] = json!(project_corners(refs, &p.pose, k));
+            v["keypoints"] = match &p.keypoints {
+                Some(kp) => json!({"inliers": kp.inliers, "pairs": kp.pairs, "views": kp.views,
+                    "keyframes": kp.keyframes, "viewAngleDeg": kp.view_angle_deg,
+                    "orientationErrorDeg": kp.orientation_error_deg}),
+                None => Value::Null,
+            };
         }
         Err(why) => {
             v["noPose"] = json!(why.tag());
@@ -436,7 +457,8 @@ impl References {
         self.inner.views.len()
     }
 
-    /// Image paths of the selected views, in selection order.
+    /// Image paths of the views loaded (the encoded ones, then any more that
+    /// keypoint localization or the depth calibration read), in FPS order.
     #[wasm_bindgen(getter)]
     pub fn paths(&self) -> Vec<String> {
         self.paths.clone()
@@ -455,6 +477,28 @@ impl References {
     #[wasm_bindgen(getter, js_name = depthScale)]
     pub fn depth_scale(&self) -> Option<f64> {
         self.inner.measured_depth_calibration().map(|c| c.scale)
+    }
+
+    /// Reference views with SIFT keypoints (0 where keypoint localization is
+    /// off, or `"auto"` left it off for these views).
+    #[wasm_bindgen(getter, js_name = keypointViews)]
+    pub fn keypoint_views(&self) -> usize {
+        self.inner.keypoints.len()
+    }
+
+    /// Milliseconds of `encodeMs` spent loading the keypoint views and
+    /// extracting their keypoints.
+    #[wasm_bindgen(getter, js_name = keypointMs)]
+    pub fn keypoint_ms(&self) -> f64 {
+        self.inner.keypoint_ms
+    }
+
+    /// What the keypoint step did, as the native tools print it ("SIFT
+    /// keypoints of N views ..." or why `"auto"` left them off), or
+    /// `undefined` when keypoints are off by option.
+    #[wasm_bindgen(getter, js_name = keypointSummary)]
+    pub fn keypoint_summary(&self) -> Option<String> {
+        self.inner.keypoint_summary()
     }
 
     /// Milliseconds `encodeReferences` waited for the GPU after submitting the encoder.
@@ -532,9 +576,12 @@ impl Estimator {
     }
 
     /// Parse a reference-set JSON (SPEC 9; `name` is used in error messages,
-    /// default "refset.json"), select `numRefs` views by FPS, load only their
-    /// images from `images` (keyed by the path as written in the JSON) and
-    /// encode them on the GPU.
+    /// default "refset.json"), select `numRefs` views by FPS, load only the
+    /// images the estimator reads from `images` (keyed by the path as written
+    /// in the JSON; [`est::Estimator::select_references`]: the selected views,
+    /// and with keypoints the first `keypoints.maxViews` of the FPS order,
+    /// when their boxes make `"auto"` run them), encode the selected views on
+    /// the GPU and extract the keypoints.
     #[wasm_bindgen(js_name = encodeReferences)]
     pub async fn encode_references(
         &self,
@@ -549,8 +596,8 @@ impl Estimator {
         // keyed by the path as written in the JSON, so take that folder off again.
         let base = Path::new(&name).parent().unwrap_or(Path::new(""));
         let key = |p: &Path| p.strip_prefix(base).unwrap_or(p).to_string_lossy().into_owned();
-        let poses: Vec<Pose> = set.views.iter().map(|v| v.pose).collect();
-        let picked = self.inner.select_references(&poses, &set.proxy).map_err(|e| js_err(error_chain(&e)))?;
+        let candidates: Vec<est::ReferenceCandidate> = set.views.iter().map(est::ReferenceCandidate::from).collect();
+        let picked = self.inner.select_references(&candidates, &set.proxy).map_err(|e| js_err(error_chain(&e)))?;
         let mut loaded: Vec<Option<RgbImage>> = vec![None; set.views.len()];
         let mut paths = Vec::new();
         for &i in &picked {
@@ -560,7 +607,6 @@ impl Estimator {
             paths.push(path);
         }
         let prepare_ms = now_ms() - t0;
-        let candidates: Vec<est::ReferenceCandidate> = set.views.iter().map(est::ReferenceCandidate::from).collect();
         let inner = self
             .inner
             .build_references_with(&candidates, set.proxy, set.kind, |i| {
