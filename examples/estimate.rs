@@ -22,7 +22,7 @@ use mfos::error_chain;
 use mfos::estimator::eval::{candidates, query_metrics, scene_views, ObjectModel, PoseJson};
 use mfos::estimator::{
     estimate_oracle, prepare_references, Context, DetectOptions, EncodedView, Estimate, Estimator, EstimatorError,
-    EstimatorOptions, KeypointSwitch, Query, ReferenceCandidate,
+    EstimatorOptions, KeypointCache, KeypointSwitch, Query, ReferenceCandidate,
 };
 use mfos::geometry::{Intrinsics, Pose, ProxyBox, ProxyKind};
 use mfos::viz::{self, EstimateParts, MapView, RefThumb};
@@ -113,6 +113,11 @@ struct Args {
     /// Regenerate the demo data into demo/ and exit.
     #[arg(long)]
     write_demo: bool,
+    /// Where the reference photos' SIFT keypoints are kept between runs: a
+    /// folder, or `off`. Default `$XDG_CACHE_HOME/mfos/keypoints` (else
+    /// `~/.cache/mfos/keypoints`).
+    #[arg(long, value_name = "DIR|off")]
+    keypoint_cache: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -301,7 +306,8 @@ fn run(a: &Args) -> AnyResult<()> {
         (describe(&e, &query, "oracle")?, figure(&e, &query, &refs, &views, &opts)?)
     } else {
         let weights = a.weights.clone().ok_or("--weights FILE is required (or --oracle)")?;
-        let (e, views, _) = network_estimate(&weights, &opts, &refs, &mut query, detect.as_ref())?;
+        let cache = KeypointCache::from_arg(a.keypoint_cache.as_deref());
+        let (e, views, _) = network_estimate(&weights, &opts, cache, &refs, &mut query, detect.as_ref())?;
         let mut report = describe(&e, &query, "network")?;
         if detect.is_some() {
             report["detected"] = json!(true);
@@ -323,6 +329,7 @@ fn query_of(q: &QuerySource) -> Query<'_> {
 fn network_estimate(
     weights: &Path,
     opts: &EstimatorOptions,
+    cache: Option<KeypointCache>,
     refs: &RefSource,
     query: &mut QuerySource,
     detect: Option<&DetectOptions>,
@@ -331,7 +338,7 @@ fn network_estimate(
     let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
     eprintln!("device: {}", gpu.describe());
     eprintln!("loading {}...", weights.display());
-    let est = Estimator::from_checkpoint(&gpu, weights, opts.clone())?;
+    let est = Estimator::from_checkpoint(&gpu, weights, opts.clone())?.with_keypoint_cache(cache);
     eprintln!("encoding up to {} of {} reference views...", opts.num_refs, refs.candidates.len());
     if opts.keypoints.enabled.may_run() {
         let n = opts.keypoints.max_views.min(refs.candidates.len());
@@ -501,7 +508,7 @@ fn run_demo() -> AnyResult<()> {
         eprintln!("      The oracle estimate after it (ground-truth pointmap -> PnP) shows the correct pose.");
         PathBuf::from(TINY_WEIGHTS)
     };
-    let net = network_estimate(&weights, &opts, &refs, &mut query, None);
+    let net = network_estimate(&weights, &opts, None, &refs, &mut query, None);
     let mut report = json!({"weights": weights, "trained_weights": trained});
     let mut panels = Vec::new();
     let net_ok = match &net {

@@ -22,7 +22,7 @@ use mfos::estimator::eval::{
     detection_rate, evaluate_journaled, markdown, merge_reports, BoxSource, EvalConfig, EvalReport, Journal, Method,
     Row, Shard, SplitMode,
 };
-use mfos::estimator::{DetectOptions, Estimator, EstimatorOptions};
+use mfos::estimator::{DetectOptions, Estimator, EstimatorOptions, KeypointCache};
 use mfos::geometry::ProxyKind;
 
 #[derive(Parser, Debug)]
@@ -126,6 +126,11 @@ struct Args {
     /// Write the Markdown table (it is also printed).
     #[arg(long)]
     md: Option<PathBuf>,
+    /// Where the reference photos' SIFT keypoints are kept between runs: a
+    /// folder, or `off`. Default `$XDG_CACHE_HOME/mfos/keypoints` (else
+    /// `~/.cache/mfos/keypoints`).
+    #[arg(long, value_name = "DIR|off")]
+    keypoint_cache: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -269,7 +274,8 @@ fn evaluate_dataset(a: &Args) -> AnyResult<EvalReport> {
             eprintln!("starting the GPU...");
             let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
             eprintln!("device: {}", gpu.describe());
-            Some(Estimator::from_checkpoint(&gpu, w, opts.clone())?)
+            let cache = KeypointCache::from_arg(a.keypoint_cache.as_deref());
+            Some(Estimator::from_checkpoint(&gpu, w, opts.clone())?.with_keypoint_cache(cache))
         }
         (None, true) => None,
         (None, false) => return Err("give --weights FILE, --oracle or --baseline nearest-ref".into()),

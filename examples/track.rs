@@ -27,7 +27,7 @@ use image::{Rgb, RgbImage};
 use mfos::data::{is_image_path, load_rgb, save_rgb, BopDataset, RefSet};
 use mfos::error_chain;
 use mfos::estimator::eval::{candidates, object_views, query_metrics, BopView, ObjectModel};
-use mfos::estimator::{Context, Estimator, EstimatorOptions, TrackOptions, Tracker};
+use mfos::estimator::{Context, Estimator, EstimatorOptions, KeypointCache, TrackOptions, Tracker};
 use mfos::geometry::{Intrinsics, ProxyKind};
 use mfos::viz;
 use serde_json::json;
@@ -76,6 +76,11 @@ struct Args {
     /// At most this many frames.
     #[arg(long)]
     max_frames: Option<usize>,
+    /// Where the reference photos' SIFT keypoints are kept between runs: a
+    /// folder, or `off`. Default `$XDG_CACHE_HOME/mfos/keypoints` (else
+    /// `~/.cache/mfos/keypoints`).
+    #[arg(long, value_name = "DIR|off")]
+    keypoint_cache: Option<String>,
 }
 
 type AnyResult<T> = Result<T, Box<dyn std::error::Error>>;
@@ -124,7 +129,8 @@ fn run(a: &Args) -> AnyResult<()> {
     };
     let gpu = pollster::block_on(mfos::gpu::Gpu::new())?;
     eprintln!("device: {}", gpu.describe());
-    let est = Estimator::from_checkpoint(&gpu, &a.weights, opts)?;
+    let cache = KeypointCache::from_arg(a.keypoint_cache.as_deref());
+    let est = Estimator::from_checkpoint(&gpu, &a.weights, opts)?.with_keypoint_cache(cache);
     if est.options().keypoints.enabled.may_run() {
         eprintln!(
             "extracting the references' SIFT keypoints where they are photos (about 0.5 s per view at 512 px on one core; the views run in parallel)..."

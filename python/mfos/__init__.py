@@ -182,6 +182,10 @@ class Estimator:
     Args:
         weights_path: safetensors checkpoint (SPEC 5.4), e.g. ``demo/mfos_demo.safetensors``.
         kernels: "auto", "fast" (needs subgroups) or "portable".
+        keypoint_cache: a folder where the reference photos' SIFT keypoints are
+            kept between runs (content-addressed, README "The keypoint cache"),
+            e.g. ``~/.cache/mfos/keypoints``; ``None`` (the default) extracts
+            them at every ``encode_refset``.
         **options: fields of the Rust ``EstimatorOptions`` (``mfos.DEFAULTS`` lists
             them with their defaults), e.g. ``num_refs=16`` (reference views kept by
             farthest-point sampling), ``tau_min=1.2`` (keep pixels whose confidence
@@ -190,11 +194,13 @@ class Estimator:
             defaults). An unknown name or a bad value is a ``ValueError`` naming it.
     """
 
-    def __init__(self, weights_path: PathLike, kernels: str = "auto", **options: Any):
+    def __init__(self, weights_path: PathLike, kernels: str = "auto", keypoint_cache: Optional[PathLike] = None,
+                 **options: Any):
         path = os.fspath(weights_path)
         if not os.path.isfile(path):
             raise FileNotFoundError(f"weights {path}: no such file")
-        self._native = _native.Estimator(path, _options_json(options), str(kernels))
+        cache = None if keypoint_cache is None else os.fspath(os.path.expanduser(keypoint_cache))
+        self._native = _native.Estimator(path, _options_json(options), str(kernels), cache)
 
     @property
     def adapter(self) -> Adapter:

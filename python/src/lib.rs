@@ -284,7 +284,14 @@ struct Estimator {
 #[pymethods]
 impl Estimator {
     #[new]
-    fn new(py: Python<'_>, weights_path: PathBuf, options_json: &str, kernels: &str) -> PyResult<Self> {
+    #[pyo3(signature = (weights_path, options_json, kernels, keypoint_cache=None))]
+    fn new(
+        py: Python<'_>,
+        weights_path: PathBuf,
+        options_json: &str,
+        kernels: &str,
+        keypoint_cache: Option<PathBuf>,
+    ) -> PyResult<Self> {
         let opts = options(options_json)?;
         let want = match kernels {
             "auto" => None,
@@ -308,7 +315,9 @@ impl Estimator {
                     ))
                 })?,
             };
-            let inner = est::Estimator::from_checkpoint(&gpu, &weights_path, opts).map_err(|e| to_py_err(&e))?;
+            let inner = est::Estimator::from_checkpoint(&gpu, &weights_path, opts)
+                .map_err(|e| to_py_err(&e))?
+                .with_keypoint_cache(keypoint_cache.map(est::KeypointCache::new));
             let info = gpu.adapter_info();
             Ok(Estimator {
                 inner,

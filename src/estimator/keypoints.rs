@@ -32,6 +32,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use super::error::{input_error, Result};
+use super::keypoint_cache::{CacheLookup, KeypointCache, KeypointCacheStats};
 use crate::geometry::{rotation_error, solve_pnp_ransac, Intrinsics, Pose, RansacOptions};
 use crate::stats::{median_point, upper_median};
 
@@ -324,6 +325,18 @@ impl Keypoints {
         Keypoints { points, angles, descriptors, norms }
     }
 
+    /// Keypoints as [`sift`] would give them: points, orientations and the
+    /// SIFT descriptors' bytes (the keypoint cache's entries).
+    pub(crate) fn from_parts(points: Vec<DVec2>, angles: Vec<f64>, descriptors: &[[u8; 128]]) -> Self {
+        Self::new(points, descriptors).with_angles(angles)
+    }
+
+    /// The descriptors' bytes, as SIFT gave them (the matrix holds them as
+    /// whole numbers 0-255, so this is exact).
+    pub(crate) fn descriptor_bytes(&self) -> Vec<[u8; 128]> {
+        self.descriptors.column_iter().map(|c| std::array::from_fn(|j| c[j] as u8)).collect()
+    }
+
     /// The same keypoints with these orientations (see `angles`).
     fn with_angles(mut self, angles: Vec<f64>) -> Self {
         assert_eq!(angles.len(), self.points.len());
@@ -377,9 +390,38 @@ pub fn extract(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Ke
 }
 
 /// [`sift`] on each of `regions` (none: no keypoints), in parallel
-/// natively: the SIFT of one region is single-threaded.
-pub(crate) fn sift_each(regions: &[Option<SiftRegion>], max_keypoints: usize) -> Vec<Keypoints> {
-    per_view(regions.len(), |i| regions[i].as_ref().map_or_else(Keypoints::default, |r| sift(r, max_keypoints)))
+/// natively: the SIFT of one region is single-threaded. With a `cache`,
+/// each region's keypoints are read from it where they are there, and
+/// written to it where they are not.
+pub(crate) fn sift_each(
+    regions: &[Option<SiftRegion>],
+    max_keypoints: usize,
+    cache: Option<&KeypointCache>,
+) -> (Vec<Keypoints>, Option<KeypointCacheStats>) {
+    let looked_up = per_view(regions.len(), |i| match (&regions[i], cache) {
+        (None, _) => (Keypoints::default(), None),
+        (Some(r), None) => (sift(r, max_keypoints), None),
+        (Some(r), Some(c)) => match c.get_or_extract(r, max_keypoints, || sift(r, max_keypoints)) {
+            CacheLookup::Hit(kp) => (kp, Some((true, None))),
+            CacheLookup::Miss(kp, err) => (kp, Some((false, err))),
+        },
+    });
+    let mut stats = cache.map(|_| KeypointCacheStats::default());
+    let keypoints = looked_up
+        .into_iter()
+        .map(|(kp, lookup)| {
+            if let (Some(s), Some((hit, err))) = (stats.as_mut(), lookup) {
+                if hit {
+                    s.hits += 1;
+                } else {
+                    s.misses += 1;
+                }
+                s.write_error = s.write_error.take().or(err);
+            }
+            kp
+        })
+        .collect();
+    (keypoints, stats)
 }
 
 /// The grey image SIFT runs on: a region cropped from an image and resized
@@ -393,6 +435,11 @@ pub(crate) struct SiftRegion {
 }
 
 impl SiftRegion {
+    /// The grey image, its scale and its origin (what the cache key hashes).
+    pub(crate) fn parts(&self) -> (&image::GrayImage, f64, DVec2) {
+        (&self.gray, self.scale, self.origin)
+    }
+
     /// `None` where the clipped region is under 16 px either way.
     pub(crate) fn new(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Option<Self> {
         let (w, h) = (image.width() as f64, image.height() as f64);

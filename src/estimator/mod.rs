@@ -70,6 +70,7 @@ mod clock;
 mod detect;
 mod error;
 pub mod eval;
+mod keypoint_cache;
 mod keypoints;
 mod options;
 mod oracle;
@@ -88,6 +89,7 @@ pub use detect::{
     DetectOptions, DetectReport, Detection, ObjectnessMap,
 };
 pub use error::{Context, EstimatorError, NoPose, Result};
+pub use keypoint_cache::{KeypointCache, KeypointCacheStats};
 pub use keypoints::{
     extract as extract_keypoints, localize, localize_cached, localize_levels, window_levels, KeypointOptions,
     KeypointPose, KeypointSwitch, KeypointView, Keypoints, PairCache,
@@ -117,13 +119,27 @@ use references::{prepare_reference_views, ReferencePlan};
 pub struct Estimator {
     model: Mfos,
     options: EstimatorOptions,
+    /// Where the reference views' keypoints are kept between runs (none by
+    /// default; the command-line tools use the user's cache folder).
+    keypoint_cache: Option<KeypointCache>,
 }
 
 impl Estimator {
     /// Wrap a loaded model; the options are validated.
     pub fn new(model: Mfos, options: EstimatorOptions) -> Result<Self> {
         options.validate()?;
-        Ok(Self { model, options })
+        Ok(Self { model, options, keypoint_cache: None })
+    }
+
+    /// Read and write the reference views' SIFT keypoints in `cache` (`None`:
+    /// extract them at every build, the default).
+    pub fn with_keypoint_cache(mut self, cache: Option<KeypointCache>) -> Self {
+        self.keypoint_cache = cache;
+        self
+    }
+
+    pub fn keypoint_cache(&self) -> Option<&KeypointCache> {
+        self.keypoint_cache.as_ref()
     }
 
     /// Load a checkpoint (safetensors, SPEC 5.4) onto `gpu`.
@@ -182,7 +198,8 @@ impl Estimator {
     ) -> Result<EncodedReferences> {
         let clock = Clock::start();
         let n = self.img_size();
-        let loaded = prepare_reference_views(&self.options, candidates, &proxy, kind, n, &mut load)?;
+        let cache = self.keypoint_cache.as_ref();
+        let loaded = prepare_reference_views(&self.options, candidates, &proxy, kind, n, cache, &mut load)?;
         let (prepared, calibration_views) = (loaded.refs, loaded.calibration);
         let (mut images, mut pointmaps) = (Vec::new(), Vec::new());
         for p in &prepared {
@@ -232,6 +249,7 @@ impl Estimator {
             keypoints: loaded.keypoints,
             keypoint_ms: loaded.keypoint_ms,
             keypoint_box_side: loaded.keypoint_box_side,
+            keypoint_cache: loaded.keypoint_cache,
             keypoint_pairs: PairCache::default(),
         })
     }

@@ -9,6 +9,7 @@ use image::RgbImage;
 use super::calibrate::DepthCalibration;
 use super::clock::Clock;
 use super::error::{input_error, Context, Result};
+use super::keypoint_cache::{KeypointCache, KeypointCacheStats};
 use super::keypoints::{sift_each, KeypointOptions, KeypointSwitch, KeypointView, PairCache, SiftRegion};
 use super::options::EstimatorOptions;
 use super::query::silhouette_box;
@@ -93,6 +94,8 @@ pub struct EncodedReferences {
     /// localization would read, which `keypoints.enabled` `Auto` compares with
     /// `auto_min_side`; `None` when it is off.
     pub keypoint_box_side: Option<f64>,
+    /// What the [`KeypointCache`] did (`None`: no cache, or no keypoints).
+    pub keypoint_cache: Option<KeypointCacheStats>,
 }
 
 /// Encoded reference views beyond the first pass's: what
@@ -119,8 +122,16 @@ impl EncodedReferences {
             ));
         }
         let total: usize = self.keypoints.iter().map(|v| v.keypoints.len()).sum();
+        let cache = match &self.keypoint_cache {
+            None => String::new(),
+            Some(c) if c.misses == 0 => " (all from the keypoint cache)".into(),
+            Some(c) => match &c.write_error {
+                None => format!(" ({} from the keypoint cache, {} extracted and kept)", c.hits, c.misses),
+                Some(e) => format!(" ({} from the keypoint cache, {} extracted, not kept: {e})", c.hits, c.misses),
+            },
+        };
         Some(format!(
-            "SIFT keypoints of {} views ({total} keypoints, boxes' median side {side:.0} px) in {:.0} ms",
+            "SIFT keypoints of {} views ({total} keypoints, boxes' median side {side:.0} px) in {:.0} ms{cache}",
             self.keypoints.len(),
             self.keypoint_ms
         ))
@@ -244,7 +255,7 @@ pub fn prepare_references(
         keypoints: KeypointOptions { enabled: KeypointSwitch::Off, ..opts.keypoints.clone() },
         ..opts.clone()
     };
-    Ok(prepare_reference_views(&first, candidates, proxy, kind, n, load)?.refs)
+    Ok(prepare_reference_views(&first, candidates, proxy, kind, n, None, load)?.refs)
 }
 
 /// [`prepare_references`] for the views the builder encodes (the first
@@ -262,6 +273,7 @@ pub(crate) fn prepare_reference_views(
     proxy: &ProxyBox,
     kind: ProxyKind,
     n: usize,
+    cache: Option<&KeypointCache>,
     mut load: impl FnMut(usize) -> Result<RgbImage>,
 ) -> Result<LoadedViews> {
     let plan = ReferencePlan::new(opts, candidates, proxy)?;
@@ -288,7 +300,7 @@ pub(crate) fn prepare_reference_views(
     }
     // The SIFT of the views after loading them, in parallel (the regions are small).
     let (views, regions): (Vec<_>, Vec<_>) = sift_regions.into_iter().unzip();
-    let keypoints = sift_each(&regions, opts.keypoints.max_keypoints);
+    let (keypoints, cache_stats) = sift_each(&regions, opts.keypoints.max_keypoints, cache);
     out.keypoints = views
         .into_iter()
         .zip(keypoints)
@@ -302,6 +314,7 @@ pub(crate) fn prepare_reference_views(
         .collect();
     out.keypoint_ms = if plan.keypoint_views > 0 { clock.ms() } else { 0.0 };
     out.keypoint_box_side = plan.box_side;
+    out.keypoint_cache = cache_stats.filter(|_| plan.keypoint_views > 0);
     Ok(out)
 }
 
@@ -391,6 +404,8 @@ pub(crate) struct LoadedViews {
     pub keypoint_ms: f64,
     /// [`EncodedReferences::keypoint_box_side`].
     pub keypoint_box_side: Option<f64>,
+    /// [`EncodedReferences::keypoint_cache`].
+    pub keypoint_cache: Option<KeypointCacheStats>,
 }
 
 /// Crop one reference view and render its proxy pointmap in the crop camera.
@@ -477,7 +492,7 @@ mod tests {
             let loaded = ReferencePlan::new(&opts, &c, &proxy).unwrap().loaded(&c);
             assert_eq!(loaded, fps(want, &c), "side {side}, {opts:?}");
             let mut read = Vec::new();
-            let out = prepare_reference_views(&opts, &c, &proxy, ProxyKind::Cuboid, 32, |i| {
+            let out = prepare_reference_views(&opts, &c, &proxy, ProxyKind::Cuboid, 32, None, |i| {
                 read.push(i);
                 Ok(image.clone())
             })
