@@ -119,8 +119,9 @@ k = cam[i]["cam_K"]
 print(f"{d}rgb/{int(i):06d}.jpg", ",".join(map(str, [k[0], k[4], k[2], k[5]])), ",".join(map(str, info[i][0]["bbox_obj"])))
 PY2
     )
+    # No keypoint cache: the page extracts its keypoints, so the native time compared is an extraction too.
     cargo run -q --release --example estimate -- --weights demo/mfos_demo.safetensors --refs out/web_capture/refset.json \
-        --image "$QIMG" --k "$QK" --box "$QBOX" --out out/web_capture/native.png \
+        --image "$QIMG" --k "$QK" --box "$QBOX" --out out/web_capture/native.png --keypoint-cache off \
         >out/web_capture/native.json 2>out/web_capture/native.log ||
         { cat out/web_capture/native.log; echo "webgpu_test: native estimate of the capture failed"; exit 1; }
     # The spec the page reads, with the frame's ground-truth pose (BOP: mm) for its figure.
