@@ -431,8 +431,7 @@ fn describe(e: &Estimate, q: &QuerySource, mode: &str) -> AnyResult<Value> {
             v["sampled_points"] = json!(p.sampled_points);
             v["mean_confidence"] = json!(p.mean_confidence);
             if let Some(kp) = &p.keypoints {
-                v["keypoints"] = json!({"inliers": kp.inliers, "pairs": kp.pairs, "views": kp.views, "view_angle_deg": kp.view_angle_deg,
-                    "orientation_error_deg": kp.orientation_error_deg});
+                v["keypoints"] = kp.summary_json();
             }
             if let Some(gt) = &q.gt {
                 v["errors"] = errors(q, gt, &p.pose)?;

@@ -117,30 +117,43 @@ impl KeypointCache {
     }
 
     /// `region`'s keypoints from the cache, else from `extract` (then
-    /// written, or the write error returned with them).
+    /// written), and which of the two it was.
     pub(crate) fn get_or_extract(
         &self,
         region: &SiftRegion,
         max_keypoints: usize,
         extract: impl FnOnce() -> Keypoints,
-    ) -> CacheLookup {
+    ) -> (Keypoints, Lookup) {
         let key = Self::key(region, max_keypoints);
         if let Some(kp) = self.load(&key) {
-            return CacheLookup::Hit(kp);
+            return (kp, Lookup::Hit);
         }
         let kp = extract();
-        match self.store(&key, &kp) {
-            Ok(()) => CacheLookup::Miss(kp, None),
-            Err(e) => CacheLookup::Miss(kp, Some(format!("{}: {e}", self.dir.display()))),
-        }
+        let write_error = self.store(&key, &kp).err().map(|e| format!("{}: {e}", self.dir.display()));
+        (kp, Lookup::Miss { write_error })
     }
 }
 
 /// One view's way through [`KeypointCache::get_or_extract`].
-pub(crate) enum CacheLookup {
-    Hit(Keypoints),
-    /// Extracted; the write error, if the entry could not be kept.
-    Miss(Keypoints, Option<String>),
+pub(crate) enum Lookup {
+    Hit,
+    /// Extracted; the write error, where the entry could not be kept.
+    Miss {
+        write_error: Option<String>,
+    },
+}
+
+impl KeypointCacheStats {
+    /// Count one view's lookup (the first write error is kept).
+    pub(crate) fn add(&mut self, lookup: Lookup) {
+        match lookup {
+            Lookup::Hit => self.hits += 1,
+            Lookup::Miss { write_error } => {
+                self.misses += 1;
+                self.write_error = self.write_error.take().or(write_error);
+            }
+        }
+    }
 }
 
 fn encode(kp: &Keypoints) -> Vec<u8> {

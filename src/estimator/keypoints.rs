@@ -32,7 +32,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use super::error::{input_error, Result};
-use super::keypoint_cache::{CacheLookup, KeypointCache, KeypointCacheStats};
+use super::keypoint_cache::{KeypointCache, KeypointCacheStats};
 use crate::geometry::{rotation_error, solve_pnp_ransac, Intrinsics, Pose, RansacOptions};
 use crate::stats::{median_point, upper_median};
 
@@ -401,26 +401,19 @@ pub(crate) fn sift_each(
     let looked_up = per_view(regions.len(), |i| match (&regions[i], cache) {
         (None, _) => (Keypoints::default(), None),
         (Some(r), None) => (sift(r, max_keypoints), None),
-        (Some(r), Some(c)) => match c.get_or_extract(r, max_keypoints, || sift(r, max_keypoints)) {
-            CacheLookup::Hit(kp) => (kp, Some((true, None))),
-            CacheLookup::Miss(kp, err) => (kp, Some((false, err))),
-        },
+        (Some(r), Some(c)) => {
+            let (kp, lookup) = c.get_or_extract(r, max_keypoints, || sift(r, max_keypoints));
+            (kp, Some(lookup))
+        }
     });
     let mut stats = cache.map(|_| KeypointCacheStats::default());
-    let keypoints = looked_up
-        .into_iter()
-        .map(|(kp, lookup)| {
-            if let (Some(s), Some((hit, err))) = (stats.as_mut(), lookup) {
-                if hit {
-                    s.hits += 1;
-                } else {
-                    s.misses += 1;
-                }
-                s.write_error = s.write_error.take().or(err);
-            }
-            kp
-        })
-        .collect();
+    let mut keypoints = Vec::with_capacity(looked_up.len());
+    for (kp, lookup) in looked_up {
+        if let (Some(s), Some(l)) = (stats.as_mut(), lookup) {
+            s.add(l);
+        }
+        keypoints.push(kp);
+    }
     (keypoints, stats)
 }
 
@@ -679,6 +672,18 @@ pub struct KeypointPose {
     /// SIFT orientation turns from its matched keypoint's beyond the turn
     /// the pose predicts there: a pose rolled against what the image shows.
     pub orientation_error_deg: f64,
+}
+
+impl KeypointPose {
+    /// Its fields but the pose (which the estimate reports), snake_case, as
+    /// the command-line tools print them and the JS result holds them (in
+    /// camelCase).
+    pub fn summary_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "inliers": self.inliers, "pairs": self.pairs, "views": self.views, "keyframes": self.keyframes,
+            "view_angle_deg": self.view_angle_deg, "orientation_error_deg": self.orientation_error_deg,
+        })
+    }
 }
 
 /// The object points triangulated from ordered pairs of reference views,

@@ -282,19 +282,16 @@ pub(crate) fn prepare_reference_views(
     let clock = Clock::start();
     for (pos, &i) in plan.chosen.iter().enumerate() {
         let c = &candidates[i];
-        if !plan.needs(pos, c) {
-            continue;
-        }
+        let Some(reads) = plan.reads(pos, c) else { continue };
         let image = load(i)?;
-        let as_query = plan.calibration_box(pos, c).map(|bbox| ReferenceCandidate { bbox: Some(bbox), ..*c });
-        let keypoint_box = plan.keypoint_box(pos, c);
-        if pos < plan.count {
+        if reads.encode {
             out.refs.push(prepare_reference(i, &image, c, proxy, kind, opts.crop_scale, n)?);
         }
-        if let Some(q) = as_query {
+        if let Some(bbox) = reads.calibration {
+            let q = ReferenceCandidate { bbox: Some(bbox), ..*c };
             out.calibration.push(prepare_reference(i, &image, &q, proxy, kind, opts.crop_scale, n)?.view);
         }
-        if let Some(b) = keypoint_box {
+        if let Some(b) = reads.keypoints {
             sift_regions.push(((i, c), SiftRegion::new(&image, b, &opts.keypoints)));
         }
     }
@@ -380,15 +377,31 @@ impl<'a> ReferencePlan<'a> {
         (pos < self.keypoint_views).then(|| self.view_box(c)).flatten()
     }
 
-    /// Whether FPS position `pos` (view `c`) is read at all.
-    fn needs(&self, pos: usize, c: &ReferenceCandidate) -> bool {
-        pos < self.count || self.calibration_box(pos, c).is_some() || self.keypoint_box(pos, c).is_some()
+    /// What FPS position `pos` (view `c`) is read for; `None`: nothing.
+    fn reads(&self, pos: usize, c: &ReferenceCandidate) -> Option<Reads> {
+        let r = Reads {
+            encode: pos < self.count,
+            calibration: self.calibration_box(pos, c),
+            keypoints: self.keypoint_box(pos, c),
+        };
+        (r.encode || r.calibration.is_some() || r.keypoints.is_some()).then_some(r)
     }
 
     /// The views the builder loads, in FPS order.
     pub(crate) fn loaded(&self, candidates: &[ReferenceCandidate]) -> Vec<usize> {
-        self.chosen.iter().enumerate().filter(|&(pos, &i)| self.needs(pos, &candidates[i])).map(|(_, &i)| i).collect()
+        let read = |&(pos, &i): &(usize, &usize)| self.reads(pos, &candidates[i]).is_some();
+        self.chosen.iter().enumerate().filter(read).map(|(_, &i)| i).collect()
     }
+}
+
+/// One view's uses in [`prepare_reference_views`] ([`ReferencePlan::reads`]).
+struct Reads {
+    /// It is one of the encoded references.
+    encode: bool,
+    /// The box it is cropped around as a depth-calibration query.
+    calibration: Option<[f64; 4]>,
+    /// The region its keypoints are extracted in.
+    keypoints: Option<[f64; 4]>,
 }
 
 /// What [`prepare_reference_views`] loads from one FPS order.

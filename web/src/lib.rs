@@ -395,12 +395,7 @@ fn estimate_json(e: &est::Estimate, refs: &EncodedReferences, k: &Intrinsics, de
             v["sampledPoints"] = json!(p.sampled_points);
             v["meanConfidence"] = json!(p.mean_confidence);
             v["boxCorners"] = json!(project_corners(refs, &p.pose, k));
-            v["keypoints"] = match &p.keypoints {
-                Some(kp) => json!({"inliers": kp.inliers, "pairs": kp.pairs, "views": kp.views,
-                    "keyframes": kp.keyframes, "viewAngleDeg": kp.view_angle_deg,
-                    "orientationErrorDeg": kp.orientation_error_deg}),
-                None => Value::Null,
-            };
+            v["keypoints"] = p.keypoints.as_ref().map_or(Value::Null, |kp| rename_keys(kp.summary_json(), camel_case));
         }
         Err(why) => {
             v["noPose"] = json!(why.tag());
