@@ -7,6 +7,7 @@ import init, { Estimator, boxEdges } from "./pkg/mfos_web.js";
 const DEMO = new URL("../demo/", import.meta.url);
 const GREEN = "rgb(0,230,64)";   // the estimate (as mfos::viz::GREEN in the native figure)
 const BLUE = "rgb(40,120,255)";  // the ground truth (mfos::viz::BLUE)
+const KEYPOINT_CACHE = "mfos-keypoints";  // IndexedDB database of the reference photos' SIFT keypoints
 const $ = (id) => document.getElementById(id);
 
 const app = {
@@ -84,6 +85,9 @@ async function loadWeights(bytes, key, options) {
   if (app.estimator && app.weightsKey === k) return app.estimator;
   app.estimator = null;
   const est = await Estimator.load(bytes, options);
+  // Keep the reference photos' SIFT keypoints in this browser's IndexedDB: a
+  // capture's second visit reads them instead of extracting them again.
+  est.keypointCache = KEYPOINT_CACHE;
   app.estimator = est;
   app.weightsKey = k;
   $("adapter").textContent = est.adapter;
@@ -125,7 +129,8 @@ async function run({ weights, weightsKey, options, refset, query }) {
   const tEst = performance.now() - t2;
   const result = { ...r, label: query.label, encodeMs: refs.encodeMs, refsWallMs: tRefs, refsReused: !!reuse,
                    estimateWallMs: tEst, loadMs: tLoad, adapter: est.adapter, numRefs: refs.count,
-                   keypointViews: refs.keypointViews, keypointMs: refs.keypointMs, keypointSummary: refs.keypointSummary };
+                   keypointViews: refs.keypointViews, keypointMs: refs.keypointMs, keypointSummary: refs.keypointSummary,
+                   keypointCacheHits: refs.keypointCacheHits };
   if (query.gt) result.gtCorners = Array.from(refs.projectBox(query.gt.R, query.gt.t, query.K));
   await draw(result, query);
   app.last = result;
@@ -208,7 +213,8 @@ async function draw(result, query) {
     ["load weights + WebGPU device", result.loadMs],
     [result.refsReused ? `references: reused (${result.numRefs} views encoded by an earlier run)`
       : `references: select, crop, pointmaps, encode (${result.numRefs} views)` +
-        (result.keypointViews ? `, SIFT keypoints (${result.keypointViews} views, CPU: ${f(result.keypointMs, 0)} ms)` : ""),
+        (result.keypointViews ? `, SIFT keypoints (${result.keypointViews} views, CPU: ${f(result.keypointMs, 0)} ms` +
+          (result.keypointCacheHits ? `, ${result.keypointCacheHits} read from the browser's keypoint cache)` : ")") : ""),
       result.refsWallMs],
     ["query: decode image", t.decodeMs],
     ["query: crop (CPU)", t.cropMs],

@@ -9,7 +9,9 @@
 //   (e) with REAL_JSON (a real capture's query, written by webgpu_test.sh): the
 //       photo is localized by SIFT keypoints in wasm, as natively, and the
 //       browser's pose equals the native one within the same tolerance; the
-//       page is asked for the images the estimator reads and no others.
+//       page is asked for the images the estimator reads and no others,
+//   (f) after (e), a reload: the capture's keypoints come from the page's
+//       IndexedDB keypoint cache, and the pose is the same as extracting.
 // Prints the browser's per-stage timings next to the native ones.
 // Usage: node app_drive.mjs URL TIMEOUT_S USER_DATA_DIR NATIVE_JSON SCREENSHOT_PNG [REAL_JSON]
 import { readFileSync } from "node:fs";
@@ -163,7 +165,7 @@ try {
     const natLog = readFileSync(spec.nativeLog, "utf8");
     const views = JSON.parse(readFileSync(spec.refset, "utf8")).views.length;
     // Through the app's own run (as a user's data): the estimator at its defaults.
-    const b = await page.evaluate(async (spec) => {
+    const realRun = () => page.evaluate(async (spec) => {
       const d = await window.mfosApp.demoInputs();
       const root = new URL("/", location.href);
       const fetchBytes = async (u) => new Uint8Array(await (await fetch(u)).arrayBuffer());
@@ -179,6 +181,12 @@ try {
         distinct: new Set(asked).size, pose: document.getElementById("pose").textContent,
         timings: document.getElementById("timings").textContent };
     }, spec);
+    // The page's keypoint cache (IndexedDB) starts empty, so this run extracts.
+    await page.evaluate(() => new Promise((done) => {
+      const q = indexedDB.deleteDatabase("mfos-keypoints");
+      q.onsuccess = q.onerror = q.onblocked = done;
+    }));
+    const b = await realRun();
     check(b.state === "done", `real photograph run finished (state ${b.state}${b.error ? `: ${b.error}` : ""})`);
     const photoShot = shotPath.replace(/\.png$/, "_photo.png");
     await page.locator("#figure").screenshot({ path: photoShot });
@@ -207,6 +215,29 @@ try {
       `query ${b.r.estimateWallMs.toFixed(0)} ms (keypoint PnP in pnpMs ${b.r.timingsMs.pnpMs.toFixed(0)}); ` +
       `native: references ${(natLog.match(/(\d+) views in (\d+) ms/) || [])[2] ?? "?"} ms (2 threads), query ${nat.timings_ms.total.toFixed(0)} ms ` +
       `(pnp ${nat.timings_ms.pnp.toFixed(0)})`);
+
+    // (f) the page's keypoint cache: a new page load reads the 50 views' keypoints
+    // from IndexedDB instead of extracting them, and gives the same pose.
+    check(b.r.keypointCacheHits === 0 && b.summary?.includes(`0 from the keypoint cache, ${views} extracted and kept`),
+      `keypoint cache, first visit: ${b.r.keypointCacheHits} of ${views} views read, the rest extracted and kept ("${b.summary}")`);
+    await page.reload();
+    await settled();
+    const again = await realRun();
+    const a = again.r;
+    check(again.state === "done" && a.keypointCacheHits === views && a.keypointSummary?.includes("(all from the keypoint cache)") &&
+      again.timings.includes(`${views} read from the browser's keypoint cache`),
+      `keypoint cache, after a reload: ${a.keypointCacheHits} of ${views} views read from IndexedDB ("${a.keypointSummary}")`);
+    if (a.ok && b.r.ok) {
+      // The cached keypoints are the extracted ones, so the pose is bit-identical.
+      const diff = Math.max(...a.R.map((x, i) => Math.abs(x - b.r.R[i])), ...a.t.map((x, i) => Math.abs(x - b.r.t[i])));
+      check(diff === 0 && a.keypoints?.inliers === b.r.keypoints?.inliers && a.keypoints?.pairs === b.r.keypoints?.pairs,
+        `keypoint cache: the same pose as extracting (largest difference of R and t: ${diff}; inliers ` +
+        `${a.keypoints?.inliers} vs ${b.r.keypoints?.inliers}, pairs ${a.keypoints?.pairs} vs ${b.r.keypoints?.pairs})`);
+    } else {
+      check(false, `keypoint cache: both runs give a pose (${a.ok}, ${b.r.ok})`);
+    }
+    console.log(`  keypoint step: extracted ${b.r.keypointMs.toFixed(0)} ms, from the page's cache ${a.keypointMs.toFixed(0)} ms; ` +
+      `references in all ${b.r.refsWallMs.toFixed(0)} -> ${a.refsWallMs.toFixed(0)} ms`);
   }
 
   // (c) documented errors, shown in the page, no hang

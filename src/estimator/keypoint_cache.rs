@@ -10,12 +10,20 @@
 //! stale entry. An entry that cannot be read or does not parse is a miss
 //! (and is written again); the cache never fails an estimate.
 //!
-//! File `<dir>/<key>.kp`, little-endian: the magic `MFOSKP`, the format
-//! version (u16), the count `n` (u32), `n` x (x, y, angle) as f64, then
-//! `n` x 128 descriptor bytes.
+//! Entry (file `<dir>/<key>.kp`), little-endian: the magic `MFOSKP`, the
+//! format version (u16), the count `n` (u32), `n` x (x, y, angle) as f64,
+//! then `n` x 128 descriptor bytes.
+//!
+//! Where there is no file system (a web page), [`KeypointCache::in_memory`]
+//! keeps the same entries in memory: the caller fills it from its own store
+//! before a build ([`KeypointCache::insert_entry`]) and saves what the build
+//! extracted afterwards ([`KeypointCache::take_written`]); the web crate does
+//! so with IndexedDB.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 
 use glam::DVec2;
 use sha2::{Digest, Sha256};
@@ -31,10 +39,41 @@ const HEADER: usize = 6 + 2 + 4;
 const PER_POINT: usize = 3 * 8 + 128;
 
 /// Where reference keypoints are kept between runs (see the module docs).
-#[derive(Clone, Debug, PartialEq, Eq)]
+/// Clones share one store.
+#[derive(Clone, Debug)]
 pub struct KeypointCache {
-    dir: PathBuf,
+    store: Store,
 }
+
+#[derive(Clone, Debug)]
+enum Store {
+    Dir(PathBuf),
+    Memory(Arc<Mutex<MemoryStore>>),
+}
+
+/// The entries of an in-memory cache, and what builds did with them since
+/// the caller last asked.
+#[derive(Debug, Default)]
+struct MemoryStore {
+    entries: HashMap<String, Arc<Vec<u8>>>,
+    /// Keys written (extracted) since the last [`KeypointCache::take_written`].
+    written: Vec<String>,
+    /// Keys looked up since the last [`KeypointCache::take_looked_up`].
+    looked_up: Vec<String>,
+}
+
+impl PartialEq for KeypointCache {
+    /// The same folder, or the same in-memory store.
+    fn eq(&self, other: &Self) -> bool {
+        match (&self.store, &other.store) {
+            (Store::Dir(a), Store::Dir(b)) => a == b,
+            (Store::Memory(a), Store::Memory(b)) => Arc::ptr_eq(a, b),
+            _ => false,
+        }
+    }
+}
+
+impl Eq for KeypointCache {}
 
 /// What the cache did for one reference set.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -51,7 +90,13 @@ pub struct KeypointCacheStats {
 impl KeypointCache {
     /// A cache in `dir` (created when the first entry is written).
     pub fn new(dir: impl Into<PathBuf>) -> Self {
-        KeypointCache { dir: dir.into() }
+        KeypointCache { store: Store::Dir(dir.into()) }
+    }
+
+    /// An empty cache held in memory (for a caller without a file system,
+    /// which persists its entries itself; see the module docs).
+    pub fn in_memory() -> Self {
+        KeypointCache { store: Store::Memory(Arc::default()) }
     }
 
     /// The user's cache folder: `$XDG_CACHE_HOME/mfos/keypoints`, else
@@ -72,8 +117,54 @@ impl KeypointCache {
         }
     }
 
-    pub fn dir(&self) -> &Path {
-        &self.dir
+    /// The folder (`None` for an in-memory cache).
+    pub fn dir(&self) -> Option<&Path> {
+        match &self.store {
+            Store::Dir(d) => Some(d),
+            Store::Memory(_) => None,
+        }
+    }
+
+    /// What the progress line calls the cache's place.
+    fn place(&self) -> String {
+        match &self.store {
+            Store::Dir(d) => d.display().to_string(),
+            Store::Memory(_) => "memory".into(),
+        }
+    }
+
+    fn memory(&self) -> Option<std::sync::MutexGuard<'_, MemoryStore>> {
+        match &self.store {
+            // A panic elsewhere cannot leave the map half-updated (each
+            // change is one insert or push), so a poisoned lock is still usable.
+            Store::Memory(m) => Some(m.lock().unwrap_or_else(|e| e.into_inner())),
+            Store::Dir(_) => None,
+        }
+    }
+
+    /// Put an entry (as [`Self::take_written`] gave it) into an in-memory
+    /// cache; a folder cache ignores it. An entry that does not parse is
+    /// a miss when it is looked up, as on disk.
+    pub fn insert_entry(&self, key: String, bytes: Vec<u8>) {
+        if let Some(mut m) = self.memory() {
+            m.entries.insert(key, Arc::new(bytes));
+        }
+    }
+
+    /// The entries an in-memory cache gained by extraction since the last
+    /// call, as (key, entry bytes), for the caller to persist (empty for a
+    /// folder cache).
+    pub fn take_written(&self) -> Vec<(String, Vec<u8>)> {
+        let Some(mut m) = self.memory() else { return Vec::new() };
+        let keys = std::mem::take(&mut m.written);
+        keys.into_iter().filter_map(|k| Some((k.clone(), m.entries.get(&k)?.to_vec()))).collect()
+    }
+
+    /// The keys an in-memory cache was asked for since the last call, in
+    /// order (empty for a folder cache): with them a caller can fetch a
+    /// reference set's entries before its next build.
+    pub fn take_looked_up(&self) -> Vec<String> {
+        self.memory().map(|mut m| std::mem::take(&mut m.looked_up)).unwrap_or_default()
     }
 
     /// The key of `region`'s extraction with `max_keypoints` (hex SHA-256).
@@ -92,26 +183,41 @@ impl KeypointCache {
         h.finalize().iter().map(|b| format!("{b:02x}")).collect()
     }
 
-    fn path(&self, key: &str) -> PathBuf {
-        self.dir.join(format!("{key}.kp"))
-    }
-
     /// The entry under `key`; `None` when it is missing or does not parse.
     pub(crate) fn load(&self, key: &str) -> Option<Keypoints> {
-        decode(&std::fs::read(self.path(key)).ok()?)
+        match &self.store {
+            Store::Dir(dir) => decode(&std::fs::read(dir.join(format!("{key}.kp"))).ok()?),
+            Store::Memory(_) => {
+                let bytes = {
+                    let mut m = self.memory()?;
+                    m.looked_up.push(key.to_string());
+                    m.entries.get(key).cloned()
+                }?;
+                decode(&bytes)
+            }
+        }
     }
 
-    /// Write `kp` under `key` (to a temporary file first, then renamed, so a
-    /// reader never sees half an entry).
+    /// Write `kp` under `key`. In a folder, to a temporary file first, then
+    /// renamed, so a reader never sees half an entry.
     pub(crate) fn store(&self, key: &str, kp: &Keypoints) -> std::io::Result<()> {
-        std::fs::create_dir_all(&self.dir)?;
+        let dir = match &self.store {
+            Store::Dir(dir) => dir,
+            Store::Memory(_) => {
+                let mut m = self.memory().expect("an in-memory store");
+                m.entries.insert(key.to_string(), Arc::new(encode(kp)));
+                m.written.push(key.to_string());
+                return Ok(());
+            }
+        };
+        std::fs::create_dir_all(dir)?;
         // Unique per process and write: two views with the same key (a
         // duplicated photo) may be written at once by two threads.
         static WRITES: AtomicU64 = AtomicU64::new(0);
         let n = WRITES.fetch_add(1, Ordering::Relaxed);
-        let tmp = self.dir.join(format!("{key}.{}-{n}.tmp", std::process::id()));
+        let tmp = dir.join(format!("{key}.{}-{n}.tmp", std::process::id()));
         std::fs::write(&tmp, encode(kp))?;
-        std::fs::rename(&tmp, self.path(key)).inspect_err(|_| {
+        std::fs::rename(&tmp, dir.join(format!("{key}.kp"))).inspect_err(|_| {
             let _ = std::fs::remove_file(&tmp);
         })
     }
@@ -129,7 +235,7 @@ impl KeypointCache {
             return (kp, Lookup::Hit);
         }
         let kp = extract();
-        let write_error = self.store(&key, &kp).err().map(|e| format!("{}: {e}", self.dir.display()));
+        let write_error = self.store(&key, &kp).err().map(|e| format!("{}: {e}", self.place()));
         (kp, Lookup::Miss { write_error })
     }
 }
@@ -260,11 +366,48 @@ mod tests {
     }
 
     #[test]
+    fn an_in_memory_cache_hands_its_entries_over_and_takes_them_back() {
+        let opts = KeypointOptions::default();
+        let regions = [SiftRegion::new(&texture(3), [0.0, 0.0, 320.0, 240.0], &opts), None];
+        let (plain, _) = sift_each(&regions, 500, None);
+        let key = KeypointCache::key(regions[0].as_ref().unwrap(), 500);
+
+        let first = KeypointCache::in_memory();
+        assert_eq!(first.dir(), None);
+        let (kp, s) = sift_each(&regions, 500, Some(&first));
+        assert_eq!(s, Some(KeypointCacheStats { hits: 0, misses: 1, write_error: None }));
+        assert!(same(&kp[0], &plain[0]));
+        let written = first.take_written();
+        assert_eq!(written.iter().map(|(k, _)| k.as_str()).collect::<Vec<_>>(), [key.as_str()]);
+        assert_eq!(first.take_looked_up(), std::slice::from_ref(&key));
+        assert!(first.take_written().is_empty() && first.take_looked_up().is_empty(), "taken once");
+        // The same store answers again without extracting.
+        let (_, s) = sift_each(&regions, 500, Some(&first.clone()));
+        assert_eq!(s.map(|s| (s.hits, s.misses)), Some((1, 0)));
+        assert!(first.take_written().is_empty());
+
+        // A new page: the persisted entry is put back, and is a hit.
+        let second = KeypointCache::in_memory();
+        assert_ne!(second, first);
+        let (k, bytes) = written.into_iter().next().unwrap();
+        second.insert_entry(k.clone(), bytes.clone());
+        let (kp, s) = sift_each(&regions, 500, Some(&second));
+        assert_eq!(s.map(|s| (s.hits, s.misses)), Some((1, 0)));
+        assert!(same(&kp[0], &plain[0]) && second.take_written().is_empty());
+        // A damaged entry is a miss, extracted and written again.
+        second.insert_entry(k.clone(), bytes[..bytes.len() - 1].to_vec());
+        let (kp, s) = sift_each(&regions, 500, Some(&second));
+        assert_eq!(s.map(|s| (s.hits, s.misses)), Some((0, 1)));
+        assert!(same(&kp[0], &plain[0]) && second.take_written() == [(k, bytes)]);
+    }
+
+    #[test]
     fn the_cache_folder_follows_the_command_line() {
         assert_eq!(KeypointCache::from_arg(Some("off")), None);
         assert_eq!(KeypointCache::from_arg(Some("/tmp/kp")), Some(KeypointCache::new("/tmp/kp")));
         if let Some(c) = KeypointCache::from_arg(None) {
-            assert!(c.dir().ends_with("mfos/keypoints"), "{}", c.dir().display());
+            let dir = c.dir().expect("a folder");
+            assert!(dir.ends_with("mfos/keypoints"), "{}", dir.display());
         }
     }
 }

@@ -134,8 +134,13 @@ impl Estimator {
     /// Read and write the reference views' SIFT keypoints in `cache` (`None`:
     /// extract them at every build, the default).
     pub fn with_keypoint_cache(mut self, cache: Option<KeypointCache>) -> Self {
-        self.keypoint_cache = cache;
+        self.set_keypoint_cache(cache);
         self
+    }
+
+    /// [`Estimator::with_keypoint_cache`] in place (for the next builds).
+    pub fn set_keypoint_cache(&mut self, cache: Option<KeypointCache>) {
+        self.keypoint_cache = cache;
     }
 
     pub fn keypoint_cache(&self) -> Option<&KeypointCache> {

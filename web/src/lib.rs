@@ -28,9 +28,22 @@ use mfos::gpu::Gpu;
 use mfos::model::{Checkpoint, Mfos};
 use mfos::viz;
 use serde_json::{json, Value};
+use sha2::{Digest, Sha256};
 use wasm_bindgen::prelude::*;
 use wasm_bindgen::JsCast;
 use wasm_bindgen_futures::JsFuture;
+
+// The page's persistent keypoint store (IndexedDB); `keypoint_store.js` moves
+// the bytes, `KeypointStore` below decides what they are.
+#[wasm_bindgen(module = "/src/keypoint_store.js")]
+extern "C" {
+    #[wasm_bindgen(catch, js_name = idbGet)]
+    fn idb_get(name: &str, keys: &js_sys::Array) -> Result<Promise, JsValue>;
+    #[wasm_bindgen(catch, js_name = idbPut)]
+    fn idb_put(name: &str, keys: &js_sys::Array, values: &js_sys::Array) -> Result<Promise, JsValue>;
+    #[wasm_bindgen(catch, js_name = idbDelete)]
+    fn idb_delete(name: &str) -> Result<Promise, JsValue>;
+}
 
 #[wasm_bindgen(typescript_custom_section)]
 const TS_TYPES: &'static str = r#"
@@ -428,6 +441,104 @@ fn project_corners(refs: &EncodedReferences, pose: &Pose, k: &Intrinsics) -> Vec
     refs.proxy.corners().iter().map(|&c| k.project(pose.apply(c)).map_or([f64::NAN; 2], |(x, y)| [x, y])).collect()
 }
 
+// ---------------------------------------------------------------- keypoint cache
+
+/// The estimator's keypoint cache in a page (property `keypointCache`): an
+/// in-memory [`est::KeypointCache`] that the reference builder reads and
+/// writes, persisted in the IndexedDB database `db` by `keypoint_store.js`.
+/// Each reference set's entry keys are listed under `set:<SHA-256 of its
+/// JSON, its name and the keypoint options>`, so a later page fetches
+/// exactly those entries before it builds. The entries are content-addressed
+/// as on disk: a changed photo, box or option is a new key that is extracted
+/// (a stale list only costs a fetch), and an entry that does not parse is
+/// extracted again.
+struct KeypointStore {
+    db: String,
+    cache: est::KeypointCache,
+}
+
+/// What the store did around one build: its milliseconds (IndexedDB reads
+/// and writes) and why it could not read or keep the entries.
+#[derive(Default)]
+struct StoreRun {
+    ms: f64,
+    note: Option<String>,
+}
+
+async fn idb_fetch(db: &str, keys: &[String]) -> Result<Vec<Option<Vec<u8>>>, String> {
+    let keys: js_sys::Array = keys.iter().map(|k| JsValue::from_str(k)).collect();
+    let values = JsFuture::from(idb_get(db, &keys).map_err(|e| js_message(&e))?).await.map_err(|e| js_message(&e))?;
+    Ok(js_sys::Array::from(&values).iter().map(|v| v.dyn_into::<Uint8Array>().ok().map(|a| a.to_vec())).collect())
+}
+
+async fn idb_save(db: &str, entries: &[(String, Vec<u8>)]) -> Result<(), String> {
+    let keys: js_sys::Array = entries.iter().map(|(k, _)| JsValue::from_str(k)).collect();
+    let values: js_sys::Array = entries.iter().map(|(_, b)| JsValue::from(Uint8Array::from(b.as_slice()))).collect();
+    JsFuture::from(idb_put(db, &keys, &values).map_err(|e| js_message(&e))?).await.map_err(|e| js_message(&e))?;
+    Ok(())
+}
+
+impl KeypointStore {
+    /// The key under which a reference set's entry keys are listed.
+    fn set_key(refset_json: &str, name: &str, options: &EstimatorOptions) -> String {
+        let mut h = Sha256::new();
+        for part in [refset_json, name, &options_json(options)["keypoints"].to_string()] {
+            h.update((part.len() as u64).to_le_bytes());
+            h.update(part.as_bytes());
+        }
+        let hex: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+        format!("set:{hex}")
+    }
+
+    /// Before a build: put the set's persisted entries into the memory
+    /// cache; the keys listed (none where nothing was kept yet).
+    async fn before(&self, set_key: &str, run: &mut StoreRun) -> Vec<String> {
+        let t = now_ms();
+        // What earlier builds looked up or wrote is theirs (and was saved).
+        self.cache.take_written();
+        self.cache.take_looked_up();
+        let keys = match self.fetch(set_key).await {
+            Ok(keys) => keys,
+            Err(e) => {
+                run.note = Some(format!("not read from the page's keypoint cache: {e}"));
+                Vec::new()
+            }
+        };
+        run.ms += now_ms() - t;
+        keys
+    }
+
+    async fn fetch(&self, set_key: &str) -> Result<Vec<String>, String> {
+        let Some(Some(list)) = idb_fetch(&self.db, &[set_key.to_string()]).await?.into_iter().next() else {
+            return Ok(Vec::new());
+        };
+        let keys: Vec<String> = String::from_utf8_lossy(&list).lines().map(str::to_string).collect();
+        for (key, entry) in keys.iter().zip(idb_fetch(&self.db, &keys).await?) {
+            if let Some(bytes) = entry {
+                self.cache.insert_entry(key.clone(), bytes);
+            }
+        }
+        Ok(keys)
+    }
+
+    /// After a build: save the entries it extracted, and the set's key list
+    /// where it changed.
+    async fn after(&self, set_key: &str, listed: &[String], run: &mut StoreRun) {
+        let t = now_ms();
+        let mut entries = self.cache.take_written();
+        let looked_up = self.cache.take_looked_up();
+        if !looked_up.is_empty() && looked_up != listed {
+            entries.push((set_key.to_string(), looked_up.join("\n").into_bytes()));
+        }
+        if !entries.is_empty() {
+            if let Err(e) = idb_save(&self.db, &entries).await {
+                run.note = Some(format!("not kept in the page's keypoint cache: {e}"));
+            }
+        }
+        run.ms += now_ms() - t;
+    }
+}
+
 // ---------------------------------------------------------------- API
 
 /// The 12 edges of the proxy box as pairs of indices into `boxCorners`.
@@ -443,6 +554,8 @@ pub struct References {
     paths: Vec<String>,
     prepare_ms: f64,
     gpu_ms: f64,
+    /// The page's keypoint cache around the build (IndexedDB).
+    store: StoreRun,
 }
 
 #[wasm_bindgen]
@@ -483,18 +596,32 @@ impl References {
     }
 
     /// Milliseconds of `encodeMs` spent loading the keypoint views and
-    /// extracting their keypoints.
+    /// extracting their keypoints (or reading them from the page's keypoint
+    /// cache, `Estimator.keypointCache`, and saving them there).
     #[wasm_bindgen(getter, js_name = keypointMs)]
     pub fn keypoint_ms(&self) -> f64 {
-        self.inner.keypoint_ms
+        self.inner.keypoint_ms + self.store.ms
+    }
+
+    /// Reference views whose keypoints were read from the keypoint cache
+    /// (`Estimator.keypointCache`) instead of extracted (0 without one).
+    #[wasm_bindgen(getter, js_name = keypointCacheHits)]
+    pub fn keypoint_cache_hits(&self) -> usize {
+        self.inner.keypoint_cache.as_ref().map_or(0, |c| c.hits)
     }
 
     /// What the keypoint step did, as the native tools print it ("SIFT
-    /// keypoints of N views ..." or why `"auto"` left them off), or
-    /// `undefined` when keypoints are off by option.
+    /// keypoints of N views ... (K from the keypoint cache, M extracted and
+    /// kept)" or why `"auto"` left them off, then why the page's keypoint
+    /// cache could not be read or written, if so), or `undefined` when
+    /// keypoints are off by option.
     #[wasm_bindgen(getter, js_name = keypointSummary)]
     pub fn keypoint_summary(&self) -> Option<String> {
-        self.inner.keypoint_summary()
+        let s = self.inner.keypoint_summary()?;
+        Some(match &self.store.note {
+            Some(note) => format!("{s}; {note}"),
+            None => s,
+        })
     }
 
     /// Milliseconds `encodeReferences` waited for the GPU after submitting the encoder.
@@ -522,6 +649,7 @@ impl References {
 pub struct Estimator {
     inner: est::Estimator,
     adapter: String,
+    store: Option<KeypointStore>,
 }
 
 #[wasm_bindgen]
@@ -538,7 +666,37 @@ impl Estimator {
         let gpu = Gpu::new().await.map_err(|e| js_err(format!("WebGPU: {}", error_chain(&e))))?;
         let model = Mfos::load(&gpu, &ckpt).map_err(|e| js_err(format!("weights: {}", error_chain(&e))))?;
         let inner = est::Estimator::new(model, options).map_err(|e| js_err(error_chain(&e)))?;
-        Ok(Estimator { inner, adapter: gpu.describe() })
+        Ok(Estimator { inner, adapter: gpu.describe(), store: None })
+    }
+
+    /// The IndexedDB database in which the reference photos' SIFT keypoints
+    /// are kept between page loads, or `undefined` (the default): none, the
+    /// keypoints are extracted at every `encodeReferences`. Set a name (for
+    /// example `"mfos-keypoints"`) to keep them: a reference set's second
+    /// build on this device reads them instead of running SIFT (about 0.25 s
+    /// per 512 px view in wasm), with identical keypoints. About 100 KB per
+    /// view; `Estimator.clearKeypointCache(name)` deletes the database.
+    #[wasm_bindgen(getter, js_name = keypointCache)]
+    pub fn keypoint_cache(&self) -> Option<String> {
+        self.store.as_ref().map(|s| s.db.clone())
+    }
+
+    #[wasm_bindgen(setter, js_name = keypointCache)]
+    pub fn set_keypoint_cache(&mut self, db: Option<String>) {
+        self.store =
+            db.filter(|d| !d.is_empty()).map(|db| KeypointStore { db, cache: est::KeypointCache::in_memory() });
+        self.inner.set_keypoint_cache(self.store.as_ref().map(|s| s.cache.clone()));
+    }
+
+    /// Delete the keypoint cache's IndexedDB database `name` (resolves to
+    /// false where the page has no IndexedDB). An estimator using it keeps
+    /// the entries it already holds in memory.
+    #[wasm_bindgen(js_name = clearKeypointCache)]
+    pub async fn clear_keypoint_cache(name: String) -> Result<bool, JsError> {
+        let deleted = JsFuture::from(idb_delete(&name).map_err(|e| js_err(js_message(&e)))?)
+            .await
+            .map_err(|e| js_err(js_message(&e)))?;
+        Ok(deleted.as_bool().unwrap_or(false))
     }
 
     /// The defaults `load` starts from (the Rust `EstimatorOptions::default()`).
@@ -603,6 +761,12 @@ impl Estimator {
             paths.push(path);
         }
         let prepare_ms = now_ms() - t0;
+        let mut store = StoreRun::default();
+        let set_key = KeypointStore::set_key(&refset_json, &name, self.inner.options());
+        let listed = match &self.store {
+            Some(s) => s.before(&set_key, &mut store).await,
+            None => Vec::new(),
+        };
         let inner = self
             .inner
             .build_references_with(&candidates, set.proxy, set.kind, |i| {
@@ -612,12 +776,15 @@ impl Estimator {
                 })
             })
             .map_err(|e| js_err(error_chain(&e)))?;
+        if let Some(s) = &self.store {
+            s.after(&set_key, &listed, &mut store).await;
+        }
         // Resolve only once the encoder has run, so that `encodeMs` is its whole
         // cost and a query's `networkMs` is the query's own.
         let t_gpu = now_ms();
         self.inner.model().gpu().idle().await.map_err(|e| js_err(format!("encoding references: {e}")))?;
         let gpu_ms = now_ms() - t_gpu;
-        Ok(References { inner, paths, prepare_ms, gpu_ms })
+        Ok(References { inner, paths, prepare_ms, gpu_ms, store })
     }
 
     /// Estimate the pose of the object in `query` given its intrinsics `K`
