@@ -3,6 +3,7 @@
 // user's own reference set and query. `window.mfosApp` is the handle the
 // headless-browser test (scripts/web_app_test.sh) drives.
 import init, { Estimator, boxEdges } from "./pkg/mfos_web.js";
+import { keypointWorkers } from "./keypoint_workers.js";
 
 const DEMO = new URL("../demo/", import.meta.url);
 const GREEN = "rgb(0,230,64)";   // the estimate (as mfos::viz::GREEN in the native figure)
@@ -119,7 +120,9 @@ async function run({ weights, weightsKey, options, refset, query }) {
     setState("running", `encoding references (K = ${est.options.numRefs}; SIFT keypoints too where the views are photos)`);
     if (c && c.est === est) c.refs.free();
     app.refsCache = null;
-    refs = await est.encodeReferences(refset.text, refset.images, refset.name);
+    // Photo references' SIFT keypoints run in Web Workers, one per core.
+    app.extractor ??= keypointWorkers();
+    refs = await est.encodeReferences(refset.text, refset.images, refset.name, app.extractor);
     app.refsCache = { est, text: refset.text, name: refset.name, images: refset.images, refs };
   }
   const tRefs = performance.now() - t1;
@@ -130,7 +133,9 @@ async function run({ weights, weightsKey, options, refset, query }) {
   const result = { ...r, label: query.label, encodeMs: refs.encodeMs, refsWallMs: tRefs, refsReused: !!reuse,
                    estimateWallMs: tEst, loadMs: tLoad, adapter: est.adapter, numRefs: refs.count,
                    keypointViews: refs.keypointViews, keypointMs: refs.keypointMs, keypointSummary: refs.keypointSummary,
-                   keypointCacheHits: refs.keypointCacheHits };
+                   keypointCacheHits: refs.keypointCacheHits, keypointWorkerViews: refs.keypointWorkerViews,
+                   keypointWorkerMs: refs.keypointWorkerMs,
+                   keypointWorkers: app.extractor?.workers };
   if (query.gt) result.gtCorners = Array.from(refs.projectBox(query.gt.R, query.gt.t, query.K));
   await draw(result, query);
   app.last = result;
@@ -214,6 +219,7 @@ async function draw(result, query) {
     [result.refsReused ? `references: reused (${result.numRefs} views encoded by an earlier run)`
       : `references: select, crop, pointmaps, encode (${result.numRefs} views)` +
         (result.keypointViews ? `, SIFT keypoints (${result.keypointViews} views, CPU: ${f(result.keypointMs, 0)} ms` +
+          (result.keypointWorkerViews ? `, ${result.keypointWorkerViews} extracted in ${result.keypointWorkers} workers` : "") +
           (result.keypointCacheHits ? `, ${result.keypointCacheHits} read from the browser's keypoint cache)` : ")") : ""),
       result.refsWallMs],
     ["query: decode image", t.decodeMs],

@@ -7,7 +7,7 @@
 //       options each show the documented error text in the page (no hang),
 //   (d) options round-trip through the Rust serde structs in camelCase,
 //   (e) with REAL_JSON (a real capture's query, written by webgpu_test.sh): the
-//       photo is localized by SIFT keypoints in wasm, as natively, and the
+//       photo is localized by SIFT keypoints in wasm (in the app's Web Workers), as natively, and the
 //       browser's pose equals the native one within the same tolerance; the
 //       page is asked for the images the estimator reads and no others,
 //   (f) after (e), a reload: the capture's keypoints come from the page's
@@ -175,9 +175,13 @@ try {
       const refset = { text: await (await fetch(refsetUrl)).text(), name: spec.refset, images };
       const query = { image: await fetchBytes(new URL(spec.image, root)), K: spec.K, box: spec.box, gt: spec.gt,
         label: spec.image };
+      // The page thread's longest stall while it runs (the SIFT runs in workers).
+      let last = performance.now(), worstStallMs = 0;
+      const probe = setInterval(() => { const now = performance.now(); worstStallMs = Math.max(worstStallMs, now - last); last = now; }, 50);
       await window.mfosApp.run({ weights: d.weights, weightsKey: d.weightsKey, options: {}, refset, query });
+      clearInterval(probe);
       const { coordsImage, confidenceImage, ...r } = window.mfosApp.last;
-      return { r, state: window.mfosApp.state, error: window.mfosApp.error, asked: asked.length,
+      return { r, state: window.mfosApp.state, error: window.mfosApp.error, asked: asked.length, worstStallMs,
         distinct: new Set(asked).size, pose: document.getElementById("pose").textContent,
         timings: document.getElementById("timings").textContent };
     }, spec);
@@ -194,6 +198,9 @@ try {
     b.summary = b.r.keypointSummary;
     console.log(`real photograph ${spec.image}: browser ${b.summary}`);
     console.log(`  native: ${(natLog.match(/SIFT keypoints of \d+ views \(.*/) || ["?"])[0]}`);
+    check(b.r.keypointWorkerViews === views && b.summary?.includes(`${views} of them extracted by the page's workers`) &&
+      b.timings.includes(`${views} extracted in ${b.r.keypointWorkers} workers`),
+      `real photograph: the ${views} views' SIFT ran in ${b.r.keypointWorkers} Web Workers (${b.r.keypointWorkerViews} views)`);
     check(b.r.keypointViews === views && b.asked === views && b.distinct === views,
       `real photograph: all ${views} reference photos asked for once (${b.asked} asks, ${b.distinct} distinct) ` +
       `and given keypoints (${b.r.keypointViews}); ${b.r.numRefs} encoded`);
@@ -236,8 +243,10 @@ try {
     } else {
       check(false, `keypoint cache: both runs give a pose (${a.ok}, ${b.r.ok})`);
     }
-    console.log(`  keypoint step: extracted ${b.r.keypointMs.toFixed(0)} ms, from the page's cache ${a.keypointMs.toFixed(0)} ms; ` +
-      `references in all ${b.r.refsWallMs.toFixed(0)} -> ${a.refsWallMs.toFixed(0)} ms`);
+    check(a.keypointWorkerViews === 0, `keypoint cache: no view sent to the workers after the reload (${a.keypointWorkerViews})`);
+    console.log(`  keypoint step: extracted ${b.r.keypointMs.toFixed(0)} ms (workers ${b.r.keypointWorkerMs?.toFixed(0)} ms), ` +
+      `from the page's cache ${a.keypointMs.toFixed(0)} ms; references in all ${b.r.refsWallMs.toFixed(0)} -> ${a.refsWallMs.toFixed(0)} ms; ` +
+      `the page thread's longest stall ${b.worstStallMs.toFixed(0)} / ${again.worstStallMs.toFixed(0)} ms`);
   }
 
   // (c) documented errors, shown in the page, no hang

@@ -28,7 +28,7 @@ use std::sync::{Arc, Mutex};
 use glam::DVec2;
 use sha2::{Digest, Sha256};
 
-use super::keypoints::{Keypoints, SiftRegion};
+use super::keypoints::{sift, Keypoints, SiftRegion};
 
 /// Bumped whenever the extraction's code changes what it returns for the
 /// same input (the crate's version, the coordinate mapping), which retires
@@ -142,6 +142,19 @@ impl KeypointCache {
         }
     }
 
+    /// Whether an in-memory cache holds an entry under `key` (false for a folder cache).
+    pub fn contains(&self, key: &str) -> bool {
+        self.memory().is_some_and(|m| m.entries.contains_key(key))
+    }
+
+    /// Keep only the entries of an in-memory cache whose key `keep` accepts
+    /// (a caller bounds its memory so; a folder cache is left as it is).
+    pub fn retain(&self, keep: impl Fn(&str) -> bool) {
+        if let Some(mut m) = self.memory() {
+            m.entries.retain(|k, _| keep(k));
+        }
+    }
+
     /// Put an entry (as [`Self::take_written`] gave it) into an in-memory
     /// cache; a folder cache ignores it. An entry that does not parse is
     /// a miss when it is looked up, as on disk.
@@ -237,6 +250,46 @@ impl KeypointCache {
         let kp = extract();
         let write_error = self.store(&key, &kp).err().map(|e| format!("{}: {e}", self.place()));
         (kp, Lookup::Miss { write_error })
+    }
+}
+
+/// One reference view's keypoint extraction as a build looks it up: its
+/// cache key and the grey region SIFT runs on
+/// ([`Estimator::keypoint_jobs`](super::Estimator::keypoint_jobs)). A caller
+/// without threads (a web page) runs [`KeypointJob::entry`] elsewhere (a
+/// worker, from [`KeypointJob::from_parts`]) and puts the entries into an
+/// in-memory cache ([`KeypointCache::insert_entry`]); the build then reads
+/// them instead of extracting them, with the same keypoints.
+pub struct KeypointJob {
+    key: String,
+    region: SiftRegion,
+    max_keypoints: usize,
+}
+
+impl KeypointJob {
+    pub(crate) fn new(region: SiftRegion, max_keypoints: usize) -> Self {
+        KeypointJob { key: KeypointCache::key(&region, max_keypoints), region, max_keypoints }
+    }
+
+    /// A job from the parts [`Self::parts`] gave (in another thread or worker).
+    pub fn from_parts(gray: image::GrayImage, scale: f64, origin: [f64; 2], max_keypoints: usize) -> Self {
+        Self::new(SiftRegion::from_parts(gray, scale, DVec2::from_array(origin)), max_keypoints)
+    }
+
+    /// The cache key the build looks the entry up under.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+
+    /// The grey region, its scale and origin (full-image pixels), and `max_keypoints`.
+    pub fn parts(&self) -> (&image::GrayImage, f64, [f64; 2], usize) {
+        let (gray, scale, origin) = self.region.parts();
+        (gray, scale, origin.to_array(), self.max_keypoints)
+    }
+
+    /// Extract the keypoints (SIFT, on this thread) as a cache entry.
+    pub fn entry(&self) -> Vec<u8> {
+        encode(&sift(&self.region, self.max_keypoints))
     }
 }
 
@@ -399,6 +452,28 @@ mod tests {
         let (kp, s) = sift_each(&regions, 500, Some(&second));
         assert_eq!(s.map(|s| (s.hits, s.misses)), Some((0, 1)));
         assert!(same(&kp[0], &plain[0]) && second.take_written() == [(k, bytes)]);
+    }
+
+    #[test]
+    fn a_job_run_elsewhere_gives_the_entry_the_build_would_extract() {
+        let opts = KeypointOptions::default();
+        let region = SiftRegion::new(&texture(4), [10.0, 5.0, 300.0, 220.0], &opts).unwrap();
+        let (plain, _) = sift_each(&[SiftRegion::new(&texture(4), [10.0, 5.0, 300.0, 220.0], &opts)], 500, None);
+        let job = KeypointJob::new(region, 500);
+        // Through its parts, as a worker gets them: the same key and entry.
+        let (gray, scale, origin, max) = job.parts();
+        let moved = KeypointJob::from_parts(gray.clone(), scale, origin, max);
+        assert_eq!(moved.key(), job.key());
+        let entry = moved.entry();
+        assert!(same(&decode(&entry).unwrap(), &plain[0]) && entry == job.entry());
+        // Put into an in-memory cache, the build reads it instead of extracting.
+        let cache = KeypointCache::in_memory();
+        assert!(!cache.contains(job.key()));
+        cache.insert_entry(job.key().to_string(), entry);
+        assert!(cache.contains(job.key()));
+        let (kp, s) = sift_each(&[SiftRegion::new(&texture(4), [10.0, 5.0, 300.0, 220.0], &opts)], 500, Some(&cache));
+        assert_eq!(s.map(|s| (s.hits, s.misses)), Some((1, 0)));
+        assert!(same(&kp[0], &plain[0]));
     }
 
     #[test]

@@ -433,6 +433,11 @@ impl SiftRegion {
         (&self.gray, self.scale, self.origin)
     }
 
+    /// A region from its parts (as [`Self::parts`] gives them).
+    pub(crate) fn from_parts(gray: image::GrayImage, scale: f64, origin: DVec2) -> Self {
+        SiftRegion { gray, scale, origin }
+    }
+
     /// `None` where the clipped region is under 16 px either way.
     pub(crate) fn new(image: &RgbImage, region: [f64; 4], opts: &KeypointOptions) -> Option<Self> {
         let (w, h) = (image.width() as f64, image.height() as f64);
@@ -460,7 +465,7 @@ impl SiftRegion {
 
 /// SIFT on `region`, the `max_keypoints` strongest, strongest first, in
 /// full-image pixels.
-fn sift(region: &SiftRegion, max_keypoints: usize) -> Keypoints {
+pub(crate) fn sift(region: &SiftRegion, max_keypoints: usize) -> Keypoints {
     let (s, o) = (region.scale, region.origin);
     let r = sift_features::sift(&region.gray, Some(max_keypoints));
     let mut order: Vec<usize> = (0..r.keypoints.len()).collect();

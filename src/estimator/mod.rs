@@ -89,7 +89,7 @@ pub use detect::{
     DetectOptions, DetectReport, Detection, ObjectnessMap,
 };
 pub use error::{Context, EstimatorError, NoPose, Result};
-pub use keypoint_cache::{KeypointCache, KeypointCacheStats};
+pub use keypoint_cache::{KeypointCache, KeypointCacheStats, KeypointJob};
 pub use keypoints::{
     extract as extract_keypoints, localize, localize_cached, localize_levels, window_levels, KeypointOptions,
     KeypointPose, KeypointSwitch, KeypointView, Keypoints, PairCache,
@@ -178,6 +178,20 @@ impl Estimator {
     /// that fetches images (the web build) loads just these.
     pub fn select_references(&self, candidates: &[ReferenceCandidate], proxy: &ProxyBox) -> Result<Vec<usize>> {
         Ok(ReferencePlan::new(&self.options, candidates, proxy)?.loaded(candidates))
+    }
+
+    /// The keypoint extractions the next build of these references will
+    /// look up in its keypoint cache (one per keypoint view whose image
+    /// `image(index)` gives; none where the keypoints do not run), for a
+    /// caller that runs them elsewhere and fills an in-memory cache first
+    /// (the web build's workers; [`KeypointJob`]).
+    pub fn keypoint_jobs<'i>(
+        &self,
+        candidates: &[ReferenceCandidate],
+        proxy: &ProxyBox,
+        image: impl Fn(usize) -> Option<&'i RgbImage>,
+    ) -> Result<Vec<KeypointJob>> {
+        references::keypoint_jobs(&self.options, candidates, proxy, image)
     }
 
     /// Select, crop, render and encode in-memory reference views.

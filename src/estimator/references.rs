@@ -9,7 +9,7 @@ use image::RgbImage;
 use super::calibrate::DepthCalibration;
 use super::clock::Clock;
 use super::error::{input_error, Context, Result};
-use super::keypoint_cache::{KeypointCache, KeypointCacheStats};
+use super::keypoint_cache::{KeypointCache, KeypointCacheStats, KeypointJob};
 use super::keypoints::{sift_each, KeypointOptions, KeypointSwitch, KeypointView, PairCache, SiftRegion};
 use super::options::EstimatorOptions;
 use super::query::silhouette_box;
@@ -315,6 +315,22 @@ pub(crate) fn prepare_reference_views(
     Ok(out)
 }
 
+/// The keypoint extractions [`prepare_reference_views`] will look up in its
+/// cache, one per keypoint view whose image `image` gives (the same plan,
+/// boxes and regions), for a caller that runs them elsewhere first.
+pub(crate) fn keypoint_jobs<'i>(
+    opts: &EstimatorOptions,
+    candidates: &[ReferenceCandidate],
+    proxy: &ProxyBox,
+    image: impl Fn(usize) -> Option<&'i RgbImage>,
+) -> Result<Vec<KeypointJob>> {
+    let plan = ReferencePlan::new(opts, candidates, proxy)?;
+    let boxes =
+        plan.chosen.iter().enumerate().filter_map(|(pos, &i)| Some((i, plan.keypoint_box(pos, &candidates[i])?)));
+    let regions = boxes.filter_map(|(i, b)| SiftRegion::new(image(i)?, b, &opts.keypoints));
+    Ok(regions.map(|r| KeypointJob::new(r, opts.keypoints.max_keypoints)).collect())
+}
+
 /// Which views of one FPS order [`prepare_reference_views`] reads, and what
 /// for: the first `count` are encoded, the calibration positions are cropped
 /// as queries, the first `keypoint_views` give keypoints. Shared with
@@ -476,7 +492,8 @@ mod tests {
                 })
                 .collect()
         };
-        let image = RgbImage::new(640, 480);
+        // One grey level per view, so that each view's keypoint region has its own key.
+        let images: Vec<RgbImage> = (0..40u8).map(|i| RgbImage::from_pixel(640, 480, image::Rgb([i * 6; 3]))).collect();
         let fps = |n: usize, c: &[ReferenceCandidate]| {
             let poses: Vec<Pose> = c.iter().map(|c| c.pose).collect();
             select_reference_views(&poses, &proxy, n, 0).unwrap()
@@ -505,13 +522,24 @@ mod tests {
             let loaded = ReferencePlan::new(&opts, &c, &proxy).unwrap().loaded(&c);
             assert_eq!(loaded, fps(want, &c), "side {side}, {opts:?}");
             let mut read = Vec::new();
-            let out = prepare_reference_views(&opts, &c, &proxy, ProxyKind::Cuboid, 32, None, |i| {
+            let cache = KeypointCache::in_memory();
+            let out = prepare_reference_views(&opts, &c, &proxy, ProxyKind::Cuboid, 32, Some(&cache), |i| {
                 read.push(i);
-                Ok(image.clone())
+                Ok(images[i].clone())
             })
             .unwrap();
             assert_eq!(read, loaded, "side {side}: the builder read other views than it said");
             assert_eq!(out.keypoints.len(), keypoint_views, "side {side}");
+            // The jobs handed out beforehand are the extractions the build looks up.
+            let jobs = keypoint_jobs(&opts, &c, &proxy, |i| images.get(i)).unwrap();
+            // (Natively the lookups run in parallel, so in any order.)
+            let mut keys: Vec<String> = jobs.iter().map(|j| j.key().to_string()).collect();
+            let mut looked_up = cache.take_looked_up();
+            keys.sort();
+            looked_up.sort();
+            assert_eq!(keys, looked_up, "side {side}: the jobs are not the build's lookups");
+            keys.dedup();
+            assert_eq!(keys.len(), keypoint_views, "side {side}: one job per keypoint view");
         }
     }
 }

@@ -92,6 +92,16 @@ export interface KeypointResult {
   inliers: number; pairs: number; views: number[]; keyframes: number[];
   viewAngleDeg: number; orientationErrorDeg: number;
 }
+/** One reference view's keypoint extraction, as `encodeReferences` hands it to an `extractor`:
+ *  the grey region SIFT runs on (row-major, one byte a pixel), its scale and origin in the
+ *  full image and `maxKeypoints`, which are the arguments of `keypointEntry`. */
+export interface KeypointJob {
+  gray: Uint8Array; width: number; height: number; scale: number; originX: number; originY: number;
+  maxKeypoints: number;
+}
+/** Runs keypoint jobs elsewhere (Web Workers: `keypointWorkers()` of web/keypoint_workers.js)
+ *  and resolves to their `keypointEntry` results, in order. */
+export type KeypointExtractor = (jobs: KeypointJob[]) => Promise<Uint8Array[]>;
 export interface EstimateOptions { /** also return the coordinate and confidence maps as ImageData */ maps?: boolean }
 /** The Rust `TrackOptions` in camelCase: a frame whose pose has fewer inliers or a lower mean
  *  confidence is `lost`; with `redetect` (default true) the whole frame is searched again
@@ -443,26 +453,32 @@ fn project_corners(refs: &EncodedReferences, pose: &Pose, k: &Intrinsics) -> Vec
 
 // ---------------------------------------------------------------- keypoint cache
 
-/// The estimator's keypoint cache in a page (property `keypointCache`): an
-/// in-memory [`est::KeypointCache`] that the reference builder reads and
-/// writes, persisted in the IndexedDB database `db` by `keypoint_store.js`.
-/// Each reference set's entry keys are listed under `set:<SHA-256 of its
-/// JSON, its name and the keypoint options>`, so a later page fetches
-/// exactly those entries before it builds. The entries are content-addressed
-/// as on disk: a changed photo, box or option is a new key that is extracted
-/// (a stale list only costs a fetch), and an entry that does not parse is
-/// extracted again.
+/// The estimator's keypoint cache in a page: an in-memory
+/// [`est::KeypointCache`] that the reference builder reads and writes
+/// (holding one reference set's entries: the last build's), kept in the
+/// IndexedDB database `db` (property `keypointCache`) by
+/// `keypoint_store.js`. Each reference set's entry keys are listed under
+/// `set:<SHA-256 of its JSON, its name and the keypoint options>`, so a
+/// later page fetches exactly those entries before it builds. The entries
+/// are content-addressed as on disk: a changed photo, box or option is a
+/// new key that is extracted (a stale list only costs a fetch), and an
+/// entry that does not parse is extracted again. The `extractor`'s
+/// entries (workers) reach the builder through the same memory cache.
 struct KeypointStore {
-    db: String,
+    db: Option<String>,
     cache: est::KeypointCache,
 }
 
-/// What the store did around one build: its milliseconds (IndexedDB reads
-/// and writes) and why it could not read or keep the entries.
+/// What the store and the workers did around one build: milliseconds of
+/// IndexedDB reads and writes, the views the `extractor` extracted and its
+/// milliseconds, and why the store could not read or keep the entries or
+/// the workers failed.
 #[derive(Default)]
 struct StoreRun {
     ms: f64,
-    note: Option<String>,
+    worker_views: usize,
+    worker_ms: f64,
+    notes: Vec<String>,
 }
 
 async fn idb_fetch(db: &str, keys: &[String]) -> Result<Vec<Option<Vec<u8>>>, String> {
@@ -493,14 +509,15 @@ impl KeypointStore {
     /// Before a build: put the set's persisted entries into the memory
     /// cache; the keys listed (none where nothing was kept yet).
     async fn before(&self, set_key: &str, run: &mut StoreRun) -> Vec<String> {
-        let t = now_ms();
         // What earlier builds looked up or wrote is theirs (and was saved).
         self.cache.take_written();
         self.cache.take_looked_up();
-        let keys = match self.fetch(set_key).await {
+        let Some(db) = &self.db else { return Vec::new() };
+        let t = now_ms();
+        let keys = match self.fetch(db, set_key).await {
             Ok(keys) => keys,
             Err(e) => {
-                run.note = Some(format!("not read from the page's keypoint cache: {e}"));
+                run.notes.push(format!("not read from the page's keypoint cache: {e}"));
                 Vec::new()
             }
         };
@@ -508,12 +525,13 @@ impl KeypointStore {
         keys
     }
 
-    async fn fetch(&self, set_key: &str) -> Result<Vec<String>, String> {
-        let Some(Some(list)) = idb_fetch(&self.db, &[set_key.to_string()]).await?.into_iter().next() else {
+    async fn fetch(&self, db: &str, set_key: &str) -> Result<Vec<String>, String> {
+        let Some(Some(list)) = idb_fetch(db, &[set_key.to_string()]).await?.into_iter().next() else {
             return Ok(Vec::new());
         };
         let keys: Vec<String> = String::from_utf8_lossy(&list).lines().map(str::to_string).collect();
-        for (key, entry) in keys.iter().zip(idb_fetch(&self.db, &keys).await?) {
+        let missing: Vec<String> = keys.iter().filter(|k| !self.cache.contains(k)).cloned().collect();
+        for (key, entry) in missing.iter().zip(idb_fetch(db, &missing).await?) {
             if let Some(bytes) = entry {
                 self.cache.insert_entry(key.clone(), bytes);
             }
@@ -521,22 +539,78 @@ impl KeypointStore {
         Ok(keys)
     }
 
-    /// After a build: save the entries it extracted, and the set's key list
-    /// where it changed.
-    async fn after(&self, set_key: &str, listed: &[String], run: &mut StoreRun) {
-        let t = now_ms();
-        let mut entries = self.cache.take_written();
+    /// After a build: save the entries it (or the workers, `extracted`)
+    /// extracted and the set's key list where it changed, then keep only
+    /// this set's entries in memory.
+    async fn after(&self, set_key: &str, listed: &[String], extracted: Vec<(String, Vec<u8>)>, run: &mut StoreRun) {
+        let mut entries = extracted;
+        entries.extend(self.cache.take_written());
         let looked_up = self.cache.take_looked_up();
+        let keep: std::collections::HashSet<&str> = looked_up.iter().map(String::as_str).collect();
+        self.cache.retain(|k| keep.contains(k));
+        let Some(db) = &self.db else { return };
+        let t = now_ms();
         if !looked_up.is_empty() && looked_up != listed {
             entries.push((set_key.to_string(), looked_up.join("\n").into_bytes()));
         }
         if !entries.is_empty() {
-            if let Err(e) = idb_save(&self.db, &entries).await {
-                run.note = Some(format!("not kept in the page's keypoint cache: {e}"));
+            if let Err(e) = idb_save(db, &entries).await {
+                run.notes.push(format!("not kept in the page's keypoint cache: {e}"));
             }
         }
         run.ms += now_ms() - t;
     }
+}
+
+/// A keypoint job as the `extractor` gets it (`KeypointJob` in TypeScript).
+fn job_js(job: &est::KeypointJob) -> Result<JsValue, String> {
+    let (gray, scale, origin, max_keypoints) = job.parts();
+    let o = Object::new();
+    let set = |k: &str, v: JsValue| Reflect::set(&o, &k.into(), &v).map(|_| ()).map_err(|e| js_message(&e));
+    set("gray", Uint8Array::from(gray.as_raw().as_slice()).into())?;
+    set("width", gray.width().into())?;
+    set("height", gray.height().into())?;
+    set("scale", scale.into())?;
+    set("originX", origin[0].into())?;
+    set("originY", origin[1].into())?;
+    set("maxKeypoints", (max_keypoints as f64).into())?;
+    Ok(o.into())
+}
+
+/// Run `jobs` through the page's `extractor` (workers calling
+/// [`keypoint_entry`]): the entries, in order.
+async fn extract_elsewhere(extractor: &Function, jobs: &[est::KeypointJob]) -> Result<Vec<Vec<u8>>, String> {
+    let arr = js_sys::Array::new();
+    for j in jobs {
+        arr.push(&job_js(j)?);
+    }
+    let p = extractor.call1(&JsValue::NULL, &arr).map_err(|e| js_message(&e))?;
+    let out = JsFuture::from(Promise::resolve(&p)).await.map_err(|e| js_message(&e))?;
+    let out = js_sys::Array::from(&out);
+    if out.length() as usize != jobs.len() {
+        return Err(format!("the extractor gave {} entries for {} jobs", out.length(), jobs.len()));
+    }
+    out.iter()
+        .map(|v| v.dyn_into::<Uint8Array>().map(|a| a.to_vec()).map_err(|_| "an entry is not a Uint8Array".to_string()))
+        .collect()
+}
+
+/// One reference view's SIFT keypoints as a keypoint-cache entry, from the
+/// grey region of a `KeypointJob` (for a Web Worker that runs the jobs of
+/// `encodeReferences`' `extractor`; `web/keypoint_workers.js`).
+#[wasm_bindgen(js_name = keypointEntry)]
+pub fn keypoint_entry(
+    gray: Vec<u8>,
+    width: u32,
+    height: u32,
+    scale: f64,
+    #[wasm_bindgen(js_name = originX)] origin_x: f64,
+    #[wasm_bindgen(js_name = originY)] origin_y: f64,
+    #[wasm_bindgen(js_name = maxKeypoints)] max_keypoints: usize,
+) -> Result<Vec<u8>, JsError> {
+    let gray = image::GrayImage::from_raw(width, height, gray)
+        .ok_or_else(|| js_err(format!("keypointEntry: the grey region is not {width} x {height} bytes")))?;
+    Ok(est::KeypointJob::from_parts(gray, scale, [origin_x, origin_y], max_keypoints).entry())
 }
 
 // ---------------------------------------------------------------- API
@@ -600,11 +674,24 @@ impl References {
     /// cache, `Estimator.keypointCache`, and saving them there).
     #[wasm_bindgen(getter, js_name = keypointMs)]
     pub fn keypoint_ms(&self) -> f64 {
-        self.inner.keypoint_ms + self.store.ms
+        self.inner.keypoint_ms + self.store.ms + self.store.worker_ms
+    }
+
+    /// Reference views whose keypoints the `extractor` of `encodeReferences`
+    /// extracted (in Web Workers), and its milliseconds (part of `keypointMs`).
+    #[wasm_bindgen(getter, js_name = keypointWorkerViews)]
+    pub fn keypoint_worker_views(&self) -> usize {
+        self.store.worker_views
+    }
+
+    #[wasm_bindgen(getter, js_name = keypointWorkerMs)]
+    pub fn keypoint_worker_ms(&self) -> f64 {
+        self.store.worker_ms
     }
 
     /// Reference views whose keypoints were read from the keypoint cache
-    /// (`Estimator.keypointCache`) instead of extracted (0 without one).
+    /// (an earlier build in this page, or `Estimator.keypointCache`) instead
+    /// of extracted.
     #[wasm_bindgen(getter, js_name = keypointCacheHits)]
     pub fn keypoint_cache_hits(&self) -> usize {
         self.inner.keypoint_cache.as_ref().map_or(0, |c| c.hits)
@@ -612,16 +699,20 @@ impl References {
 
     /// What the keypoint step did, as the native tools print it ("SIFT
     /// keypoints of N views ... (K from the keypoint cache, M extracted and
-    /// kept)" or why `"auto"` left them off, then why the page's keypoint
-    /// cache could not be read or written, if so), or `undefined` when
-    /// keypoints are off by option.
+    /// kept)" or why `"auto"` left them off), then how many the workers
+    /// extracted and why the page's keypoint cache could not be read or
+    /// written, if so; `undefined` when keypoints are off by option.
     #[wasm_bindgen(getter, js_name = keypointSummary)]
     pub fn keypoint_summary(&self) -> Option<String> {
-        let s = self.inner.keypoint_summary()?;
-        Some(match &self.store.note {
-            Some(note) => format!("{s}; {note}"),
-            None => s,
-        })
+        let mut s = self.inner.keypoint_summary()?;
+        let r = &self.store;
+        if r.worker_views > 0 {
+            s += &format!("; {} of them extracted by the page's workers in {:.0} ms", r.worker_views, r.worker_ms);
+        }
+        for note in &r.notes {
+            s += &format!("; {note}");
+        }
+        Some(s)
     }
 
     /// Milliseconds `encodeReferences` waited for the GPU after submitting the encoder.
@@ -649,7 +740,7 @@ impl References {
 pub struct Estimator {
     inner: est::Estimator,
     adapter: String,
-    store: Option<KeypointStore>,
+    store: KeypointStore,
 }
 
 #[wasm_bindgen]
@@ -666,26 +757,28 @@ impl Estimator {
         let gpu = Gpu::new().await.map_err(|e| js_err(format!("WebGPU: {}", error_chain(&e))))?;
         let model = Mfos::load(&gpu, &ckpt).map_err(|e| js_err(format!("weights: {}", error_chain(&e))))?;
         let inner = est::Estimator::new(model, options).map_err(|e| js_err(error_chain(&e)))?;
-        Ok(Estimator { inner, adapter: gpu.describe(), store: None })
+        // Always a memory cache: the workers' entries reach the builder through it.
+        let store = KeypointStore { db: None, cache: est::KeypointCache::in_memory() };
+        let inner = inner.with_keypoint_cache(Some(store.cache.clone()));
+        Ok(Estimator { inner, adapter: gpu.describe(), store })
     }
 
     /// The IndexedDB database in which the reference photos' SIFT keypoints
-    /// are kept between page loads, or `undefined` (the default): none, the
-    /// keypoints are extracted at every `encodeReferences`. Set a name (for
+    /// are kept between page loads, or `undefined` (the default): none, a
+    /// reference set's keypoints are extracted at its first `encodeReferences`
+    /// in a page (the page keeps the last set's in memory). Set a name (for
     /// example `"mfos-keypoints"`) to keep them: a reference set's second
     /// build on this device reads them instead of running SIFT (about 0.25 s
     /// per 512 px view in wasm), with identical keypoints. About 100 KB per
     /// view; `Estimator.clearKeypointCache(name)` deletes the database.
     #[wasm_bindgen(getter, js_name = keypointCache)]
     pub fn keypoint_cache(&self) -> Option<String> {
-        self.store.as_ref().map(|s| s.db.clone())
+        self.store.db.clone()
     }
 
     #[wasm_bindgen(setter, js_name = keypointCache)]
     pub fn set_keypoint_cache(&mut self, db: Option<String>) {
-        self.store =
-            db.filter(|d| !d.is_empty()).map(|db| KeypointStore { db, cache: est::KeypointCache::in_memory() });
-        self.inner.set_keypoint_cache(self.store.as_ref().map(|s| s.cache.clone()));
+        self.store.db = db.filter(|d| !d.is_empty());
     }
 
     /// Delete the keypoint cache's IndexedDB database `name` (resolves to
@@ -742,6 +835,7 @@ impl Estimator {
         #[wasm_bindgen(js_name = refsetJson)] refset_json: String,
         #[wasm_bindgen(unchecked_param_type = "ImageProvider")] images: JsValue,
         name: Option<String>,
+        #[wasm_bindgen(unchecked_optional_param_type = "KeypointExtractor")] extractor: Option<Function>,
     ) -> Result<References, JsError> {
         let t0 = now_ms();
         let name = name.unwrap_or_else(|| "refset.json".into());
@@ -763,11 +857,34 @@ impl Estimator {
         let prepare_ms = now_ms() - t0;
         let mut store = StoreRun::default();
         let set_key = KeypointStore::set_key(&refset_json, &name, self.inner.options());
-        let listed = match &self.store {
-            Some(s) => s.before(&set_key, &mut store).await,
-            None => Vec::new(),
-        };
-        let inner = self
+        let listed = self.store.before(&set_key, &mut store).await;
+        // The keypoint views the cache does not hold yet, extracted by the
+        // page's workers (their entries then reach the builder as hits).
+        let mut extracted = Vec::new();
+        if let Some(f) = &extractor {
+            let jobs = self
+                .inner
+                .keypoint_jobs(&candidates, &set.proxy, |i| loaded[i].as_ref())
+                .map_err(|e| js_err(error_chain(&e)))?;
+            let jobs: Vec<est::KeypointJob> =
+                jobs.into_iter().filter(|j| !self.store.cache.contains(j.key())).collect();
+            if !jobs.is_empty() {
+                let t = now_ms();
+                match extract_elsewhere(f, &jobs).await {
+                    Ok(entries) => {
+                        for (job, entry) in jobs.iter().zip(entries) {
+                            self.store.cache.insert_entry(job.key().to_string(), entry.clone());
+                            extracted.push((job.key().to_string(), entry));
+                        }
+                        store.worker_views = jobs.len();
+                    }
+                    // The builder extracts them itself then.
+                    Err(e) => store.notes.push(format!("the extractor failed ({e}); extracted here instead")),
+                }
+                store.worker_ms = now_ms() - t;
+            }
+        }
+        let mut inner = self
             .inner
             .build_references_with(&candidates, set.proxy, set.kind, |i| {
                 loaded[i].take().ok_or_else(|| est::EstimatorError::Input {
@@ -776,9 +893,12 @@ impl Estimator {
                 })
             })
             .map_err(|e| js_err(error_chain(&e)))?;
-        if let Some(s) = &self.store {
-            s.after(&set_key, &listed, &mut store).await;
+        // The workers' entries were looked up as hits; count them as extracted.
+        if let Some(c) = inner.keypoint_cache.as_mut() {
+            let w = store.worker_views.min(c.hits);
+            (c.hits, c.misses) = (c.hits - w, c.misses + w);
         }
+        self.store.after(&set_key, &listed, extracted, &mut store).await;
         // Resolve only once the encoder has run, so that `encodeMs` is its whole
         // cost and a query's `networkMs` is the query's own.
         let t_gpu = now_ms();
