@@ -157,6 +157,10 @@ try {
   const dts = readFileSync("web/pkg/mfos_web.d.ts", "utf8");
   const undeclared = [...Object.keys(o.defaults), ...Object.keys(o.defaults.ransac), ...Object.keys(o.defaults.keypoints)].filter((k) => !dts.includes(`${k}?:`));
   check(undeclared.length === 0, `mfos_web.d.ts declares every option (missing: ${undeclared.join(", ") || "none"})`);
+  // The README's two-argument call type-checks: `name` and `extractor` are optional.
+  const enc = dts.match(/encodeReferences\(([^)]*)\)/)?.[1] ?? "";
+  check(/name\?: string/.test(enc) && /extractor\?: KeypointExtractor/.test(enc) && dts.includes("export type KeypointExtractor"),
+    `mfos_web.d.ts: encodeReferences(${enc})`);
 
   // (e) a real photograph: keypoint localization in wasm against the native estimate
   if (realPath) {

@@ -451,7 +451,10 @@ mod tests {
         second.insert_entry(k.clone(), bytes[..bytes.len() - 1].to_vec());
         let (kp, s) = sift_each(&regions, 500, Some(&second));
         assert_eq!(s.map(|s| (s.hits, s.misses)), Some((0, 1)));
-        assert!(same(&kp[0], &plain[0]) && second.take_written() == [(k, bytes)]);
+        assert!(same(&kp[0], &plain[0]) && second.take_written() == [(k.clone(), bytes)]);
+        // `retain` drops what it does not keep (a caller bounds its memory so).
+        second.retain(|key| key != k);
+        assert!(!second.contains(&k));
     }
 
     #[test]

@@ -834,7 +834,7 @@ impl Estimator {
         &self,
         #[wasm_bindgen(js_name = refsetJson)] refset_json: String,
         #[wasm_bindgen(unchecked_param_type = "ImageProvider")] images: JsValue,
-        name: Option<String>,
+        #[wasm_bindgen(unchecked_optional_param_type = "string")] name: Option<String>,
         #[wasm_bindgen(unchecked_optional_param_type = "KeypointExtractor")] extractor: Option<Function>,
     ) -> Result<References, JsError> {
         let t0 = now_ms();
